@@ -1,0 +1,55 @@
+# avhead: `make demo` runs the whole pipeline, `make test` runs lint and the test suite.
+# Both set up everything first: Debian packages (apt-get when root), a virtual environment in
+# $(VENV) and the Python packages. Override e.g. `make test PYTHON=python3.12 VENV=/tmp/venv`.
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.avhead-installed
+PYTEST_ARGS ?=
+DEMO_ARGS ?=
+
+# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
+DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
+	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+
+export QT_QPA_PLATFORM ?= offscreen
+export PYOPENGL_PLATFORM ?= egl
+export MPLBACKEND ?= Agg
+
+.PHONY: all demo test lint format deps venv bench clean
+
+all: test
+
+deps:
+	@bash scripts/ensure-debian-packages.sh $(DEBIAN_PACKAGES)
+
+$(STAMP): pyproject.toml | deps
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || { \
+	  echo "avhead: '$(PYTHON) -m venv' failed; on Debian: sudo apt-get install -y python3-venv" >&2; exit 1; }
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $@
+
+venv: $(STAMP)
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: $(STAMP)
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
+test: lint
+	$(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
+
+demo: $(STAMP)
+	$(PY) -m avhead demo $(DEMO_ARGS)
+
+bench: $(STAMP)
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info

@@ -1,0 +1,5 @@
+"""``python -m avhead`` is the ``avhead`` command."""
+
+from avhead.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,21 @@
+import pytest
+
+from avhead._atomic import atomic_open, atomic_write_text
+
+
+def test_replaces_target(tmp_path):
+    target = tmp_path / "model.json"
+    target.write_text("old")
+    atomic_write_text(target, "new")
+    assert target.read_text() == "new"
+    assert [p.name for p in tmp_path.iterdir()] == ["model.json"]
+
+
+def test_failure_leaves_target_untouched(tmp_path):
+    target = tmp_path / "model.json"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_open(target) as fh:
+        fh.write("half")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["model.json"]

@@ -1,0 +1,39 @@
+"""Shared fixtures: a seeded rng, the reference-data folder, headless Qt and EGL."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# Headless by default: Qt offscreen, pyrender on EGL. Set before any test imports them.
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+SEED = 20110711  # ICME 2011
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A fresh, seeded random generator for each test."""
+    return np.random.default_rng(SEED)
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    """The reference data folder (AVHEAD_DATA); skips the test when it is absent."""
+    env = os.environ.get("AVHEAD_DATA")
+    if not env:
+        pytest.skip(
+            "reference data not available: set AVHEAD_DATA to a folder laid out like "
+            "shared/data (CI sets AVHEAD_DATA=../shared/data)"
+        )
+    path = Path(env).expanduser().resolve()
+    if not (path / "candide3" / "candide3.wfm").is_file():
+        pytest.skip(
+            f"AVHEAD_DATA={env} does not hold the reference data (no candide3/candide3.wfm)"
+        )
+    return path
