@@ -1,0 +1,1 @@
+"""Sub-commands of the ``avhead`` command that belong to :mod:`analysis`."""
