@@ -1,0 +1,87 @@
+"""``avhead protocol check FILE``: validate an experiment protocol and summarise it."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from avhead.cli import common_options
+
+    parser = subparsers.add_parser(
+        "protocol",
+        parents=[common_options()],
+        help="check experiment protocols (TOML)",
+        description="Work with experiment protocols (schema: docs/protocols.md).",
+    )
+    sub = parser.add_subparsers(dest="protocol_command", metavar="ACTION", required=True)
+    check = sub.add_parser(
+        "check",
+        parents=[common_options()],
+        help="validate a protocol file and print what it plans",
+        description=(
+            "Validate a protocol file: every problem is reported with the field, what was "
+            "expected and what was found (exit code 2). Files the protocol refers to that do "
+            "not exist are listed as warnings (errors with --strict)."
+        ),
+    )
+    check.add_argument("file", metavar="FILE", help="protocol TOML file")
+    check.add_argument(
+        "--strict",
+        action="store_true",
+        help="treat missing referenced files (tokens, model, corpus) as errors",
+    )
+    check.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from avhead.errors import ProtocolError
+    from perceptual.protocol import load_protocol
+
+    protocol = load_protocol(args.file)
+    r = protocol.response
+    kind = f"grid {len(r.rows)} x {len(r.columns)}" if r.rows else f"list of {len(r.labels)} labels"
+    lines = [
+        f"protocol {protocol.name} ({args.file}) is valid",
+        f"  sha256        {protocol.sha256}",
+        f"  responses     {kind}: {' '.join(r.text(lab) for lab in r.labels)}",
+        f"  conditions    {', '.join(protocol.conditions)}",
+        f"  SNRs (dB)     {', '.join(f'{s:g}' for s in protocol.snrs_db)}",
+        f"  trials        {protocol.n_main_trials} per participant with one token per label "
+        f"(x{protocol.repetitions} repetitions), {protocol.practice_trials} practice",
+        f"  participants  {protocol.participants} planned",
+        f"  noise         {protocol.noise.type}, SNR on {protocol.noise.snr_reference}, "
+        f"{protocol.noise.level_reference} at {protocol.noise.level_dbfs:g} dBFS",
+        f"  output        {protocol.output.width}x{protocol.output.height} at "
+        f"{protocol.output.fps:g} fps",
+    ]
+    if protocol.tokens is not None:
+        lines.append(f"  tokens        {protocol.tokens.source} from {protocol.tokens.path}")
+    if protocol.head.given:
+        lines.append(f"  head          {protocol.head.name}")
+    if protocol.model.given:
+        lines.append(f"  model         {protocol.model.path}")
+    print("\n".join(lines))
+
+    missing = []
+    refs = []
+    if protocol.tokens is not None and protocol.tokens.path:
+        refs.append(("tokens.path", protocol.tokens.path))
+    if protocol.tokens is not None and protocol.tokens.corpus:
+        refs.append(("tokens.corpus", protocol.tokens.corpus))
+    if protocol.model.given:
+        refs.append(("model.path", protocol.model.path))
+    if protocol.head.calibration:
+        refs.append(("head.calibration", protocol.head.calibration))
+    for field, value in refs:
+        path = protocol.resolve_path(value)
+        if not path.exists():
+            missing.append(f"{field} = {value!r} ({path}) does not exist")
+    if missing and args.strict:
+        raise ProtocolError(f"{args.file}: " + "; ".join(missing))
+    for m in missing:
+        print(f"warning: {m}")
+    return 0

@@ -1,0 +1,460 @@
+"""The stimulus-set format: clips in ``clips/``, a manifest kept apart from them.
+
+A stimulus set is a folder (``docs/formats.md`` and ``docs/stimuli.md``)::
+
+    STIMULI/
+      manifest.json        format "avhead-stimuli", version 1: protocol (name, sha256, text),
+                           model hash, head, seeds, the plan and one entry per clip
+      manifest.csv         the clip entries as a table (same rows)
+      clips/<id>.mp4       one clip per token x condition x SNR, plus the practice clips
+      reference/noise.wav  the reference noise at presentation level
+
+Participants only ever see ``clips/``: clip ids are opaque (a hash of the protocol, the token,
+the condition, the SNR and the seeds) and say nothing about what a clip holds.
+
+:func:`load_stimulus_set` reads a set and checks that every clip file is present with the
+recorded size (cheap: no decoding, no hashing); :meth:`StimulusSet.verify` also hashes every
+file and reports what is missing, altered or unexpected. :class:`StimulusSetWriter` writes the
+manifest (atomically) for the generator in :mod:`perceptual.stimuli`.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from avhead._atomic import atomic_write_text
+from avhead.errors import StimulusError
+
+__all__ = [
+    "STIMULI_FORMAT",
+    "STIMULI_VERSION",
+    "MANIFEST_JSON",
+    "MANIFEST_CSV",
+    "CLIPS_DIR",
+    "REFERENCE_NOISE",
+    "CSV_COLUMNS",
+    "Clip",
+    "ReferenceNoise",
+    "StimulusSet",
+    "VerifyReport",
+    "StimulusSetWriter",
+    "load_stimulus_set",
+    "sha256_file",
+]
+
+STIMULI_FORMAT = "avhead-stimuli"
+STIMULI_VERSION = 1
+MANIFEST_JSON = "manifest.json"
+MANIFEST_CSV = "manifest.csv"
+CLIPS_DIR = "clips"
+REFERENCE_NOISE = "reference/noise.wav"
+ROLES = ("main", "practice")
+
+# Columns of manifest.csv, in order (every clip entry of manifest.json has these keys).
+CSV_COLUMNS = (
+    "id",
+    "file",
+    "sha256",
+    "size_bytes",
+    "duration_s",
+    "n_frames",
+    "role",
+    "condition",
+    "snr_db",
+    "label",
+    "token",
+    "measured_snr_db",
+    "whole_clip_snr_db",
+    "speech_level_dbfs",
+    "noise_level_dbfs",
+    "gain_db",
+    "noise_seed",
+)
+_REQUIRED = ("id", "file", "sha256", "size_bytes", "role", "condition", "snr_db", "label", "token")
+
+
+def sha256_file(path: str | Path, *, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Clip:
+    """One manifest entry; ``path`` is the absolute path of its file."""
+
+    id: str
+    file: str
+    path: Path
+    sha256: str
+    size_bytes: int
+    role: str
+    condition: str
+    snr_db: float
+    label: str
+    token: str
+    duration_s: float = math.nan
+    n_frames: int = 0
+    measured_snr_db: float = math.nan
+    whole_clip_snr_db: float = math.nan
+    speech_level_dbfs: float = math.nan
+    noise_level_dbfs: float = math.nan
+    gain_db: float = 0.0
+    noise_seed: int = 0
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReferenceNoise:
+    file: str
+    path: Path
+    sha256: str
+    level_dbfs: float
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """What :meth:`StimulusSet.verify` found; ``ok`` when nothing is wrong."""
+
+    root: Path
+    n_expected: int
+    n_checked: int
+    missing: tuple[str, ...] = ()
+    altered: tuple[str, ...] = ()
+    unexpected: tuple[str, ...] = ()
+    count_problem: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not (self.missing or self.altered or self.unexpected or self.count_problem)
+
+    def summary(self) -> str:
+        """Human-readable lines: one headline, then each problem."""
+        if self.ok:
+            return f"{self.root}: OK, {self.n_checked} files verified (sizes and sha256)"
+        lines = [
+            f"{self.root}: {len(self.missing)} missing, {len(self.altered)} altered, "
+            f"{len(self.unexpected)} unexpected of {self.n_expected} files"
+        ]
+        if self.count_problem:
+            lines.append(f"  count: {self.count_problem}")
+        lines += [f"  missing:    {f}" for f in self.missing]
+        lines += [f"  altered:    {f}" for f in self.altered]
+        lines += [f"  unexpected: {f}" for f in self.unexpected]
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class StimulusSet:
+    """An opened stimulus set (see the module docstring)."""
+
+    root: Path
+    protocol_name: str
+    protocol_sha256: str
+    protocol_text: str
+    model_sha256: str
+    head: str
+    seeds: Mapping[str, Any]
+    created: str
+    avhead_version: str
+    clips: tuple[Clip, ...]
+    reference_noise: ReferenceNoise | None = None
+    plan: Mapping[str, Any] = field(default_factory=dict)
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def __iter__(self) -> Iterator[Clip]:
+        return iter(self.clips)
+
+    def __getitem__(self, clip_id: str) -> Clip:
+        for clip in self.clips:
+            if clip.id == clip_id:
+                return clip
+        raise StimulusError(f"stimulus set {self.root} has no clip {clip_id!r}")
+
+    @property
+    def main(self) -> tuple[Clip, ...]:
+        return tuple(c for c in self.clips if c.role == "main")
+
+    @property
+    def practice(self) -> tuple[Clip, ...]:
+        return tuple(c for c in self.clips if c.role == "practice")
+
+    def protocol(self):
+        """The protocol the set was built from (parsed from the text stored in the manifest)."""
+        from perceptual.protocol import parse_protocol
+
+        return parse_protocol(
+            self.protocol_text,
+            path=self.root / f"{MANIFEST_JSON}#protocol",
+            sha256=self.protocol_sha256,
+        )
+
+    def verify(self, *, hashes: bool = True) -> VerifyReport:
+        """Check counts, presence, sizes and (with ``hashes``) the sha256 of every file."""
+        missing, altered = [], []
+        files: list[tuple[str, Path, str, int | None]] = [
+            (c.file, c.path, c.sha256, c.size_bytes) for c in self.clips
+        ]
+        if self.reference_noise is not None:
+            rn = self.reference_noise
+            files.append((rn.file, rn.path, rn.sha256, None))
+        for rel, path, digest, size in files:
+            if not path.is_file():
+                missing.append(rel)
+                continue
+            if size is not None and path.stat().st_size != size:
+                altered.append(rel)
+                continue
+            if hashes and sha256_file(path) != digest:
+                altered.append(rel)
+        known = {c.path.name for c in self.clips}
+        clips_dir = self.root / CLIPS_DIR
+        unexpected = sorted(
+            f"{CLIPS_DIR}/{p.name}"
+            for p in (clips_dir.iterdir() if clips_dir.is_dir() else ())
+            if p.name not in known
+        )
+        count_problem = ""
+        for role, key in (("main", "n_main"), ("practice", "n_practice")):
+            planned = self.plan.get(key)
+            found = sum(1 for c in self.clips if c.role == role)
+            if planned is not None and planned != found:
+                count_problem += (
+                    f"{'; ' if count_problem else ''}the plan has {planned} {role} clips, "
+                    f"the manifest lists {found}"
+                )
+        return VerifyReport(
+            root=self.root,
+            n_expected=len(files),
+            n_checked=len(files) - len(missing),
+            missing=tuple(missing),
+            altered=tuple(altered),
+            unexpected=tuple(unexpected),
+            count_problem=count_problem,
+        )
+
+
+def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> StimulusSet:
+    """Open the stimulus set in ``folder``.
+
+    Parameters
+    ----------
+    folder : path
+        The stimulus-set folder (holding ``manifest.json``).
+    check_files : bool
+        Check that every clip file exists with the recorded size (no hashing; use
+        :meth:`StimulusSet.verify` for that).
+
+    Raises
+    ------
+    StimulusError
+        The folder or manifest is missing or malformed, or clip files are missing or have
+        another size than recorded (the message names them).
+    """
+    root = Path(folder)
+    manifest = root / MANIFEST_JSON
+    if not root.is_dir():
+        raise StimulusError(f"stimulus set folder {root} does not exist")
+    if not manifest.is_file():
+        raise StimulusError(
+            f"{root} is not a stimulus set: expected a manifest {MANIFEST_JSON} in it "
+            "(build one with 'avhead stimuli build PROTOCOL -o FOLDER')"
+        )
+    try:
+        meta = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StimulusError(f"{manifest}: not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != STIMULI_FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise StimulusError(f"{manifest}: expected format {STIMULI_FORMAT!r}, found {found!r}")
+    if meta.get("version") != STIMULI_VERSION:
+        raise StimulusError(
+            f"{manifest}: expected stimulus-set format version {STIMULI_VERSION}, "
+            f"found {meta.get('version')!r}"
+        )
+    protocol = meta.get("protocol")
+    if not isinstance(protocol, dict) or not all(
+        isinstance(protocol.get(k), str) for k in ("name", "sha256", "text")
+    ):
+        raise StimulusError(f"{manifest}: field 'protocol' must hold name, sha256 and text")
+    entries = meta.get("clips")
+    if not isinstance(entries, list):
+        raise StimulusError(f"{manifest}: field 'clips' must be a list, found {entries!r}")
+    clips = []
+    ids: set[str] = set()
+    for i, entry in enumerate(entries):
+        clip = _parse_clip(entry, i, root, manifest)
+        if clip.id in ids:
+            raise StimulusError(f"{manifest}: clip id {clip.id!r} appears twice")
+        ids.add(clip.id)
+        clips.append(clip)
+    ref = None
+    rn = meta.get("reference_noise")
+    if rn is not None:
+        if not isinstance(rn, dict) or not isinstance(rn.get("file"), str):
+            raise StimulusError(f"{manifest}: field 'reference_noise' must hold a file name")
+        ref = ReferenceNoise(
+            file=rn["file"],
+            path=root / rn["file"],
+            sha256=str(rn.get("sha256", "")),
+            level_dbfs=float(rn.get("level_dbfs", math.nan)),
+        )
+    stim = StimulusSet(
+        root=root,
+        protocol_name=protocol["name"],
+        protocol_sha256=protocol["sha256"],
+        protocol_text=protocol["text"],
+        model_sha256=str(meta.get("model_sha256") or ""),
+        head=str(meta.get("head") or ""),
+        seeds=MappingProxyType(dict(meta.get("seeds") or {})),
+        created=str(meta.get("created", "")),
+        avhead_version=str(meta.get("avhead_version", "")),
+        clips=tuple(clips),
+        reference_noise=ref,
+        plan=MappingProxyType(dict(meta.get("plan") or {})),
+        meta=MappingProxyType(meta),
+    )
+    if check_files:
+        missing = [c.file for c in clips if not c.path.is_file()]
+        wrong = [
+            f"{c.file} ({c.path.stat().st_size} bytes, manifest says {c.size_bytes})"
+            for c in clips
+            if c.path.is_file() and c.path.stat().st_size != c.size_bytes
+        ]
+        if missing or wrong:
+            parts = []
+            if missing:
+                parts.append(f"{len(missing)} clip files missing: {_few(missing)}")
+            if wrong:
+                parts.append(f"{len(wrong)} clip files of another size: {_few(wrong)}")
+            raise StimulusError(
+                f"stimulus set {root} does not match its manifest: {'; '.join(parts)} "
+                "(run 'avhead stimuli verify' for the full report)"
+            )
+    return stim
+
+
+def _few(items: Sequence[str], n: int = 5) -> str:
+    shown = ", ".join(items[:n])
+    return shown + (f" and {len(items) - n} more" if len(items) > n else "")
+
+
+def _parse_clip(entry: Any, index: int, root: Path, manifest: Path) -> Clip:
+    where = f"{manifest}: clips[{index}]"
+    if not isinstance(entry, dict):
+        raise StimulusError(f"{where}: expected an object, found {type(entry).__name__}")
+    for key in _REQUIRED:
+        if key not in entry:
+            raise StimulusError(f"{where}: missing field {key!r}")
+    try:
+        role = str(entry["role"])
+        if role not in ROLES:
+            raise StimulusError(f"{where}: field 'role' must be main or practice, found {role!r}")
+        file = str(entry["file"])
+        if Path(file).is_absolute() or ".." in Path(file).parts:
+            raise StimulusError(f"{where}: field 'file' must be a path inside the set: {file!r}")
+        known = {k: entry[k] for k in CSV_COLUMNS if k in entry}
+        extra = {k: v for k, v in entry.items() if k not in CSV_COLUMNS}
+        return Clip(
+            id=str(known["id"]),
+            file=file,
+            path=root / file,
+            sha256=str(known["sha256"]),
+            size_bytes=int(known["size_bytes"]),
+            role=role,
+            condition=str(known["condition"]),
+            snr_db=float(known["snr_db"]),
+            label=str(known["label"]),
+            token=str(known["token"]),
+            duration_s=_float(known.get("duration_s")),
+            n_frames=int(known.get("n_frames") or 0),
+            measured_snr_db=_float(known.get("measured_snr_db")),
+            whole_clip_snr_db=_float(known.get("whole_clip_snr_db")),
+            speech_level_dbfs=_float(known.get("speech_level_dbfs")),
+            noise_level_dbfs=_float(known.get("noise_level_dbfs")),
+            gain_db=_float(known.get("gain_db"), 0.0),
+            noise_seed=int(known.get("noise_seed") or 0),
+            extra=MappingProxyType(extra),
+        )
+    except (TypeError, ValueError) as exc:
+        raise StimulusError(f"{where}: malformed field ({exc})") from exc
+
+
+def _float(value: Any, default: float = math.nan) -> float:
+    return default if value is None else float(value)
+
+
+class StimulusSetWriter:
+    """Writes the manifest of a stimulus set (the clips themselves are written by the caller).
+
+    Parameters
+    ----------
+    root : path
+        The stimulus-set folder.
+    header : dict
+        The manifest's top-level fields besides ``format``, ``version`` and ``clips``:
+        ``protocol`` ({name, sha256, text}), ``model_sha256``, ``head``, ``seeds``, ``created``,
+        ``avhead_version``, ``plan`` ({n_main, n_practice, ...}), ``reference_noise``.
+    """
+
+    def __init__(self, root: str | Path, header: Mapping[str, Any]):
+        self.root = Path(root)
+        self.header = dict(header)
+        for key in ("protocol", "plan"):
+            if key not in self.header:
+                raise StimulusError(f"stimulus-set header needs a {key!r} field")
+
+    @property
+    def clips_dir(self) -> Path:
+        return self.root / CLIPS_DIR
+
+    def clip_file(self, clip_id: str, suffix: str = ".mp4") -> str:
+        """The manifest's ``file`` value for a clip id."""
+        return f"{CLIPS_DIR}/{clip_id}{suffix}"
+
+    def write(self, clips: Sequence[Mapping[str, Any]]) -> None:
+        """Write manifest.json and manifest.csv atomically (clips sorted by id)."""
+        rows = sorted((dict(c) for c in clips), key=lambda c: c["id"])
+        for i, row in enumerate(rows):
+            for key in _REQUIRED:
+                if key not in row:
+                    raise StimulusError(f"clip entry {i} ({row.get('id')!r}) lacks {key!r}")
+        manifest = {
+            "format": STIMULI_FORMAT,
+            "version": STIMULI_VERSION,
+            **self.header,
+            "clips": rows,
+        }
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _csv_value(row.get(k)) for k in CSV_COLUMNS})
+        # JSON last: a reader that sees manifest.json also finds a matching manifest.csv.
+        atomic_write_text(self.root / MANIFEST_CSV, buf.getvalue())
+        atomic_write_text(
+            self.root / MANIFEST_JSON, json.dumps(manifest, indent=1, ensure_ascii=False) + "\n"
+        )
+
+
+def _csv_value(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(round(value, 6))
+    return value
