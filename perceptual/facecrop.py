@@ -101,8 +101,8 @@ def _fit(cx, cy, bw, bh, aspect, width, height, *, detected) -> CropBox:
     scale = min(1.0, width / bw, height / bh)
     bw, bh = bw * scale, bh * scale
     w, h = max(2, round(bw)), max(2, round(bh))
-    x = int(round(min(max(cx - w / 2, 0), width - w)))
-    y = int(round(min(max(cy - h / 2, 0), height - h)))
+    x = round(float(min(max(cx - w / 2, 0), width - w)))
+    y = round(float(min(max(cy - h / 2, 0), height - h)))
     return CropBox(x=x, y=y, w=int(w), h=int(h), detected=detected)
 
 
