@@ -302,7 +302,14 @@ class VideoWriter:
         stream.width, stream.height = self.size
         stream.pix_fmt = "yuv420p"
         # One thread: x264's output is then independent of the machine's core count.
-        stream.options = {"crf": str(self._crf), "preset": self._preset, "threads": "1"}
+        # mbtree off: with it, x264 (core 165, through PyAV 18) gives different bytes for the
+        # same frames from one encode to the next (tests/avhead/test_video_determinism.py).
+        stream.options = {
+            "crf": str(self._crf),
+            "preset": self._preset,
+            "threads": "1",
+            "x264-params": "mbtree=0",
+        }
         stream.codec_context.flags |= av.codec.context.Flags.bitexact
         self._container, self._stream = container, stream
         self._audio_stream = None

@@ -573,6 +573,19 @@ def build_stimuli(
             _log.info("removing %s (not part of this plan)", stale.name)
             if stale.is_file():
                 stale.unlink()
+    # clips the previous manifest knows but whose bytes changed are rendered again
+    if (root / MANIFEST_JSON).is_file():
+        with contextlib.suppress(StimulusError):
+            previous = load_stimulus_set(root, check_files=False)
+            for clip in previous.clips:
+                if clip.path.is_file() and (
+                    clip.path.stat().st_size != clip.size_bytes
+                    or sha256_file(clip.path) != clip.sha256
+                ):
+                    _log.warning(
+                        "%s was altered since the last build: rendering it again", clip.file
+                    )
+                    clip.path.unlink()
     # the manifest is rewritten at the end; until then it must not describe a partial set
     for name in (MANIFEST_JSON, MANIFEST_CSV):
         with contextlib.suppress(FileNotFoundError):
