@@ -26,14 +26,23 @@ def progress(
     desc: str = "",
     total: int | None = None,
     unit: str = "it",
+    unit_scale: bool = False,
     leave: bool = True,
 ) -> Iterator[T]:
     """Wrap ``iterable`` in a tqdm bar unless progress output is disabled.
 
     Without ``iterable`` it returns a bar to ``update()`` by hand (a disabled one when quiet).
+    ``unit_scale`` shows large counts with SI prefixes (e.g. ``unit="B"`` gives kB, MB).
     """
     from tqdm.auto import tqdm
 
     return tqdm(
-        iterable, desc=desc, total=total, unit=unit, leave=leave, disable=_QUIET, dynamic_ncols=True
+        iterable,
+        desc=desc,
+        total=total,
+        unit=unit,
+        unit_scale=unit_scale,
+        leave=leave,
+        disable=_QUIET,
+        dynamic_ncols=True,
     )
