@@ -25,7 +25,10 @@ from avhead.errors import AvheadError
 __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 
 # (sub-command, module) in the order ``avhead --help`` lists them.
-COMMANDS: tuple[tuple[str, str], ...] = (("data", "avhead.cli.data"),)
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("data", "avhead.cli.data"),
+    ("features", "avhead.cli.features"),
+)
 
 _log = logging.getLogger("avhead")
 
