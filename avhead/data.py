@@ -288,10 +288,6 @@ class _FileProgress:
         self._sent = 0
         self.total = 0
 
-    def start(self) -> None:
-        self._sent = 0
-        self.total = 0
-
     def update(self, n: int) -> None:
         if self.total:  # pooch counts whole chunks; never advance past the file's length
             n = min(n, self.total - self._sent)

@@ -132,8 +132,8 @@ def mfcc_frames(
         htk=config.htk,
         dtype=np.float64,
     )
-    if config.preemphasis > 0:
-        y = librosa.effects.preemphasis(y, coef=config.preemphasis)
+    if config.preemphasis > 0:  # the sample before 0 is silence, as in the zero padding
+        y = librosa.effects.preemphasis(y, coef=config.preemphasis, zi=0.0)
 
     starts = window_starts(n_frames, sr=sr, fps=fps, length=length)
     # Zero-pad so that every window lies inside the padded signal.

@@ -80,7 +80,7 @@ def test_each_frame_matches_librosa_on_its_own_window(rng, fps):
     config = FeatureConfig()
     y = rng.standard_normal(SR)
     a = mfcc_frames(y, sr=SR, fps=fps, config=config)
-    emphasised = librosa.effects.preemphasis(y, coef=config.preemphasis)
+    emphasised = librosa.effects.preemphasis(y, coef=config.preemphasis, zi=0.0)
     length, n_fft = config.window_samples, config.fft_size(SR)
     starts = window_starts(a.shape[0], sr=SR, fps=fps, length=length)
     for k in (3, 10, 17):
@@ -195,6 +195,11 @@ def test_audio_features_is_resample_mfcc_context(rng):
     )
     np.testing.assert_array_equal(o, expected)
     assert o.shape == (50, config.n_audio) and o.dtype == np.float64
+
+
+def test_a_few_samples_with_an_explicit_frame_count():
+    a = mfcc_frames(np.ones(1), sr=SR, fps=25, n_frames=2)
+    assert a.shape == (2, 11) and np.isfinite(a).all()
 
 
 def test_silence_gives_finite_features():
