@@ -26,6 +26,8 @@ __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 
 # (sub-command, module) in the order ``avhead --help`` lists them.
 COMMANDS: tuple[tuple[str, str], ...] = (
+    ("data", "avhead.cli.data"),
+    ("features", "avhead.cli.features"),
     ("protocol", "perceptual.cli.protocol"),
     ("stimuli", "perceptual.cli.stimuli"),
 )
