@@ -244,6 +244,10 @@ def plan_build(
             model_sha = sha256_file(model_path)
     head_name = head if head is not None else protocol.head.name
     head_sha = ""
+    if protocol.needs_head or protocol.needs_model or "synthetic_true" in protocol.conditions:
+        from perceptual._synthesis import check_available
+
+        check_available(protocol)
     if protocol.needs_head:
         from perceptual._synthesis import head_fingerprint
 

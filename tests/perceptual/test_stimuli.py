@@ -249,3 +249,23 @@ def test_killed_build_restarts_to_the_same_set(built, project, tmp_path):
     assert _hashes(out) == _hashes(built)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["plan"]["n_main"] == 16
+
+
+def test_missing_pipeline_parts_are_named(project, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name in ("avhead.tracking", "avhead.render") else real(name, *a),
+    )
+    text = PROTOCOL.replace('"natural"]', '"natural", "synthetic_true"]') + '[head]\nname = "h"\n'
+    path = project / "true.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(
+        StimulusError,
+        match=r"synthetic_true need parts of the synthesis pipeline this installation lacks: "
+        r"avhead.tracking \(the Candide-3 face tracker\), .*avhead.render",
+    ):
+        plan_build(path)
