@@ -92,3 +92,107 @@ def model_training_set(model_path):
         sources=frozenset(sources),
         origin=f"the {len(ids)} training utterances recorded in {model_path}",
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Where the synthetic conditions' mouth parameters come from
+# --------------------------------------------------------------------------------------------
+
+_MODELS: dict = {}
+_CORPORA: dict = {}
+
+
+def _model(path):
+    """The AV-HMM, loaded once per process."""
+    from avhead.model import load_model
+
+    key = str(path)
+    if key not in _MODELS:
+        _MODELS[key] = load_model(path)
+    return _MODELS[key]
+
+
+def visual_names(ctx) -> tuple[str, ...]:
+    """The mouth parameters both synthetic conditions use: the model's, else the default four."""
+    if ctx.model_path is not None:
+        return tuple(_model(ctx.model_path).visual_names)
+    from avhead.corpus.format import DEFAULT_VISUAL_NAMES
+
+    return tuple(DEFAULT_VISUAL_NAMES)
+
+
+def audio_parameters(ctx):
+    """HMM inversion of the token's clean audio: shape (token_frames, n_visual)."""
+    model = _model(ctx.model_path)
+    media = ctx.media
+    return model.visual_from_audio(
+        media.audio,
+        sample_rate=media.sample_rate,
+        fps=media.fps,
+        n_frames=ctx.plan.token_frames,
+        method="hmmi",
+    )
+
+
+def _corpus_track(ctx, names):
+    """Tracked parameters of the token's source clip from the protocol's corpus, if it has it."""
+    from pathlib import Path
+
+    from avhead.corpus.format import Corpus
+    from avhead.errors import CorpusError
+
+    spec = ctx.protocol.tokens
+    if spec is None or not spec.corpus:
+        return None
+    root = ctx.protocol.resolve_path(spec.corpus)
+    key = str(root)
+    if key not in _CORPORA:
+        try:
+            _CORPORA[key] = Corpus.open(root)
+        except CorpusError as exc:
+            raise StimulusError(f"cannot read the corpus {root}: {exc}") from exc
+    corpus = _CORPORA[key]
+    token = ctx.plan.token
+    for utt in corpus.utterances:
+        if utt.id == token.utterance or (utt.source and Path(utt.source).stem == token.video.stem):
+            missing = [n for n in names if n not in corpus.visual_names]
+            if missing:
+                raise StimulusError(
+                    f"corpus {root} has no visual parameters {missing} "
+                    f"(it has {', '.join(corpus.visual_names)})"
+                )
+            track = utt.load_visual().visual
+            cols = [corpus.visual_names.index(n) for n in names]
+            return track[:, cols], corpus.fps
+    return None
+
+
+def tracked_parameters(ctx):
+    """The mouth parameters tracked on the original video: shape (token_frames, n_visual).
+
+    Taken from the protocol's corpus (``[tokens] corpus``) when it holds the token's clip (the
+    same tracking the model was trained on), else by tracking the source clip with
+    :func:`avhead.tracking.track_video`. The rows follow the frames the natural condition shows.
+    """
+    import numpy as np
+
+    names = visual_names(ctx)
+    found = _corpus_track(ctx, names)
+    if found is None:
+        from avhead.tracking import track_video
+
+        from avhead.errors import TrackingError
+
+        try:
+            result = track_video(ctx.plan.token.video)
+        except TrackingError as exc:
+            raise StimulusError(f"token {ctx.plan.token.id}: {exc}") from exc
+        track, fps = result.visual(names), result.fps
+    else:
+        track, fps = found
+    # source frame indices of the token's frames (at the source rate); convert if the
+    # corpus was tracked at another rate than the source video's
+    src = ctx.media.source_frames
+    src_fps = ctx.media.source_fps
+    rows = np.clip(np.round(src / src_fps * fps).astype(int), 0, track.shape[0] - 1)
+    return track[rows]

@@ -75,6 +75,7 @@ class TokenMedia:
     fps: float
     sample_rate: int
     source_frames: np.ndarray  # (n_frames,) index of the source frame shown at each frame
+    source_fps: float = 25.0  # frame rate of the source video
 
     @property
     def n_frames(self) -> int:
@@ -504,4 +505,5 @@ def load_token_media(token: Token, *, fps: float, sample_rate: int) -> TokenMedi
         fps=float(fps),
         sample_rate=int(sample_rate),
         source_frames=idx,
+        source_fps=float(src_fps),
     )
