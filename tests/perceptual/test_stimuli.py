@@ -71,6 +71,14 @@ def test_manifest_and_clips(built):
     assert len(stim.main) == 16 and len(stim.practice) == 1
     assert stim.protocol().name == "tiny" and stim.plan["n_tokens"] == 4
     assert stim.reference_noise is not None and stim.reference_noise.path.is_file()
+    import soundfile as sf
+
+    from perceptual.noise import rms_db
+
+    ref, rate = sf.read(stim.reference_noise.path)
+    assert rate == 16000 and ref.size == 10 * 16000
+    assert rms_db(ref[rate:-rate]) == pytest.approx(stim.reference_noise.level_dbfs, abs=0.1)
+    assert stim.reference_noise.level_dbfs == pytest.approx(-20.0)
     # opaque, unique names: nothing about the label, condition or SNR
     for clip in stim:
         assert re.fullmatch(r"clips/[0-9a-f]{20}\.mp4", clip.file)
