@@ -196,3 +196,77 @@ def tracked_parameters(ctx):
     src_fps = ctx.media.source_fps
     rows = np.clip(np.round(src / src_fps * fps).astype(int), 0, track.shape[0] - 1)
     return track[rows]
+
+
+# --------------------------------------------------------------------------------------------
+# The head: fingerprint, renderer, frames
+# --------------------------------------------------------------------------------------------
+
+_HEADS: dict = {}
+
+
+def head_fingerprint(protocol, head_name: str) -> str:
+    """SHA-256 over the head file (and texture) and the calibration file, if any."""
+    import hashlib
+
+    from avhead.head import resolve_head
+
+    from avhead.errors import AvheadError
+    from perceptual.stimulus_set import sha256_file
+
+    try:
+        path, options = resolve_head(head_name)
+    except AvheadError as exc:
+        raise StimulusError(f"protocol {protocol.name}: head {head_name!r}: {exc}") from exc
+    parts = [sha256_file(path)]
+    if options.get("texture"):
+        parts.append(sha256_file(options["texture"]))
+    if protocol.head.calibration:
+        cal = protocol.resolve_path(protocol.head.calibration)
+        if not cal.is_file():
+            raise StimulusError(f"head calibration {cal} does not exist ([head] calibration)")
+        parts.append(sha256_file(cal))
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()
+
+
+def talking_head(ctx):
+    """The head renderer for this protocol's head and size, made once per process."""
+    from avhead.animation import TalkingHead, get_rig
+
+    from avhead.errors import AvheadError
+
+    cal = ctx.protocol.head.calibration
+    key = (ctx.head, cal, ctx.size)
+    if key not in _HEADS:
+        try:
+            rig = get_rig(ctx.head, calibration=ctx.protocol.resolve_path(cal) if cal else None)
+            _HEADS[key] = TalkingHead(rig, size=ctx.size)
+        except AvheadError as exc:
+            raise StimulusError(f"cannot set up the head {ctx.head!r}: {exc}") from exc
+    return _HEADS[key]
+
+
+def still_head_frame(ctx):
+    """The neutral head, one frame ``(height, width, 3)``."""
+    return talking_head(ctx).still()
+
+
+def _render(ctx, params):
+    import numpy as np
+
+    frames = list(talking_head(ctx).frames(params, names=visual_names(ctx)))
+    return np.stack(frames)
+
+
+def synthetic_from_audio(ctx):
+    """Frames of the head driven by HMM inversion of the clean token audio."""
+    params = audio_parameters(ctx)
+    ctx.info["synthetic_audio"] = {"visual_names": list(visual_names(ctx))}
+    return _render(ctx, params)
+
+
+def synthetic_from_tracking(ctx):
+    """Frames of the head driven by the mouth parameters tracked on the original video."""
+    params = tracked_parameters(ctx)
+    ctx.info["synthetic_true"] = {"visual_names": list(visual_names(ctx))}
+    return _render(ctx, params)
