@@ -1,0 +1,231 @@
+"""One Baum-Welch iteration: E-step statistics over many sequences, M-step, regularisation.
+
+All computations happen in standardised coordinates (see :class:`avhead.hmm.emissions.Frame`);
+the covariance floor is therefore relative to the data variance of each feature.
+
+Regularisation keeps EM monotone: the M-step maximises Baum's auxiliary function over
+covariances constrained to Σ ⪰ f·I (f = ``covariance_floor``), whose solution is the sample
+covariance with its eigenvalues clipped at f; the previous Σ satisfies the same constraint,
+so the auxiliary function, hence the log-likelihood, cannot decrease. Re-seeding a starved
+component (splitting the heaviest component of its state along its principal axis, as HTK's
+mixture splitting does) is the one step that may lower it; the monitor records it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from avhead.errors import ConvergenceError
+from avhead.hmm.emissions import GaussianEmissions, moment_statistics, unpack_symmetric
+from avhead.hmm.forward_backward import forward_backward, log_probability
+from avhead.hmm.params import HMMParams
+
+__all__ = [
+    "Statistics",
+    "frame_log_likelihood",
+    "e_step",
+    "score_sequences",
+    "m_step",
+    "floor_covariances",
+]
+
+_log = logging.getLogger(__name__)
+_SPLIT_OFFSET = 0.2  # standard deviations along the principal axis (HTK HHEd "MU")
+
+
+@dataclass
+class Statistics:
+    """Sufficient statistics of one E-step, summed over sequences."""
+
+    log_prob: float
+    start: np.ndarray  # (N,) Σ_seq γ_1(j)
+    trans: np.ndarray  # (N, N) Σ_seq Σ_t ξ_t(i, j)
+    counts: np.ndarray  # (N, M) Σ_t γ_t(j, k)
+    first: np.ndarray  # (N, M, D) Σ_t γ_t(j, k) x_t
+    second: np.ndarray  # (N, M, P) Σ_t γ_t(j, k) x_ti x_tj for the packed pairs
+    n_sequences: int
+
+
+def frame_log_likelihood(log_comp: np.ndarray) -> np.ndarray:
+    """log b_j(o_t) = logsumexp_k log c_jk N_jk(o_t): (T, N, M) -> (T, N)."""
+    top = log_comp.max(axis=2)
+    safe = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(under="ignore"):
+        total = np.exp(log_comp - safe[:, :, None]).sum(axis=2)
+    with np.errstate(divide="ignore"):
+        return safe + np.log(total)
+
+
+def _bounds(lengths: np.ndarray) -> list[slice]:
+    ends = np.cumsum(lengths)
+    return [slice(int(e - n), int(e)) for e, n in zip(ends, lengths, strict=True)]
+
+
+def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
+    """Forward-backward on every sequence and the posterior-weighted moments.
+
+    Parameters
+    ----------
+    params : HMMParams
+        Current parameters, in the coordinates of ``X``.
+    X : ndarray, shape (n_frames, n_features)
+        All sequences, concatenated.
+    lengths : ndarray of int, shape (n_sequences,)
+    """
+    n, m, d = params.means.shape
+    log_comp = GaussianEmissions(params).log_likelihood(X)
+    log_b = frame_log_likelihood(log_comp)
+    gamma = np.empty_like(log_b)
+    start = np.zeros(n)
+    trans = np.zeros((n, n))
+    total = 0.0
+    for sl in _bounds(lengths):
+        post = forward_backward(log_b[sl], params.startprob, params.transmat)
+        gamma[sl] = post.gamma
+        start += post.gamma[0]
+        trans += post.xi_sum
+        total += post.log_prob
+    with np.errstate(under="ignore"):
+        log_comp -= log_b[:, :, None]
+        np.exp(log_comp, out=log_comp)
+        log_comp *= gamma[:, :, None]  # now the component posteriors γ_t(j, k)
+    counts, first, second = moment_statistics(
+        X, log_comp.reshape(len(X), n * m), params.covariance_type
+    )
+    return Statistics(
+        log_prob=total,
+        start=start,
+        trans=trans,
+        counts=counts.reshape(n, m),
+        first=first.reshape(n, m, d),
+        second=second.reshape(n, m, -1),
+        n_sequences=len(lengths),
+    )
+
+
+def score_sequences(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """log P(O_s | λ) of every sequence s, shape (n_sequences,)."""
+    log_b = frame_log_likelihood(GaussianEmissions(params).log_likelihood(X))
+    return np.array(
+        [log_probability(log_b[sl], params.startprob, params.transmat) for sl in _bounds(lengths)]
+    )
+
+
+def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) -> np.ndarray:
+    """Symmetrise and clip the eigenvalues (variances for ``"diag"``) at ``floor``.
+
+    This is the maximiser of the Gaussian auxiliary function over covariances ⪰ floor·I.
+    """
+    if covariance_type == "diag":
+        return np.maximum(covars, floor)
+    covars = 0.5 * (covars + np.swapaxes(covars, -1, -2))
+    flat = covars.reshape(-1, *covars.shape[-2:])
+    eye = np.eye(flat.shape[-1])
+    try:
+        np.linalg.cholesky(flat - floor * eye)
+        return covars  # every matrix already satisfies Σ ⪰ floor·I
+    except np.linalg.LinAlgError:
+        pass
+    if not np.all(np.isfinite(flat)):
+        raise ConvergenceError("a covariance matrix became NaN or infinite during training")
+    vals, vecs = np.linalg.eigh(flat)
+    low = vals.min(axis=1) < floor
+    clipped = np.maximum(vals[low], floor)
+    out = flat.copy()
+    out[low] = np.einsum("kij,kj,klj->kil", vecs[low], clipped, vecs[low])
+    out[low] = 0.5 * (out[low] + np.swapaxes(out[low], 1, 2))
+    return out.reshape(covars.shape)
+
+
+def _covariances(stats: Statistics, means: np.ndarray, covariance_type: str) -> np.ndarray:
+    """E[(x − μ)(x − μ)ᵀ] per component for the given means (new or kept)."""
+    n, m, d = means.shape
+    counts = np.maximum(stats.counts, 1e-300)[..., None]
+    sample_mean = stats.first / counts
+    if covariance_type == "diag":
+        ex2 = stats.second / counts
+        return ex2 - 2.0 * sample_mean * means + means**2
+    ex2 = unpack_symmetric(stats.second.reshape(n * m, -1) / counts.reshape(n * m, 1), d)
+    sm = sample_mean.reshape(n * m, d)
+    mu = means.reshape(n * m, d)
+    cov = ex2 - np.einsum("ki,kj->kij", sm, mu) - np.einsum("ki,kj->kij", mu, sm)
+    cov += np.einsum("ki,kj->kij", mu, mu)
+    return cov.reshape(n, m, d, d)
+
+
+def m_step(
+    stats: Statistics,
+    old: HMMParams,
+    *,
+    params: str = "stmcw",
+    covariance_floor: float,
+    min_count: float,
+) -> tuple[HMMParams, int]:
+    """Re-estimate the parameters named in ``params`` (hmmlearn's letters: s, t, m, c, w).
+
+    Components with fewer than ``min_count`` expected frames keep their parameters and, when
+    means, covariances and weights are all re-estimated, are re-seeded. Returns the new
+    parameters and the number of re-seeded components.
+    """
+    cov_type = old.covariance_type
+    startprob, transmat = old.startprob, old.transmat
+    weights, means, covars = old.weights, old.means, old.covars
+    if "s" in params:
+        startprob = stats.start / stats.start.sum()
+    if "t" in params:
+        rows = stats.trans.sum(axis=1, keepdims=True)
+        transmat = np.where(rows > 0, stats.trans / np.where(rows > 0, rows, 1.0), transmat)
+    state_counts = stats.counts.sum(axis=1, keepdims=True)
+    if "w" in params:
+        weights = np.where(
+            state_counts > 0, stats.counts / np.where(state_counts > 0, state_counts, 1.0), weights
+        )
+    ok = stats.counts >= min_count
+    if "m" in params:
+        means = np.array(means)
+        means[ok] = stats.first[ok] / stats.counts[ok][:, None]
+    if "c" in params:
+        covars = np.array(covars)
+        if ok.any():
+            covars[ok] = floor_covariances(
+                _covariances(stats, means, cov_type)[ok], covariance_floor, cov_type
+            )
+    n_reseeded = 0
+    if {"m", "c", "w"} <= set(params) and not ok.all():
+        weights, means, covars, n_reseeded = _reseed(
+            ok, stats.counts.copy(), np.array(weights), means, covars, cov_type
+        )
+    return (
+        HMMParams(startprob, transmat, weights, means, covars, covariance_type=cov_type),
+        n_reseeded,
+    )
+
+
+def _reseed(ok, counts, weights, means, covars, cov_type):
+    """Split the heaviest component of each state into every starved one of that state."""
+    n_reseeded = 0
+    for j, k in zip(*np.nonzero(~ok), strict=True):
+        live = np.nonzero(ok[j])[0]
+        if live.size == 0:
+            continue  # the whole state lost its data: nothing to split
+        big = live[np.argmax(counts[j, live])]
+        if cov_type == "full":
+            vals, vecs = np.linalg.eigh(covars[j, big])
+            offset = _SPLIT_OFFSET * np.sqrt(vals[-1]) * vecs[:, -1]
+        else:
+            offset = _SPLIT_OFFSET * np.sqrt(covars[j, big])
+        centre = means[j, big].copy()
+        means[j, big] = centre - offset
+        means[j, k] = centre + offset
+        covars[j, k] = covars[j, big]
+        share = 0.5 * (weights[j, big] + weights[j, k])
+        weights[j, big] = weights[j, k] = share
+        counts[j, big] = counts[j, k] = 0.5 * counts[j, big]
+        n_reseeded += 1
+    if n_reseeded:
+        weights /= weights.sum(axis=1, keepdims=True)
+        _log.info("re-seeded %d starved mixture component(s)", n_reseeded)
+    return weights, means, covars, n_reseeded

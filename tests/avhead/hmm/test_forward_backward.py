@@ -1,0 +1,95 @@
+import itertools
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from avhead.errors import ModelError
+from avhead.hmm.forward_backward import forward_backward, log_probability, viterbi
+
+
+def brute_force(log_b, startprob, transmat):
+    """Enumerate every state path (tiny problems only)."""
+    t, n = log_b.shape
+    with np.errstate(divide="ignore"):
+        ls, lt = np.log(startprob), np.log(transmat)
+    paths = list(itertools.product(range(n), repeat=t))
+    scores = np.array(
+        [
+            ls[p[0]]
+            + sum(lt[a, b] for a, b in itertools.pairwise(p))
+            + log_b[np.arange(t), p].sum()
+            for p in paths
+        ]
+    )
+    total = logsumexp(scores)
+    gamma = np.zeros((t, n))
+    xi = np.zeros((n, n))
+    for p, s in zip(paths, scores, strict=True):
+        w = np.exp(s - total)
+        gamma[np.arange(t), p] += w
+        for a, b in itertools.pairwise(p):
+            xi[a, b] += w
+    best = paths[int(np.argmax(scores))]
+    return total, gamma, xi, np.max(scores), np.array(best)
+
+
+def random_chain(rng, n):
+    a = rng.uniform(size=(n, n))
+    s = rng.uniform(size=n)
+    return s / s.sum(), a / a.sum(axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("t", [1, 2, 5])
+def test_against_enumeration(rng, t):
+    start, trans = random_chain(rng, 3)
+    log_b = rng.normal(size=(t, 3)) * 5
+    total, gamma, xi, best_score, best = brute_force(log_b, start, trans)
+    post = forward_backward(log_b, start, trans)
+    assert post.log_prob == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(post.gamma, gamma, atol=1e-12)
+    np.testing.assert_allclose(post.xi_sum, xi, atol=1e-12)
+    assert log_probability(log_b, start, trans) == pytest.approx(total, rel=1e-12)
+    score, path = viterbi(log_b, start, trans)
+    assert score == pytest.approx(best_score, rel=1e-12)
+    np.testing.assert_array_equal(path, best)
+
+
+def test_log_domain_fallback_with_zero_transitions(rng):
+    """Structural zeros plus emissions 1000 nats apart underflow the scaled recursion."""
+    start = np.array([1.0, 0.0, 0.0])
+    trans = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    log_b = np.array(
+        [[0.0, -1.0, -2.0], [-1000.0, 0.0, -1.0], [-3.0, -2000.0, 0.0], [0.0, 0.0, 0.0]]
+    )
+    log_b[1, 1] = -1500.0  # the only possible path has a very unlikely frame
+    total, gamma, xi, _, _ = brute_force(log_b, start, trans)
+    post = forward_backward(log_b, start, trans)
+    assert np.isfinite(post.log_prob)
+    assert post.log_prob == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(post.gamma, gamma, atol=1e-12)
+    np.testing.assert_allclose(post.xi_sum, xi, atol=1e-12)
+
+
+def test_impossible_sequence_is_a_clear_error():
+    start = np.array([1.0, 0.0])
+    trans = np.array([[1.0, 0.0], [0.0, 1.0]])
+    log_b = np.array([[0.0, 0.0], [-np.inf, 0.0]])
+    with pytest.raises(ModelError, match="zero probability"):
+        forward_backward(log_b, start, trans)
+    assert log_probability(log_b, start, trans) == -np.inf
+    with pytest.raises(ModelError, match="zero probability"):
+        viterbi(log_b, start, trans)
+
+
+@pytest.mark.parametrize(
+    ("log_b", "match"),
+    [
+        (np.zeros((0, 2)), "n_frames >= 1"),
+        (np.zeros((3, 5)), r"\(n_frames >= 1, 2\)"),
+        (np.full((2, 2), np.nan), "NaN"),
+    ],
+)
+def test_bad_input(log_b, match):
+    with pytest.raises(ModelError, match=match):
+        forward_backward(log_b, np.array([0.5, 0.5]), np.full((2, 2), 0.5))
