@@ -3,9 +3,9 @@
 The recursions over time are sequential, so they are compiled loops (O(T·N²) each). The
 default is the scaled recursion of Rabiner (1989) on emission probabilities normalised per
 frame (``exp(log b_t − max_j log b_t(j))``), which is exact and fast; when a scale factor
-underflows to zero (possible only with zero transition probabilities and emissions that
-differ by more than ~700 nats between states) the same quantities are computed in the log
-domain instead.
+comes close to underflow (below 1e-200: near-zero transition probabilities into the only
+states that explain a frame) or a backward variable overflows, the same quantities are
+computed in the log domain instead.
 """
 
 from __future__ import annotations
@@ -18,6 +18,9 @@ import numpy as np
 from avhead.errors import ModelError
 
 __all__ = ["Posterior", "forward_backward", "viterbi", "log_probability"]
+
+#: Below this a scale factor risks overflowing the backward variables (they grow like 1/c_t).
+_MIN_SCALE = 1e-200
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,17 +201,18 @@ def forward_backward(
         raise _impossible()
     frameprob = np.exp(log_b - top[:, None])
     alpha, scale = _forward_scaled(startprob, transmat, frameprob)
-    if np.all(scale > 0.0):
+    if np.all(scale > _MIN_SCALE):
         beta = _backward_scaled(transmat, frameprob, scale)
-        log_prob = float(np.sum(np.log(scale)) + np.sum(top))
-        gamma = alpha * beta
-        xi = None
-        if need_xi and len(log_b) > 1:
-            weighted = frameprob[1:] * beta[1:] / scale[1:, None]
-            xi = transmat * (alpha[:-1].T @ weighted)
-        elif need_xi:
-            xi = np.zeros_like(transmat)
-        return Posterior(log_prob, gamma, xi)
+        if np.all(np.isfinite(beta)):
+            log_prob = float(np.sum(np.log(scale)) + np.sum(top))
+            gamma = alpha * beta
+            xi = None
+            if need_xi and len(log_b) > 1:
+                weighted = frameprob[1:] * beta[1:] / scale[1:, None]
+                xi = transmat * (alpha[:-1].T @ weighted)
+            elif need_xi:
+                xi = np.zeros_like(transmat)
+            return Posterior(log_prob, gamma, xi)
     with np.errstate(divide="ignore"):
         log_start, log_trans = np.log(startprob), np.log(transmat)
     log_prob, la, lb, xi = _forward_backward_log(log_start, log_trans, log_b)
@@ -225,7 +229,7 @@ def log_probability(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarr
     if np.isneginf(top).any():
         return -np.inf
     _, scale = _forward_scaled(startprob, transmat, np.exp(log_b - top[:, None]))
-    if np.all(scale > 0.0):
+    if np.all(scale > _MIN_SCALE):
         return float(np.sum(np.log(scale)) + np.sum(top))
     with np.errstate(divide="ignore"):
         log_prob, *_ = _forward_backward_log(np.log(startprob), np.log(transmat), log_b)

@@ -1,0 +1,168 @@
+"""Training a :class:`~avhead.model.SpeechModel` from a corpus (its ``train`` split).
+
+For every utterance the audio is turned into frame-synchronous features at the corpus frame
+rate (exactly ``n_frames`` of them, the length of its visual track), the features of all
+training utterances are standardised with their pooled statistics, and the AV-HMM is fitted
+to the sequences ``[standardised audio; standardised visual]``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from avhead._progress import progress
+from avhead.corpus.format import Corpus, Utterance
+from avhead.errors import ConfigError, CorpusError
+from avhead.features import FeatureConfig, Standardization, audio_features
+from avhead.hmm import AVHMM
+from avhead.model import SpeechModel
+
+__all__ = [
+    "UtteranceFeatures",
+    "utterance_features",
+    "corpus_features",
+    "visual_columns",
+    "train_model",
+]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class UtteranceFeatures:
+    """Unstandardised audio features and visual parameters of one utterance."""
+
+    id: str
+    audio: np.ndarray  # (n_frames, n_audio)
+    visual: np.ndarray  # (n_frames, n_visual)
+
+
+def visual_columns(corpus: Corpus, names: Sequence[str]) -> list[int]:
+    """Column indices of ``names`` in the corpus's visual arrays."""
+    missing = [n for n in names if n not in corpus.visual_names]
+    if missing:
+        raise CorpusError(
+            f"corpus {corpus.root} has visual parameters {list(corpus.visual_names)}, "
+            f"the model needs {list(names)} (missing {missing})"
+        )
+    return [corpus.visual_names.index(n) for n in names]
+
+
+def utterance_features(
+    utt: Utterance, *, config: FeatureConfig, columns: Sequence[int] | None = None
+) -> UtteranceFeatures:
+    """Audio features (``n_frames`` of them) and visual parameters of one utterance."""
+    y, sr = utt.load_audio()
+    audio = audio_features(y, sr=sr, fps=utt.fps, n_frames=utt.n_frames, config=config)
+    visual = utt.load_visual().visual
+    if columns is not None:
+        visual = visual[:, list(columns)]
+    if not np.all(np.isfinite(visual)):
+        raise CorpusError(f"utterance {utt.id!r}: visual parameters hold NaN or infinite values")
+    return UtteranceFeatures(utt.id, audio, visual)
+
+
+def corpus_features(
+    corpus: Corpus, *, split: str | None, config: FeatureConfig, verbose: bool = False
+) -> list[UtteranceFeatures]:
+    """Features of every utterance of a split (with a progress bar if ``verbose``)."""
+    utts = corpus.split(split)
+    if verbose:
+        utts = progress(utts, desc=f"features ({split or 'all'})", unit="utt")
+    return [utterance_features(u, config=config) for u in utts]
+
+
+def train_model(
+    corpus: Corpus | str | Path,
+    *,
+    n_states: int = 28,
+    n_mixtures: int = 5,
+    config: FeatureConfig | None = None,
+    covariance: str = "full",
+    n_iter: int = 30,
+    tol: float = 1e-4,
+    covariance_floor: float = 1e-3,
+    split: str = "train",
+    random_state=0,
+    verbose: bool = False,
+) -> SpeechModel:
+    """Train a speech-to-visual model on a corpus split.
+
+    Parameters
+    ----------
+    corpus : Corpus or path
+    n_states, n_mixtures : int
+        N and M of the AV-HMM.
+    config : FeatureConfig, optional
+        Audio feature configuration (default ``FeatureConfig()``: 11 MFCCs, context ±3).
+    covariance : {"full", "diag"}
+    n_iter, tol, covariance_floor, random_state
+        Passed to :class:`avhead.hmm.AVHMM`.
+    split : str
+        The corpus split to train on.
+    verbose : bool
+        Progress bars (features, EM iterations).
+    """
+    if not isinstance(corpus, Corpus):
+        corpus = Corpus.open(corpus)
+    config = FeatureConfig() if config is None else config
+    if not isinstance(config, FeatureConfig):
+        raise ConfigError(f"config must be a FeatureConfig, got {type(config).__name__}")
+    tic = time.perf_counter()
+    feats = corpus_features(corpus, split=split, config=config, verbose=verbose)
+    audio = np.concatenate([f.audio for f in feats])
+    visual = np.concatenate([f.visual for f in feats])
+    lengths = np.array([len(f.audio) for f in feats])
+    if not np.all(np.isfinite(visual)):
+        raise CorpusError(f"corpus {corpus.root}: visual parameters hold NaN or infinite values")
+    audio_std = Standardization.fit(audio)
+    visual_std = Standardization.fit(visual)
+    X = np.hstack([audio_std.apply(audio), visual_std.apply(visual)])
+    _log.info(
+        "training on %d utterances, %d frames, %d features (%d audio + %d visual)",
+        len(feats),
+        len(X),
+        X.shape[1],
+        audio.shape[1],
+        visual.shape[1],
+    )
+    hmm = AVHMM(
+        n_states,
+        n_mixtures,
+        covariance,
+        n_iter=n_iter,
+        tol=tol,
+        covariance_floor=covariance_floor,
+        random_state=random_state,
+        verbose=verbose,
+    ).fit(X, lengths)
+    metadata = {
+        "corpus": str(corpus.root),
+        "corpus_source": corpus.meta.get("source", {}),
+        "split": split,
+        "utterances": [f.id for f in feats],
+        "n_frames": len(X),
+        "n_states": n_states,
+        "n_mixtures": n_mixtures,
+        "covariance": covariance,
+        "covariance_floor": covariance_floor,
+        "random_state": None if random_state is None else str(random_state),
+        "em": hmm.monitor_.to_dict(),
+        "train_log_likelihood_per_frame": hmm.monitor_.history[-1] / len(X),
+        "seconds": round(time.perf_counter() - tic, 3),
+    }
+    return SpeechModel(
+        hmm=hmm.params_,
+        feature_config=config,
+        audio_standardization=audio_std,
+        visual_standardization=visual_std,
+        visual_names=corpus.visual_names,
+        fps=corpus.fps,
+        metadata=metadata,
+    )
