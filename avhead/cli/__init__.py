@@ -25,7 +25,11 @@ from avhead.errors import AvheadError
 __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 
 # (sub-command, module) in the order ``avhead --help`` lists them.
-COMMANDS: tuple[tuple[str, str], ...] = ()
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("train", "avhead.cli.train"),
+    ("invert", "avhead.cli.invert"),
+    ("evaluate", "analysis.cli.evaluate"),
+)
 
 _log = logging.getLogger("avhead")
 

@@ -1,5 +1,7 @@
 """AMSE and ACC against values computed by hand (see the comments)."""
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,7 @@ def test_pooled_over_frames():
 
 
 def test_constant_true_trajectory_is_undefined(caplog):
+    caplog.set_level(logging.WARNING, logger="analysis.metrics")
     true = np.column_stack([np.ones(5), np.arange(5.0)])
     est = np.column_stack([np.arange(5.0), np.arange(5.0)])
     values = amse(true, est, per_parameter=True)

@@ -1,0 +1,277 @@
+"""Objective evaluation of a speech-to-visual model on a corpus split (AMSE, ACC).
+
+>>> result = evaluate_model("talker.avhmm", "corpus/", split="test")   # doctest: +SKIP
+>>> print(result.table())                                              # doctest: +SKIP
+
+Every utterance of the split is converted from its audio alone (``model.visual_from_audio``
+at the corpus frame rate, exactly ``n_frames`` frames) and compared with its visual track.
+Results are per utterance and parameter, aggregated two ways (see :mod:`analysis.metrics`):
+``"mean"`` over utterances of per-utterance values (the headline figures) and ``"pooled"``
+over all frames. The trajectories are kept for plots.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.metrics import acc, amse, utterance_scores
+from avhead._progress import progress
+from avhead.corpus.format import Corpus
+from avhead.errors import AnalysisError
+from avhead.model import METHODS, SpeechModel, load_model
+from avhead.training import visual_columns
+
+__all__ = ["Trajectory", "ModelEvaluation", "evaluate_model"]
+
+_log = logging.getLogger(__name__)
+
+
+def _nanmean(a, axis=None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN column stays NaN
+        return np.nanmean(a, axis=axis)
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """True and estimated visual parameters of one utterance, shape (n_frames, n_visual)."""
+
+    id: str
+    true: np.ndarray
+    estimated: np.ndarray
+    fps: float
+
+    @property
+    def times(self) -> np.ndarray:
+        """Start time of every frame in seconds."""
+        return np.arange(len(self.true)) / self.fps
+
+
+@dataclass(frozen=True, eq=False)
+class ModelEvaluation:
+    """AMSE and ACC of a model on a corpus split.
+
+    Attributes
+    ----------
+    visual_names : tuple of str
+    utterance_ids : tuple of str
+    amse_per_utterance, acc_per_utterance : ndarray, shape (n_utterances, n_visual)
+        Eqs. 6-7 per utterance and parameter (NaN where undefined: constant trajectory).
+    trajectories : tuple of Trajectory
+    method, init, split : str
+    model_path, corpus_path : str
+    """
+
+    visual_names: tuple[str, ...]
+    utterance_ids: tuple[str, ...]
+    amse_per_utterance: np.ndarray
+    acc_per_utterance: np.ndarray
+    trajectories: tuple[Trajectory, ...]
+    method: str
+    init: str
+    split: str
+    model_path: str = ""
+    corpus_path: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    # aggregated over utterances ("mean" aggregation: the headline figures)
+    @property
+    def amse_per_parameter(self) -> np.ndarray:
+        return _nanmean(self.amse_per_utterance, axis=0)
+
+    @property
+    def acc_per_parameter(self) -> np.ndarray:
+        return _nanmean(self.acc_per_utterance, axis=0)
+
+    @property
+    def amse(self) -> float:
+        """Mean over utterances of the per-utterance AMSE."""
+        return float(_nanmean(self.amse_per_parameter))
+
+    @property
+    def acc(self) -> float:
+        """Mean over utterances of the per-utterance ACC."""
+        return float(_nanmean(self.acc_per_parameter))
+
+    # pooled over all frames of the split
+    def pooled(self) -> dict[str, Any]:
+        true = [t.true for t in self.trajectories]
+        est = [t.estimated for t in self.trajectories]
+        return {
+            "amse": amse(true, est, aggregate="pooled"),
+            "acc": acc(true, est, aggregate="pooled"),
+            "amse_per_parameter": amse(true, est, aggregate="pooled", per_parameter=True),
+            "acc_per_parameter": acc(true, est, aggregate="pooled", per_parameter=True),
+        }
+
+    @property
+    def n_frames(self) -> int:
+        return int(sum(len(t.true) for t in self.trajectories))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible summary (NaN becomes None); trajectories are not included."""
+
+        def clean(a):
+            return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+
+        pooled = self.pooled()
+        return {
+            "method": self.method,
+            "init": self.init,
+            "split": self.split,
+            "model": self.model_path,
+            "corpus": self.corpus_path,
+            "visual_names": list(self.visual_names),
+            "n_utterances": len(self.utterance_ids),
+            "n_frames": self.n_frames,
+            "aggregation": "mean over utterances of per-utterance values",
+            "amse": clean([self.amse])[0],
+            "acc": clean([self.acc])[0],
+            "amse_per_parameter": dict(
+                zip(self.visual_names, clean(self.amse_per_parameter), strict=True)
+            ),
+            "acc_per_parameter": dict(
+                zip(self.visual_names, clean(self.acc_per_parameter), strict=True)
+            ),
+            "pooled": {
+                "aggregation": "pooled over all frames",
+                "amse": clean([pooled["amse"]])[0],
+                "acc": clean([pooled["acc"]])[0],
+                "amse_per_parameter": dict(
+                    zip(self.visual_names, clean(pooled["amse_per_parameter"]), strict=True)
+                ),
+                "acc_per_parameter": dict(
+                    zip(self.visual_names, clean(pooled["acc_per_parameter"]), strict=True)
+                ),
+            },
+            "per_utterance": [
+                {
+                    "id": uid,
+                    "n_frames": len(traj.true),
+                    "amse": dict(zip(self.visual_names, clean(a), strict=True)),
+                    "acc": dict(zip(self.visual_names, clean(c), strict=True)),
+                }
+                for uid, traj, a, c in zip(
+                    self.utterance_ids,
+                    self.trajectories,
+                    self.amse_per_utterance,
+                    self.acc_per_utterance,
+                    strict=True,
+                )
+            ],
+            **self.extra,
+        }
+
+    def table(self) -> str:
+        """Plain-text table: AMSE and ACC per parameter and overall, both aggregations."""
+        pooled = self.pooled()
+        head = (
+            f"{self.method}{' (init ' + self.init + ')' if self.method == 'hmmi' else ''} on "
+            f"split {self.split!r}: {len(self.utterance_ids)} utterances, {self.n_frames} frames"
+        )
+        width = max(8, *(len(n) for n in self.visual_names))
+        lines = [
+            head,
+            f"{'parameter':<{width}}  {'AMSE':>7}  {'ACC':>7}  {'AMSE*':>7}  {'ACC*':>7}",
+        ]
+        rows = list(
+            zip(
+                self.visual_names,
+                self.amse_per_parameter,
+                self.acc_per_parameter,
+                pooled["amse_per_parameter"],
+                pooled["acc_per_parameter"],
+                strict=True,
+            )
+        )
+        rows.append(("overall", self.amse, self.acc, pooled["amse"], pooled["acc"]))
+        for name, *values in rows:
+            lines.append(f"{name:<{width}}  " + "  ".join(f"{v:7.3f}" for v in values))
+        lines.append(
+            "AMSE, ACC: mean over utterances of per-utterance values; "
+            "AMSE*, ACC*: pooled over all frames"
+        )
+        return "\n".join(lines)
+
+
+def evaluate_model(
+    model: SpeechModel | str | Path,
+    corpus: Corpus | str | Path,
+    *,
+    split: str = "test",
+    method: str = "hmmi",
+    init: str = "conditional",
+    n_iter: int = 30,
+    random_state=0,
+    show_progress: bool = False,
+) -> ModelEvaluation:
+    """Convert every utterance of ``split`` from its audio and score it against its visual track.
+
+    Parameters
+    ----------
+    model : SpeechModel or path to an ``.avhmm`` file
+    corpus : Corpus or path to a corpus folder
+    split : str
+        Corpus split (``"all"`` for every utterance).
+    method : {"hmmi", "mmse", "viterbi"}
+    init : {"conditional", "random"}
+        HMMI's starting sequence.
+    n_iter, random_state
+        HMMI's iteration limit and seed.
+    show_progress : bool
+        A progress bar over utterances.
+    """
+    model_path = ""
+    if not isinstance(model, SpeechModel):
+        model_path = str(model)
+        model = load_model(model)
+    if not isinstance(corpus, Corpus):
+        corpus = Corpus.open(corpus)
+    if method not in METHODS:
+        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
+    columns = visual_columns(corpus, model.visual_names)
+    utts = corpus.split(split)
+    if show_progress:
+        utts = progress(utts, desc=f"evaluate ({method})", unit="utt")
+    ids, amse_rows, acc_rows, trajectories = [], [], [], []
+    for utt in utts:
+        if utt.n_frames < 2:
+            _log.warning("utterance %r has %d frame(s): skipped", utt.id, utt.n_frames)
+            continue
+        y, sr = utt.load_audio()
+        true = utt.load_visual().visual[:, columns]
+        est = model.visual_from_audio(
+            y,
+            sample_rate=sr,
+            fps=corpus.fps,
+            n_frames=utt.n_frames,
+            method=method,
+            init=init,
+            n_iter=n_iter,
+            random_state=random_state,
+        )
+        a, c = utterance_scores(true, est)
+        ids.append(utt.id)
+        amse_rows.append(a)
+        acc_rows.append(c)
+        trajectories.append(Trajectory(utt.id, true, est, corpus.fps))
+    if not ids:
+        raise AnalysisError(f"split {split!r} of corpus {corpus.root} has no utterance to score")
+    return ModelEvaluation(
+        visual_names=model.visual_names,
+        utterance_ids=tuple(ids),
+        amse_per_utterance=np.array(amse_rows),
+        acc_per_utterance=np.array(acc_rows),
+        trajectories=tuple(trajectories),
+        method=method,
+        init=init,
+        split=split,
+        model_path=model_path,
+        corpus_path=str(corpus.root),
+    )

@@ -1,0 +1,87 @@
+import json
+
+import numpy as np
+import pytest
+
+from avhead.corpus.format import CorpusWriter
+from avhead.errors import ConfigError, CorpusError
+from avhead.features import FeatureConfig
+from avhead.training import corpus_features, train_model, visual_columns
+
+
+def test_trained_model_describes_the_corpus(synthetic_corpus, synthetic_model):
+    model = synthetic_model
+    assert model.n_audio == 33 and model.visual_names == synthetic_corpus.visual_names
+    assert model.fps == synthetic_corpus.fps
+    meta = model.metadata
+    assert meta["split"] == "train" and len(meta["utterances"]) == 12
+    assert meta["n_frames"] == sum(u.n_frames for u in synthetic_corpus.split("train"))
+    history = meta["em"]["history"]
+    assert np.all(np.diff(history) >= -1e-9 * np.abs(history[:-1]))
+    json.dumps(meta)
+    # the standardisation is the training data's: standardised features are ~N(0, 1)
+    feats = corpus_features(synthetic_corpus, split="train", config=model.feature_config)
+    audio = np.concatenate([f.audio for f in feats])
+    z = model.audio_standardization.apply(audio)
+    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(z.std(axis=0), 1.0, rtol=1e-9)
+
+
+def test_audio_to_visual_on_held_out_utterances(synthetic_corpus, synthetic_model):
+    """The synthetic talker is learnable: the mouth follows from the sound."""
+    accs = []
+    for utt in synthetic_corpus.split("test"):
+        y, sr = utt.load_audio()
+        true = utt.load_visual().visual
+        est = synthetic_model.visual_from_audio(
+            y, sample_rate=sr, fps=synthetic_corpus.fps, n_frames=utt.n_frames
+        )
+        assert est.shape == true.shape
+        accs.append(np.mean([np.corrcoef(true[:, r], est[:, r])[0, 1] for r in range(4)]))
+    assert np.mean(accs) > 0.8
+
+
+def test_feature_rows_match_visual_frames(synthetic_corpus):
+    feats = corpus_features(synthetic_corpus, split="test", config=FeatureConfig(context=2))
+    for f, utt in zip(feats, synthetic_corpus.split("test"), strict=True):
+        assert f.id == utt.id
+        assert f.audio.shape == (utt.n_frames, 55) and f.visual.shape == (utt.n_frames, 4)
+
+
+def test_missing_split_and_columns(synthetic_corpus):
+    with pytest.raises(CorpusError, match="no utterance in split 'dev'"):
+        train_model(synthetic_corpus, n_states=2, n_mixtures=1, split="dev")
+    with pytest.raises(
+        CorpusError, match=r"the model needs \['AUV0', 'JAW'\] \(missing \['JAW'\]\)"
+    ):
+        visual_columns(synthetic_corpus, ["AUV0", "JAW"])
+
+
+def test_bad_arguments(synthetic_corpus, tmp_path):
+    with pytest.raises(ConfigError, match="config must be a FeatureConfig"):
+        train_model(synthetic_corpus, config={"context": 3})
+    with pytest.raises(CorpusError, match="does not exist"):
+        train_model(tmp_path / "nowhere")
+
+
+def test_non_finite_visual_parameters(tmp_path, rng):
+    writer = CorpusWriter(tmp_path / "c", fps=25.0)
+    visual = rng.normal(size=(30, 4))
+    visual[3, 1] = np.nan
+    writer.add("u1", audio=0.1 * rng.normal(size=13230), sample_rate=11025, visual=visual)
+    with pytest.raises(CorpusError, match="'u1': visual parameters hold NaN"):
+        train_model(tmp_path / "c", n_states=2, n_mixtures=1)
+
+
+def test_utterance_shorter_than_the_context(tmp_path, rng):
+    """A 2-frame utterance with context ±3: edge repetition, no NaN."""
+    writer = CorpusWriter(tmp_path / "c", fps=25.0)
+    for i, n in enumerate([2, 60, 60]):
+        writer.add(
+            f"u{i}",
+            audio=0.1 * rng.normal(size=int(n / 25 * 11025)),
+            sample_rate=11025,
+            visual=rng.normal(size=(n, 4)),
+        )
+    model = train_model(tmp_path / "c", n_states=2, n_mixtures=2, n_iter=3)
+    assert np.all(np.isfinite(model.hmm.means))
