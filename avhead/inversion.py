@@ -24,13 +24,15 @@ and return visual features in the units of the model.
 from __future__ import annotations
 
 import logging
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from avhead._threads import blas_single_thread
 from avhead.errors import ConfigError
 from avhead.hmm.baum_welch import frame_log_likelihood
-from avhead.hmm.emissions import Frame, GaussianEmissions, QuadraticForms
+from avhead.hmm.emissions import LOG_2PI, Frame, GaussianEmissions, QuadraticForms
 from avhead.hmm.forward_backward import forward_backward, viterbi
 from avhead.hmm.params import HMMParams
 
@@ -64,71 +66,135 @@ def _check(o_a, params: HMMParams, n_visual) -> tuple[np.ndarray, int]:
     return o_a, n_audio
 
 
-@dataclass
-class _Audio:
-    """Audio-side quantities of every component, fixed across HMMI iterations."""
+@dataclass(eq=False)
+class _Prepared:
+    """Per-model quantities (computed once per parameter set and audio/visual split).
+
+    Every component factorises as N(o; μ, Σ) = N(o_a; μ_a, Σ_aa) · N(o_v; m(o_a), S) with the
+    regression m(o_a) = μ_v + B (o_a − μ_a), B = Σ_va Σ_aa⁻¹, and S = Σ_vv − B Σ_av the
+    conditional covariance; then P_vv = S⁻¹ and P_va = −S⁻¹ B, so eq. 3's
+    P_vv μ_v − P_va (o_a − μ_a) is P_vv m(o_a).
+    """
 
     frame: Frame
     params: HMMParams  # in frame coordinates
     n_audio: int
-    const: np.ndarray  # (K,) log c_k − ½(D log 2π + log|Σ_k|)
-    q_a: np.ndarray  # (T, K) (o_a − μ_a)ᵀ P_aa (o_a − μ_a)
-    r: np.ndarray  # (T, K, Dv) P_va (o_a − μ_a)
-    p_vv: np.ndarray  # (K, Dv, Dv)
-    p_vv_mu: np.ndarray  # (K, Dv)
-    mu_v: np.ndarray  # (K, Dv)
+    audio: GaussianEmissions  # the audio-marginal mixture components (log c_jk included)
+    regression: np.ndarray  # (Da, K·Dv): B_kᵀ side by side
+    offset: np.ndarray  # (K, Dv): μ_v − B μ_a
+    p_vv: np.ndarray  # (K, Dv, Dv) = S⁻¹
+    visual_forms: QuadraticForms  # x_vᵀ P_vv x_v (second-order part only)
+    log_norm_v: np.ndarray  # (K,) −½ (Dv log 2π + log |S|)
 
 
-def _precompute(o_a: np.ndarray, params: HMMParams, n_audio: int) -> _Audio:
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _prepare(params: HMMParams, n_audio: int) -> _Prepared:
+    per_params = _CACHE.setdefault(params, {})
+    if n_audio not in per_params:
+        with blas_single_thread():
+            per_params[n_audio] = _build(params, n_audio)
+    return per_params[n_audio]
+
+
+def _build(params: HMMParams, n_audio: int) -> _Prepared:
     frame = Frame.of_params(params)
     work = params.affine(frame.shift, frame.scale)
-    x_a = (o_a - frame.shift[:n_audio]) / frame.scale[:n_audio]
-    em = GaussianEmissions(work)
     n, m, d = work.means.shape
     k, dv = n * m, d - n_audio
     mu = work.means.reshape(k, d)
-    mu_a, mu_v = mu[:, :n_audio], mu[:, n_audio:]
-    const = np.log(work.weights.reshape(-1)) + em.log_norm
+    cov = work.full_covars.reshape(k, d, d)
     if work.covariance_type == "full":
-        prec = em.precisions
-        p_aa, p_va, p_vv = (
-            prec[:, :n_audio, :n_audio],
-            prec[:, n_audio:, :n_audio],
-            prec[:, n_audio:, n_audio:],
+        s_aa, s_av, s_vv = (
+            cov[:, :n_audio, :n_audio],
+            cov[:, :n_audio, n_audio:],
+            cov[:, n_audio:, n_audio:],
         )
-        q_a = QuadraticForms(np.ascontiguousarray(p_aa), mu_a)(x_a)
-        p_va_flat = p_va.reshape(k * dv, n_audio)
-        r = (x_a @ p_va_flat.T).reshape(-1, k, dv) - np.einsum("kva,ka->kv", p_va, mu_a)
+        coef = np.linalg.solve(s_aa, s_av)  # Σ_aa⁻¹ Σ_av = Bᵀ, (K, Da, Dv)
+        cond = s_vv - np.matmul(np.swapaxes(s_av, 1, 2), coef)
+        cond = 0.5 * (cond + np.swapaxes(cond, 1, 2))
     else:
-        prec = em.precisions  # (K, D) inverse variances; P_va = 0
-        q_a = QuadraticForms(prec[:, :n_audio], mu_a)(x_a)
-        r = np.zeros((len(x_a), k, dv))
-        p_vv = np.zeros((k, dv, dv))
-        p_vv[:, np.arange(dv), np.arange(dv)] = prec[:, n_audio:]
-    p_vv_mu = np.einsum("kij,kj->ki", p_vv, mu_v)
-    return _Audio(frame, work, n_audio, const, q_a, r, p_vv, p_vv_mu, mu_v)
+        coef = np.zeros((k, n_audio, dv))
+        cond = cov[:, n_audio:, n_audio:]
+    chol = np.linalg.cholesky(cond)
+    inv_chol = np.linalg.inv(chol)
+    p_vv = np.matmul(np.swapaxes(inv_chol, 1, 2), inv_chol)
+    p_vv = 0.5 * (p_vv + np.swapaxes(p_vv, 1, 2))
+    offset = mu[:, n_audio:] - np.einsum("kad,ka->kd", coef, mu[:, :n_audio])
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    return _Prepared(
+        frame=frame,
+        params=work,
+        n_audio=n_audio,
+        audio=GaussianEmissions(work.marginal(slice(0, n_audio))),
+        regression=np.ascontiguousarray(coef.transpose(1, 0, 2).reshape(n_audio, k * dv)),
+        offset=offset,
+        p_vv=p_vv,
+        visual_forms=QuadraticForms(p_vv, np.zeros((k, dv)), factor=-0.5),
+        log_norm_v=-0.5 * (dv * LOG_2PI + logdet),
+    )
 
 
-def _e_step(audio: _Audio, x_v: np.ndarray) -> tuple[float, np.ndarray]:
-    """log P(O_a, Õ_v) (frame coordinates) and the component posteriors (T, K)."""
-    d_v = x_v[:, None, :] - audio.mu_v[None]
-    quad = audio.q_a + 2.0 * np.einsum("tki,tki->tk", d_v, audio.r)
-    quad += np.einsum("tki,kij,tkj->tk", d_v, audio.p_vv, d_v, optimize=True)
-    n, m = audio.params.n_states, audio.params.n_mixtures
-    log_comp = (audio.const - 0.5 * quad).reshape(-1, n, m)
+@dataclass(eq=False)
+class _AudioTerms:
+    """Per-utterance quantities that do not change across HMMI iterations."""
+
+    log_audio: np.ndarray  # (T, N, M) log c_jk + log N(o_a; μ_a, Σ_aa)
+    cond_mean: np.ndarray  # (T, K, Dv) m_jk(o_at), frame coordinates
+    p_mean: np.ndarray  # (T, K, Dv) P_vv m
+    const: np.ndarray  # (T, K) log_audio + log_norm_v − ½ mᵀ P_vv m
+
+
+def _audio_terms(prep: _Prepared, o_a: np.ndarray) -> _AudioTerms:
+    x_a = (o_a - prep.frame.shift[: prep.n_audio]) / prep.frame.scale[: prep.n_audio]
+    log_audio = prep.audio.log_likelihood(x_a)
+    k, dv = prep.offset.shape
+    cond = (x_a @ prep.regression).reshape(len(x_a), k, dv) + prep.offset
+    p_mean = np.einsum("kij,tkj->tki", prep.p_vv, cond, optimize=True)
+    quad = np.einsum("tki,tki->tk", cond, p_mean)
+    const = log_audio.reshape(len(x_a), k) + prep.log_norm_v - 0.5 * quad
+    return _AudioTerms(log_audio, cond, p_mean, const)
+
+
+def _e_step(prep: _Prepared, terms: _AudioTerms, x_v: np.ndarray) -> tuple[float, np.ndarray]:
+    """log P(O_a, Õ_v) (frame coordinates) and the component posteriors γ, shape (T, K)."""
+    n, m = prep.params.n_states, prep.params.n_mixtures
+    log_comp = terms.const + np.matmul(terms.p_mean, x_v[:, :, None])[:, :, 0]
+    log_comp += prep.visual_forms(x_v)
+    log_comp = log_comp.reshape(-1, n, m)
     log_b = frame_log_likelihood(log_comp)
-    post = forward_backward(log_b, audio.params.startprob, audio.params.transmat, need_xi=False)
+    post = forward_backward(log_b, prep.params.startprob, prep.params.transmat, need_xi=False)
     with np.errstate(under="ignore"):
         gamma = post.gamma[:, :, None] * np.exp(log_comp - log_b[:, :, None])
     return post.log_prob, gamma.reshape(len(x_v), n * m)
 
 
-def _m_step(audio: _Audio, gamma: np.ndarray) -> np.ndarray:
-    """Eq. 3 for every frame: solve [Σ γ P_vv] õ = Σ γ (P_vv μ_v − r)."""
-    dv = audio.p_vv.shape[1]
-    lhs = (gamma @ audio.p_vv.reshape(-1, dv * dv)).reshape(-1, dv, dv)
-    rhs = gamma @ audio.p_vv_mu - np.einsum("tk,tkv->tv", gamma, audio.r)
+def _m_step(prep: _Prepared, terms: _AudioTerms, gamma: np.ndarray) -> np.ndarray:
+    """Eq. 3 for every frame: solve [Σ γ P_vv] õ = Σ γ P_vv m."""
+    dv = prep.p_vv.shape[1]
+    lhs = (gamma @ prep.p_vv.reshape(-1, dv * dv)).reshape(-1, dv, dv)
+    rhs = _weighted(gamma, terms.p_mean)
     return np.linalg.solve(lhs, rhs[..., None])[..., 0]
+
+
+def _audio_posteriors(prep: _Prepared, terms: _AudioTerms) -> np.ndarray:
+    """P(q_t = j, m_t = k | O_a) under the audio-marginal HMM, shape (T, K)."""
+    log_b = frame_log_likelihood(terms.log_audio)
+    post = forward_backward(log_b, prep.params.startprob, prep.params.transmat, need_xi=False)
+    with np.errstate(under="ignore"):
+        gamma = post.gamma[:, :, None] * np.exp(terms.log_audio - log_b[:, :, None])
+    return gamma.reshape(len(log_b), -1)
+
+
+def _weighted(weights: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Σ_k w_tk v_tk for every t: (T, K) and (T, K, Dv) -> (T, Dv) (batched matmul)."""
+    return np.matmul(weights[:, None, :], vectors)[:, 0, :]
+
+
+def _to_units(prep: _Prepared, x_v: np.ndarray) -> np.ndarray:
+    n_audio = prep.n_audio
+    return x_v * prep.frame.scale[n_audio:] + prep.frame.shift[n_audio:]
 
 
 def invert_visual(
@@ -174,14 +240,14 @@ def invert_visual(
     o_a, n_audio = _check(o_a, params, n_visual)
     if not isinstance(n_iter, int | np.integer) or n_iter < 1:
         raise ConfigError(f"n_iter must be a positive integer, got {n_iter!r}")
-    audio = _precompute(o_a, params, n_audio)
-    frame = audio.frame
-    shift_v, scale_v = frame.shift[n_audio:], frame.scale[n_audio:]
+    prep = _prepare(params, n_audio)
+    terms = _audio_terms(prep, o_a)
+    shift_v, scale_v = prep.frame.shift[n_audio:], prep.frame.scale[n_audio:]
     if isinstance(init, str):
         if init == "conditional":
-            x_v = (mmse_visual(o_a, params, n_visual=n_visual) - shift_v) / scale_v
+            x_v = _weighted(_audio_posteriors(prep, terms), terms.cond_mean)
         elif init == "random":
-            mean, cov = audio.params.marginal(slice(n_audio, None)).moments()
+            mean, cov = prep.params.marginal(slice(n_audio, None)).moments()
             rng = np.random.default_rng(random_state)
             x_v = rng.multivariate_normal(mean, cov, size=len(o_a))
         else:
@@ -194,61 +260,40 @@ def invert_visual(
                 f"got {start.shape}"
             )
         x_v = (start - shift_v) / scale_v
-    jacobian = len(o_a) * frame.log_jacobian()
+    jacobian = len(o_a) * prep.frame.log_jacobian()
     history: list[float] = []
     for _ in range(n_iter):
-        log_prob, gamma = _e_step(audio, x_v)
+        log_prob, gamma = _e_step(prep, terms, x_v)
         history.append(log_prob + jacobian)
-        x_v = _m_step(audio, gamma)
+        x_v = _m_step(prep, terms, gamma)
         if len(history) > 1 and history[-1] - history[-2] < tol * abs(history[-2]):
             break
-    o_v = x_v * scale_v + shift_v
+    o_v = _to_units(prep, x_v)
     return (o_v, history) if return_history else o_v
-
-
-def _conditional_means(o_a: np.ndarray, params: HMMParams, n_audio: int):
-    """Audio-marginal component log-likelihoods (T, N, M) and E[o_v | o_a, j, k] (T, N, M, Dv)."""
-    frame = Frame.of_params(params)
-    work = params.affine(frame.shift, frame.scale)
-    x_a = (o_a - frame.shift[:n_audio]) / frame.scale[:n_audio]
-    audio_only = work.marginal(slice(0, n_audio))
-    log_comp = GaussianEmissions(audio_only).log_likelihood(x_a)
-    n, m, d = work.means.shape
-    k, dv = n * m, d - n_audio
-    mu = work.means.reshape(k, d)
-    cov = work.full_covars.reshape(k, d, d)
-    # regression matrices Σ_aa⁻¹ Σ_av, (K, Da, Dv) (zero for diagonal covariances)
-    if work.covariance_type == "full":
-        reg = np.linalg.solve(cov[:, :n_audio, :n_audio], cov[:, :n_audio, n_audio:])
-        cm = (x_a @ reg.transpose(1, 0, 2).reshape(n_audio, k * dv)).reshape(-1, k, dv)
-        cm += mu[:, n_audio:] - np.einsum("ka,kav->kv", mu[:, :n_audio], reg)
-    else:
-        cm = np.broadcast_to(mu[:, n_audio:], (len(x_a), k, dv))
-    cm = cm.reshape(-1, n, m, dv) * frame.scale[n_audio:] + frame.shift[n_audio:]
-    return log_comp, cm, work
 
 
 def mmse_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
     """E[o_v | O_a, λ] under the audio-marginal HMM, shape (n_frames, n_visual)."""
     o_a, n_audio = _check(o_a, params, n_visual)
-    log_comp, cm, work = _conditional_means(o_a, params, n_audio)
-    log_b = frame_log_likelihood(log_comp)
-    post = forward_backward(log_b, work.startprob, work.transmat, need_xi=False)
-    with np.errstate(under="ignore"):
-        gamma = post.gamma[:, :, None] * np.exp(log_comp - log_b[:, :, None])
-    return np.einsum("tjk,tjkv->tv", gamma, cm)
+    prep = _prepare(params, n_audio)
+    terms = _audio_terms(prep, o_a)
+    gamma = _audio_posteriors(prep, terms)
+    return _to_units(prep, _weighted(gamma, terms.cond_mean))
 
 
 def viterbi_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
     """Conditional mean along the Viterbi state path of the audio, shape (n_frames, n_visual)."""
     o_a, n_audio = _check(o_a, params, n_visual)
-    log_comp, cm, work = _conditional_means(o_a, params, n_audio)
-    log_b = frame_log_likelihood(log_comp)
-    _, path = viterbi(log_b, work.startprob, work.transmat)
+    prep = _prepare(params, n_audio)
+    terms = _audio_terms(prep, o_a)
+    log_b = frame_log_likelihood(terms.log_audio)
+    _, path = viterbi(log_b, prep.params.startprob, prep.params.transmat)
     t = np.arange(len(o_a))
     with np.errstate(under="ignore"):
-        mix = np.exp(log_comp[t, path] - log_b[t, path][:, None])  # P(k | state, o_a)
-    return np.einsum("tk,tkv->tv", mix, cm[t, path])
+        mix = np.exp(terms.log_audio[t, path] - log_b[t, path][:, None])  # P(k | state, o_a)
+    n, m = prep.params.n_states, prep.params.n_mixtures
+    cond = terms.cond_mean.reshape(len(o_a), n, m, -1)[t, path]
+    return _to_units(prep, _weighted(mix, cond))
 
 
 def joint_log_likelihood(o_a, o_v, params: HMMParams) -> float:

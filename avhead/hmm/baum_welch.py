@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from avhead._threads import blas_single_thread
 from avhead.errors import ConvergenceError
 from avhead.hmm.emissions import GaussianEmissions, moment_statistics, unpack_symmetric
-from avhead.hmm.forward_backward import forward_backward, log_probability
+from avhead.hmm.forward_backward import forward_backward_many
 from avhead.hmm.params import HMMParams
 
 __all__ = [
@@ -59,11 +60,6 @@ def frame_log_likelihood(log_comp: np.ndarray) -> np.ndarray:
         return safe + np.log(total)
 
 
-def _bounds(lengths: np.ndarray) -> list[slice]:
-    ends = np.cumsum(lengths)
-    return [slice(int(e - n), int(e)) for e, n in zip(ends, lengths, strict=True)]
-
-
 def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
     """Forward-backward on every sequence and the posterior-weighted moments.
 
@@ -78,16 +74,8 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
     n, m, d = params.means.shape
     log_comp = GaussianEmissions(params).log_likelihood(X)
     log_b = frame_log_likelihood(log_comp)
-    gamma = np.empty_like(log_b)
-    start = np.zeros(n)
-    trans = np.zeros((n, n))
-    total = 0.0
-    for sl in _bounds(lengths):
-        post = forward_backward(log_b[sl], params.startprob, params.transmat)
-        gamma[sl] = post.gamma
-        start += post.gamma[0]
-        trans += post.xi_sum
-        total += post.log_prob
+    post = forward_backward_many(log_b, lengths, params.startprob, params.transmat)
+    gamma = post.gamma
     with np.errstate(under="ignore"):
         log_comp -= log_b[:, :, None]
         np.exp(log_comp, out=log_comp)
@@ -96,9 +84,9 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
         X, log_comp.reshape(len(X), n * m), params.covariance_type
     )
     return Statistics(
-        log_prob=total,
-        start=start,
-        trans=trans,
+        log_prob=float(np.sum(post.log_prob)),
+        start=post.start,
+        trans=post.xi_sum,
         counts=counts.reshape(n, m),
         first=first.reshape(n, m, d),
         second=second.reshape(n, m, -1),
@@ -109,9 +97,10 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
 def score_sequences(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """log P(O_s | λ) of every sequence s, shape (n_sequences,)."""
     log_b = frame_log_likelihood(GaussianEmissions(params).log_likelihood(X))
-    return np.array(
-        [log_probability(log_b[sl], params.startprob, params.transmat) for sl in _bounds(lengths)]
+    post = forward_backward_many(
+        log_b, lengths, params.startprob, params.transmat, need_xi=False, backward=False
     )
+    return post.log_prob
 
 
 def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) -> np.ndarray:
@@ -121,6 +110,11 @@ def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) ->
     """
     if covariance_type == "diag":
         return np.maximum(covars, floor)
+    with blas_single_thread():
+        return _floor_full(covars, floor)
+
+
+def _floor_full(covars: np.ndarray, floor: float) -> np.ndarray:
     covars = 0.5 * (covars + np.swapaxes(covars, -1, -2))
     flat = covars.reshape(-1, *covars.shape[-2:])
     eye = np.eye(flat.shape[-1])
@@ -135,7 +129,7 @@ def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) ->
     low = vals.min(axis=1) < floor
     clipped = np.maximum(vals[low], floor)
     out = flat.copy()
-    out[low] = np.einsum("kij,kj,klj->kil", vecs[low], clipped, vecs[low])
+    out[low] = np.matmul(vecs[low] * clipped[:, None, :], np.swapaxes(vecs[low], 1, 2))
     out[low] = 0.5 * (out[low] + np.swapaxes(out[low], 1, 2))
     return out.reshape(covars.shape)
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
+from avhead._threads import blas_single_thread
 from avhead.errors import ModelError
 from avhead.hmm.params import HMMParams
 
@@ -167,6 +168,10 @@ class GaussianEmissions:
     """
 
     def __init__(self, params: HMMParams):
+        with blas_single_thread():
+            self._build(params)
+
+    def _build(self, params: HMMParams) -> None:
         self.params = params
         n, m, d = params.means.shape
         self.shape = (n, m)
@@ -181,7 +186,7 @@ class GaussianEmissions:
                 raise ModelError("a covariance matrix is not positive definite") from exc
             eye = np.eye(d)
             inv_chol = np.stack([linalg.solve_triangular(c, eye, lower=True) for c in chol])
-            prec = np.einsum("kji,kjl->kil", inv_chol, inv_chol)
+            prec = np.matmul(np.swapaxes(inv_chol, 1, 2), inv_chol)
             prec = 0.5 * (prec + np.swapaxes(prec, 1, 2))
             logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
             self.cholesky = chol

@@ -18,7 +18,7 @@ from avhead._progress import progress
 from avhead.errors import ConfigError, ModelError
 from avhead.hmm.baum_welch import e_step, frame_log_likelihood, m_step, score_sequences
 from avhead.hmm.emissions import Frame, GaussianEmissions
-from avhead.hmm.forward_backward import forward_backward, viterbi
+from avhead.hmm.forward_backward import forward_backward_many, viterbi
 from avhead.hmm.init import kmeans_init
 from avhead.hmm.monitor import ConvergenceMonitor
 from avhead.hmm.params import COVARIANCE_TYPES, HMMParams
@@ -283,15 +283,8 @@ class AVHMM:
     def predict_proba(self, X, lengths=None) -> np.ndarray:
         """State posteriors P(q_t = j | X, λ), shape (n_frames, n_states)."""
         log_b, work, lengths = self._frame_log_b(X, lengths)
-        out = np.empty_like(log_b)
-        start = 0
-        for n in lengths:
-            sl = slice(start, start + n)
-            out[sl] = forward_backward(
-                log_b[sl], work.startprob, work.transmat, need_xi=False
-            ).gamma
-            start += n
-        return out
+        post = forward_backward_many(log_b, lengths, work.startprob, work.transmat, need_xi=False)
+        return post.gamma
 
     def decode(self, X, lengths=None) -> tuple[float, np.ndarray]:
         """Viterbi: ``(log P(X, Q* | λ), Q*)`` with Q* of shape (n_frames,)."""

@@ -1,23 +1,35 @@
-"""Forward-backward and Viterbi over one sequence, compiled with numba.
+"""Forward-backward and Viterbi: batched NumPy for training, compiled for one sequence.
 
-The recursions over time are sequential, so they are compiled loops (O(T·N²) each). The
-default is the scaled recursion of Rabiner (1989) on emission probabilities normalised per
-frame (``exp(log b_t − max_j log b_t(j))``), which is exact and fast; when a scale factor
+Both use the scaled recursion of Rabiner (1989) on emission probabilities normalised per
+frame (``exp(log b_t − max_j log b_t(j))``), which is exact and fast. When a scale factor
 comes close to underflow (below 1e-200: near-zero transition probabilities into the only
-states that explain a frame) or a backward variable overflows, the same quantities are
-computed in the log domain instead.
+states that explain a frame) or a backward variable overflows, that sequence is recomputed
+in the log domain.
+
+- :func:`forward_backward_many` runs the recursions over *all* training sequences at once
+  (one small matrix product per time step for the whole batch), in NumPy: training needs no
+  compiler and little memory;
+- :func:`forward_backward`, :func:`log_probability` and :func:`viterbi` handle one long
+  sequence with the numba kernels of :mod:`avhead.hmm._compiled` (imported on first use),
+  which is what inference (HMM inversion) spends its time in.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+from scipy.special import logsumexp
 
 from avhead.errors import ModelError
 
-__all__ = ["Posterior", "forward_backward", "viterbi", "log_probability"]
+__all__ = [
+    "Posterior",
+    "forward_backward",
+    "forward_backward_many",
+    "log_probability",
+    "viterbi",
+]
 
 #: Below this a scale factor risks overflowing the backward variables (they grow like 1/c_t).
 _MIN_SCALE = 1e-200
@@ -25,142 +37,25 @@ _MIN_SCALE = 1e-200
 
 @dataclass(frozen=True, eq=False)
 class Posterior:
-    """Result of forward-backward on one sequence.
+    """Result of forward-backward.
 
     Attributes
     ----------
-    log_prob : float
-        log P(O | λ).
+    log_prob : float or ndarray, shape (n_sequences,)
+        log P(O | λ) (per sequence for :func:`forward_backward_many`).
     gamma : ndarray, shape (n_frames, n_states)
         State posteriors P(q_t = j | O, λ).
     xi_sum : ndarray, shape (n_states, n_states) or None
-        Σ_t P(q_t = i, q_{t+1} = j | O, λ) (the expected transition counts).
+        Σ_t P(q_t = i, q_{t+1} = j | O, λ) (the expected transition counts, summed over
+        sequences).
+    start : ndarray, shape (n_states,) or None
+        Σ over sequences of γ_1 (the expected initial-state counts).
     """
 
-    log_prob: float
+    log_prob: float | np.ndarray
     gamma: np.ndarray
     xi_sum: np.ndarray | None
-
-
-@numba.njit(cache=True)
-def _forward_scaled(startprob, transmat, frameprob):  # pragma: no cover - compiled
-    n_frames, n_states = frameprob.shape
-    alpha = np.empty((n_frames, n_states))
-    scale = np.empty(n_frames)
-    total = 0.0
-    for j in range(n_states):
-        alpha[0, j] = startprob[j] * frameprob[0, j]
-        total += alpha[0, j]
-    scale[0] = total
-    if total > 0.0:
-        for j in range(n_states):
-            alpha[0, j] /= total
-    for t in range(1, n_frames):
-        total = 0.0
-        for j in range(n_states):
-            acc = 0.0
-            for i in range(n_states):
-                acc += alpha[t - 1, i] * transmat[i, j]
-            alpha[t, j] = acc * frameprob[t, j]
-            total += alpha[t, j]
-        scale[t] = total
-        if total > 0.0:
-            for j in range(n_states):
-                alpha[t, j] /= total
-    return alpha, scale
-
-
-@numba.njit(cache=True)
-def _backward_scaled(transmat, frameprob, scale):  # pragma: no cover - compiled
-    n_frames, n_states = frameprob.shape
-    beta = np.empty((n_frames, n_states))
-    tmp = np.empty(n_states)
-    for i in range(n_states):
-        beta[n_frames - 1, i] = 1.0
-    for t in range(n_frames - 2, -1, -1):
-        for j in range(n_states):
-            tmp[j] = frameprob[t + 1, j] * beta[t + 1, j] / scale[t + 1]
-        for i in range(n_states):
-            acc = 0.0
-            for j in range(n_states):
-                acc += transmat[i, j] * tmp[j]
-            beta[t, i] = acc
-    return beta
-
-
-@numba.njit(cache=True)
-def _logsumexp(a):  # pragma: no cover - compiled
-    top = -np.inf
-    for v in a:
-        if v > top:
-            top = v
-    if top == -np.inf:
-        return -np.inf
-    acc = 0.0
-    for v in a:
-        acc += np.exp(v - top)
-    return top + np.log(acc)
-
-
-@numba.njit(cache=True)
-def _forward_backward_log(log_startprob, log_transmat, log_b):  # pragma: no cover - compiled
-    n_frames, n_states = log_b.shape
-    la = np.empty((n_frames, n_states))
-    lb = np.empty((n_frames, n_states))
-    work = np.empty(n_states)
-    for j in range(n_states):
-        la[0, j] = log_startprob[j] + log_b[0, j]
-    for t in range(1, n_frames):
-        for j in range(n_states):
-            for i in range(n_states):
-                work[i] = la[t - 1, i] + log_transmat[i, j]
-            la[t, j] = _logsumexp(work) + log_b[t, j]
-    for i in range(n_states):
-        lb[n_frames - 1, i] = 0.0
-    for t in range(n_frames - 2, -1, -1):
-        for i in range(n_states):
-            for j in range(n_states):
-                work[j] = log_transmat[i, j] + log_b[t + 1, j] + lb[t + 1, j]
-            lb[t, i] = _logsumexp(work)
-    log_prob = _logsumexp(la[n_frames - 1])
-    xi = np.zeros((n_states, n_states))
-    for t in range(n_frames - 1):
-        for i in range(n_states):
-            for j in range(n_states):
-                v = la[t, i] + log_transmat[i, j] + log_b[t + 1, j] + lb[t + 1, j] - log_prob
-                xi[i, j] += np.exp(v)
-    return log_prob, la, lb, xi
-
-
-@numba.njit(cache=True)
-def _viterbi(log_startprob, log_transmat, log_b):  # pragma: no cover - compiled
-    n_frames, n_states = log_b.shape
-    delta = np.empty((n_frames, n_states))
-    back = np.zeros((n_frames, n_states), dtype=np.int64)
-    for j in range(n_states):
-        delta[0, j] = log_startprob[j] + log_b[0, j]
-    for t in range(1, n_frames):
-        for j in range(n_states):
-            best = -np.inf
-            arg = 0
-            for i in range(n_states):
-                v = delta[t - 1, i] + log_transmat[i, j]
-                if v > best:
-                    best = v
-                    arg = i
-            delta[t, j] = best + log_b[t, j]
-            back[t, j] = arg
-    path = np.empty(n_frames, dtype=np.int64)
-    best = -np.inf
-    arg = 0
-    for j in range(n_states):
-        if delta[n_frames - 1, j] > best:
-            best = delta[n_frames - 1, j]
-            arg = j
-    path[n_frames - 1] = arg
-    for t in range(n_frames - 1, 0, -1):
-        path[t - 1] = back[t, path[t]]
-    return best, path
+    start: np.ndarray | None = None
 
 
 def _check(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> np.ndarray:
@@ -181,10 +76,154 @@ def _impossible() -> ModelError:
     )
 
 
+# -- log domain (fallback), NumPy ---------------------------------------------------------
+def _log_domain(log_b, startprob, transmat):
+    """Forward-backward of one sequence in the log domain: (log_prob, gamma, xi_sum)."""
+    with np.errstate(divide="ignore"):
+        log_start, log_trans = np.log(startprob), np.log(transmat)
+    n_frames, n = log_b.shape
+    la = np.empty((n_frames, n))
+    lb = np.zeros((n_frames, n))
+    la[0] = log_start + log_b[0]
+    for t in range(1, n_frames):
+        la[t] = logsumexp(la[t - 1][:, None] + log_trans, axis=0) + log_b[t]
+    for t in range(n_frames - 2, -1, -1):
+        lb[t] = logsumexp(log_trans + (log_b[t + 1] + lb[t + 1])[None, :], axis=1)
+    log_prob = float(logsumexp(la[-1]))
+    if not np.isfinite(log_prob):
+        raise _impossible()
+    gamma = np.exp(la + lb - log_prob)
+    xi = np.zeros((n, n))
+    for t in range(n_frames - 1):
+        xi += np.exp(la[t][:, None] + log_trans + (log_b[t + 1] + lb[t + 1])[None, :] - log_prob)
+    return log_prob, gamma, xi
+
+
+# -- many sequences, NumPy ------------------------------------------------------------------
+def _batches(lengths: np.ndarray) -> list[np.ndarray]:
+    """Sequence indices by decreasing length, grouped so that padding at most doubles a group."""
+    order = np.argsort(-lengths, kind="stable")
+    groups, current = [], [order[0]]
+    for s in order[1:]:
+        if 2 * lengths[s] >= lengths[current[0]]:
+            current.append(s)
+        else:
+            groups.append(np.array(current))
+            current = [s]
+    groups.append(np.array(current))
+    return groups
+
+
+def _padded_pass(frameprob, lengths, startprob, transmat, backward):
+    """Scaled forward (and backward) over a padded batch sorted by decreasing length.
+
+    The sequences active at time t are a prefix of the batch. Returns alpha, beta (or None),
+    scale, each padded with zeros (alpha, beta) or ones (scale).
+    """
+    n_seq, max_len, _ = frameprob.shape
+    active = np.searchsorted(-lengths, -np.arange(max_len), side="left")  # number with len > t
+    alpha = np.zeros_like(frameprob)
+    scale = np.ones((n_seq, max_len))
+    a = startprob * frameprob[:, 0]
+    scale[:, 0] = a.sum(axis=1)
+    alpha[:, 0] = a / np.where(scale[:, 0] > 0, scale[:, 0], 1.0)[:, None]
+    for t in range(1, max_len):
+        k = active[t]
+        a = (alpha[:k, t - 1] @ transmat) * frameprob[:k, t]
+        c = a.sum(axis=1)
+        scale[:k, t] = c
+        alpha[:k, t] = a / np.where(c > 0, c, 1.0)[:, None]
+    if not backward:
+        return alpha, None, scale
+    beta = np.zeros_like(frameprob)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for t in range(max_len - 1, -1, -1):
+            k, k_next = active[t], (active[t + 1] if t + 1 < max_len else 0)
+            beta[k_next:k, t] = 1.0
+            if k_next:
+                w = frameprob[:k_next, t + 1] * beta[:k_next, t + 1] / scale[:k_next, t + 1, None]
+                beta[:k_next, t] = w @ transmat.T
+    return alpha, beta, scale
+
+
+def forward_backward_many(
+    log_b: np.ndarray,
+    lengths: np.ndarray,
+    startprob: np.ndarray,
+    transmat: np.ndarray,
+    *,
+    need_xi: bool = True,
+    backward: bool = True,
+) -> Posterior:
+    """Forward-backward over many sequences at once.
+
+    Parameters
+    ----------
+    log_b : ndarray, shape (n_frames, n_states)
+        log b_j(o_t) of every frame, sequences concatenated.
+    lengths : ndarray of int, shape (n_sequences,)
+    startprob : ndarray, shape (n_states,)
+    transmat : ndarray, shape (n_states, n_states)
+    need_xi : bool
+        Also the expected transition and initial-state counts (training).
+    backward : bool
+        ``False``: the forward pass only, for log-likelihoods (``gamma`` is then the filtered
+        distribution P(q_t | o_1..t) and ``need_xi`` must be False).
+
+    Returns
+    -------
+    Posterior
+        ``log_prob`` holds one value per sequence.
+    """
+    log_b = _check(log_b, startprob, transmat)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    if need_xi and not backward:
+        raise ValueError("transition counts need the backward pass")
+    n = log_b.shape[1]
+    top = log_b.max(axis=1)
+    if np.isneginf(top).any():
+        raise _impossible()
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    log_prob = np.add.reduceat(top, starts)
+    gamma = np.empty_like(log_b)
+    xi = np.zeros((n, n)) if need_xi else None
+    start = np.zeros(n) if need_xi else None
+    for group in _batches(lengths):
+        lens = lengths[group]
+        frameprob = np.zeros((len(group), int(lens[0]), n))
+        for row, s in enumerate(group):
+            sl = slice(starts[s], starts[s] + lengths[s])
+            frameprob[row, : lengths[s]] = np.exp(log_b[sl] - top[sl, None])
+        alpha, beta, scale = _padded_pass(frameprob, lens, startprob, transmat, backward)
+        ok = np.all(scale > _MIN_SCALE, axis=1)
+        if backward:
+            ok &= np.all(np.isfinite(beta), axis=(1, 2))
+        post = alpha * beta if backward else alpha
+        log_prob[group] += np.log(np.where(scale > 0, scale, 1.0)).sum(axis=1)
+        for row, s in enumerate(group):
+            sl = slice(starts[s], starts[s] + lengths[s])
+            if ok[row]:
+                gamma[sl] = post[row, : lengths[s]]
+                continue
+            lp, g, x = _log_domain(log_b[sl], startprob, transmat)  # underflow: log domain
+            log_prob[s], gamma[sl] = lp, g
+            if need_xi:
+                xi += x
+                start += g[0]
+        if need_xi:
+            good = np.flatnonzero(ok)
+            if good.size and frameprob.shape[1] > 1:
+                w = frameprob[good, 1:] * beta[good, 1:] / scale[good, 1:, None]
+                xi += transmat * (alpha[good, :-1].reshape(-1, n).T @ w.reshape(-1, n))
+            start += post[good, 0].sum(axis=0)
+    return Posterior(log_prob, gamma, xi, start)
+
+
+# -- one sequence, compiled -------------------------------------------------------------------
 def forward_backward(
     log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray, *, need_xi: bool = True
 ) -> Posterior:
-    """State posteriors and expected transition counts of one sequence.
+    """State posteriors and expected transition counts of one sequence (compiled).
 
     Parameters
     ----------
@@ -195,14 +234,16 @@ def forward_backward(
     need_xi : bool
         Also compute the expected transition counts (training needs them, inference not).
     """
+    from avhead.hmm import _compiled
+
     log_b = _check(log_b, startprob, transmat)
     top = log_b.max(axis=1)
     if np.isneginf(top).any():
         raise _impossible()
     frameprob = np.exp(log_b - top[:, None])
-    alpha, scale = _forward_scaled(startprob, transmat, frameprob)
+    alpha, scale = _compiled.forward_scaled(startprob, transmat, frameprob)
     if np.all(scale > _MIN_SCALE):
-        beta = _backward_scaled(transmat, frameprob, scale)
+        beta = _compiled.backward_scaled(transmat, frameprob, scale)
         if np.all(np.isfinite(beta)):
             log_prob = float(np.sum(np.log(scale)) + np.sum(top))
             gamma = alpha * beta
@@ -212,37 +253,41 @@ def forward_backward(
                 xi = transmat * (alpha[:-1].T @ weighted)
             elif need_xi:
                 xi = np.zeros_like(transmat)
-            return Posterior(log_prob, gamma, xi)
+            return Posterior(log_prob, gamma, xi, gamma[0] if need_xi else None)
     with np.errstate(divide="ignore"):
         log_start, log_trans = np.log(startprob), np.log(transmat)
-    log_prob, la, lb, xi = _forward_backward_log(log_start, log_trans, log_b)
+    log_prob, la, lb, xi = _compiled.forward_backward_log(log_start, log_trans, log_b)
     if not np.isfinite(log_prob):
         raise _impossible()
     gamma = np.exp(la + lb - log_prob)
-    return Posterior(float(log_prob), gamma, xi if need_xi else None)
+    return Posterior(float(log_prob), gamma, xi if need_xi else None, gamma[0] if need_xi else None)
 
 
 def log_probability(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> float:
-    """log P(O | λ) of one sequence (the forward pass only)."""
+    """log P(O | λ) of one sequence (the forward pass only; -inf if impossible)."""
+    from avhead.hmm import _compiled
+
     log_b = _check(log_b, startprob, transmat)
     top = log_b.max(axis=1)
     if np.isneginf(top).any():
         return -np.inf
-    _, scale = _forward_scaled(startprob, transmat, np.exp(log_b - top[:, None]))
+    _, scale = _compiled.forward_scaled(startprob, transmat, np.exp(log_b - top[:, None]))
     if np.all(scale > _MIN_SCALE):
         return float(np.sum(np.log(scale)) + np.sum(top))
     with np.errstate(divide="ignore"):
-        log_prob, *_ = _forward_backward_log(np.log(startprob), np.log(transmat), log_b)
+        log_prob, *_ = _compiled.forward_backward_log(np.log(startprob), np.log(transmat), log_b)
     return float(log_prob)
 
 
 def viterbi(
     log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray
 ) -> tuple[float, np.ndarray]:
-    """The most likely state path of one sequence: ``(log P(O, Q* | λ), Q*)``."""
+    """The most likely state path of one sequence: ``(log P(O, Q* | λ), Q*)`` (compiled)."""
+    from avhead.hmm import _compiled
+
     log_b = _check(log_b, startprob, transmat)
     with np.errstate(divide="ignore"):
-        log_prob, path = _viterbi(np.log(startprob), np.log(transmat), log_b)
+        log_prob, path = _compiled.viterbi_log(np.log(startprob), np.log(transmat), log_b)
     if not np.isfinite(log_prob):
         raise _impossible()
     return float(log_prob), path

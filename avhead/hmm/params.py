@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from avhead._npzfile import read_npz, write_npz
+from avhead._threads import blas_single_thread
 from avhead.errors import ModelError
 
 __all__ = ["HMMParams", "COVARIANCE_TYPES", "HMM_FORMAT", "HMM_VERSION"]
@@ -96,7 +97,8 @@ class HMMParams:
             ):
                 raise ModelError("HMM covariance matrices must be symmetric")
             try:
-                np.linalg.cholesky(self.covars)
+                with blas_single_thread():
+                    np.linalg.cholesky(self.covars)
             except np.linalg.LinAlgError as exc:
                 raise ModelError("HMM covariance matrices must be positive definite") from exc
         elif np.any(self.covars <= 0):

@@ -5,7 +5,12 @@ import pytest
 from scipy.special import logsumexp
 
 from avhead.errors import ModelError
-from avhead.hmm.forward_backward import forward_backward, log_probability, viterbi
+from avhead.hmm.forward_backward import (
+    forward_backward,
+    forward_backward_many,
+    log_probability,
+    viterbi,
+)
 
 
 def brute_force(log_b, startprob, transmat):
@@ -53,6 +58,31 @@ def test_against_enumeration(rng, t):
     score, path = viterbi(log_b, start, trans)
     assert score == pytest.approx(best_score, rel=1e-12)
     np.testing.assert_array_equal(path, best)
+    many = forward_backward_many(log_b, [t], start, trans)
+    assert many.log_prob[0] == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(many.gamma, gamma, atol=1e-12)
+    np.testing.assert_allclose(many.xi_sum, xi, atol=1e-12)
+    np.testing.assert_allclose(many.start, gamma[0], atol=1e-12)
+
+
+def test_many_sequences_equal_one_at_a_time(rng):
+    """Batches of unequal lengths (several padding groups) give the per-sequence results."""
+    start, trans = random_chain(rng, 4)
+    lengths = np.array([7, 1, 30, 3, 30, 2, 12, 5])
+    log_b = rng.normal(size=(lengths.sum(), 4)) * 3
+    many = forward_backward_many(log_b, lengths, start, trans)
+    xi, first, offset = np.zeros((4, 4)), np.zeros(4), 0
+    for i, n in enumerate(lengths):
+        one = forward_backward(log_b[offset : offset + n], start, trans)
+        assert many.log_prob[i] == pytest.approx(one.log_prob, rel=1e-12)
+        np.testing.assert_allclose(many.gamma[offset : offset + n], one.gamma, atol=1e-12)
+        xi += one.xi_sum
+        first += one.gamma[0]
+        offset += n
+    np.testing.assert_allclose(many.xi_sum, xi, atol=1e-11)
+    np.testing.assert_allclose(many.start, first, atol=1e-12)
+    fwd = forward_backward_many(log_b, lengths, start, trans, need_xi=False, backward=False)
+    np.testing.assert_allclose(fwd.log_prob, many.log_prob, rtol=1e-12)
 
 
 def test_log_domain_fallback_with_zero_transitions(rng):
@@ -64,11 +94,17 @@ def test_log_domain_fallback_with_zero_transitions(rng):
     )
     log_b[1, 1] = -1500.0  # the only possible path has a very unlikely frame
     total, gamma, xi, _, _ = brute_force(log_b, start, trans)
-    post = forward_backward(log_b, start, trans)
-    assert np.isfinite(post.log_prob)
-    assert post.log_prob == pytest.approx(total, rel=1e-12)
-    np.testing.assert_allclose(post.gamma, gamma, atol=1e-12)
-    np.testing.assert_allclose(post.xi_sum, xi, atol=1e-12)
+    for post in (
+        forward_backward(log_b, start, trans),
+        forward_backward_many(np.vstack([log_b, log_b[:2]]), [4, 2], start, trans),
+    ):
+        lp = np.atleast_1d(post.log_prob)[0]
+        assert np.isfinite(lp)
+        assert lp == pytest.approx(total, rel=1e-12)
+        np.testing.assert_allclose(post.gamma[:4], gamma, atol=1e-12)
+    np.testing.assert_allclose(forward_backward(log_b, start, trans).xi_sum, xi, atol=1e-12)
+    alone = forward_backward_many(log_b, [4], start, trans)
+    np.testing.assert_allclose(alone.xi_sum, xi, atol=1e-12)
 
 
 def test_impossible_sequence_is_a_clear_error():
@@ -77,6 +113,8 @@ def test_impossible_sequence_is_a_clear_error():
     log_b = np.array([[0.0, 0.0], [-np.inf, 0.0]])
     with pytest.raises(ModelError, match="zero probability"):
         forward_backward(log_b, start, trans)
+    with pytest.raises(ModelError, match="zero probability"):
+        forward_backward_many(log_b, [2], start, trans)
     assert log_probability(log_b, start, trans) == -np.inf
     with pytest.raises(ModelError, match="zero probability"):
         viterbi(log_b, start, trans)
