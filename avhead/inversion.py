@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avhead._threads import blas_single_thread
+from avhead._threads import blas_single_thread, single_threaded
 from avhead.errors import ConfigError
-from avhead.hmm.baum_welch import frame_log_likelihood
+from avhead.hmm.baum_welch import mixture_posteriors
 from avhead.hmm.emissions import LOG_2PI, Frame, GaussianEmissions, QuadraticForms
 from avhead.hmm.forward_backward import forward_backward, viterbi
 from avhead.hmm.params import HMMParams
@@ -162,12 +162,10 @@ def _e_step(prep: _Prepared, terms: _AudioTerms, x_v: np.ndarray) -> tuple[float
     n, m = prep.params.n_states, prep.params.n_mixtures
     log_comp = terms.const + np.matmul(terms.p_mean, x_v[:, :, None])[:, :, 0]
     log_comp += prep.visual_forms(x_v)
-    log_comp = log_comp.reshape(-1, n, m)
-    log_b = frame_log_likelihood(log_comp)
+    log_b, resp = mixture_posteriors(log_comp.reshape(-1, n, m))
     post = forward_backward(log_b, prep.params.startprob, prep.params.transmat, need_xi=False)
-    with np.errstate(under="ignore"):
-        gamma = post.gamma[:, :, None] * np.exp(log_comp - log_b[:, :, None])
-    return post.log_prob, gamma.reshape(len(x_v), n * m)
+    resp *= post.gamma[:, :, None]
+    return post.log_prob, resp.reshape(len(x_v), n * m)
 
 
 def _m_step(prep: _Prepared, terms: _AudioTerms, gamma: np.ndarray) -> np.ndarray:
@@ -180,11 +178,10 @@ def _m_step(prep: _Prepared, terms: _AudioTerms, gamma: np.ndarray) -> np.ndarra
 
 def _audio_posteriors(prep: _Prepared, terms: _AudioTerms) -> np.ndarray:
     """P(q_t = j, m_t = k | O_a) under the audio-marginal HMM, shape (T, K)."""
-    log_b = frame_log_likelihood(terms.log_audio)
+    log_b, resp = mixture_posteriors(terms.log_audio)
     post = forward_backward(log_b, prep.params.startprob, prep.params.transmat, need_xi=False)
-    with np.errstate(under="ignore"):
-        gamma = post.gamma[:, :, None] * np.exp(terms.log_audio - log_b[:, :, None])
-    return gamma.reshape(len(log_b), -1)
+    resp *= post.gamma[:, :, None]
+    return resp.reshape(len(log_b), -1)
 
 
 def _weighted(weights: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -197,6 +194,7 @@ def _to_units(prep: _Prepared, x_v: np.ndarray) -> np.ndarray:
     return x_v * prep.frame.scale[n_audio:] + prep.frame.shift[n_audio:]
 
 
+@single_threaded
 def invert_visual(
     o_a,
     params: HMMParams,
@@ -272,6 +270,7 @@ def invert_visual(
     return (o_v, history) if return_history else o_v
 
 
+@single_threaded
 def mmse_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
     """E[o_v | O_a, λ] under the audio-marginal HMM, shape (n_frames, n_visual)."""
     o_a, n_audio = _check(o_a, params, n_visual)
@@ -281,16 +280,16 @@ def mmse_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
     return _to_units(prep, _weighted(gamma, terms.cond_mean))
 
 
+@single_threaded
 def viterbi_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
     """Conditional mean along the Viterbi state path of the audio, shape (n_frames, n_visual)."""
     o_a, n_audio = _check(o_a, params, n_visual)
     prep = _prepare(params, n_audio)
     terms = _audio_terms(prep, o_a)
-    log_b = frame_log_likelihood(terms.log_audio)
+    log_b, resp = mixture_posteriors(terms.log_audio)
     _, path = viterbi(log_b, prep.params.startprob, prep.params.transmat)
     t = np.arange(len(o_a))
-    with np.errstate(under="ignore"):
-        mix = np.exp(terms.log_audio[t, path] - log_b[t, path][:, None])  # P(k | state, o_a)
+    mix = resp[t, path]  # P(k | state, o_a)
     n, m = prep.params.n_states, prep.params.n_mixtures
     cond = terms.cond_mean.reshape(len(o_a), n, m, -1)[t, path]
     return _to_units(prep, _weighted(mix, cond))

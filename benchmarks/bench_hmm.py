@@ -14,7 +14,7 @@ random AV-HMM of that size):
    synthetic speech at 25 fps: inversion alone, and with feature extraction (MFCC + context
    from the waveform); plus the MMSE and Viterbi baselines and the ACC of each.
 
-Every engine runs in its own child process so that its peak resident memory (``ru_maxrss``)
+Every engine runs in its own child process so that its peak resident memory (``VmHWM``)
 is its own; the parent lowers its priority (``nice``) and so do the children. The machine is
 shared: timings measured while others use the CPU are pessimistic. Prints a table and writes
 JSON (default ``benchmarks/results/bench_hmm.json``).
@@ -52,6 +52,17 @@ TARGETS = {
 
 
 def peak_mb() -> float:
+    """Peak resident memory of this process in MB.
+
+    ``VmHWM`` of /proc/self/status: unlike ``ru_maxrss``, which Linux carries over from the
+    forking parent across ``exec``, it belongs to this process image alone.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -144,10 +155,7 @@ def child_em(engine: str, data: Path, init: Path, iterations: int) -> dict:
     tic = time.perf_counter()
     model.fit(X, lengths)
     total = time.perf_counter() - tic
-    if engine == "avhead":
-        per_iter = list(model.monitor_.times)
-    else:
-        per_iter = list(np.diff([tic, *stamps]))
+    per_iter = list(model.monitor_.times if engine == "avhead" else np.diff([tic, *stamps]))
     return {
         "engine": engine,
         "frames": len(X),
@@ -359,13 +367,11 @@ def print_table(r: dict) -> None:
         )
     print()
     h = r["hmmi"]
-    print(
-        f"HMMI on {h['speech_seconds']:.0f} s of speech ({h['fps']:g} fps), features {h['feature_seconds']:.3f} s"
-    )
+    speech, fps, feats = h["speech_seconds"], h["fps"], h["feature_seconds"]
+    print(f"HMMI on {speech:.0f} s of speech ({fps:g} fps), features {feats:.3f} s")
     for name, m in h["methods"].items():
-        print(
-            f"  {name:<17} {m['seconds']:.4f} s  {m['realtime_factor']:8.0f}x real time  ACC {m['acc']:.3f}"
-        )
+        rate, acc = m["realtime_factor"], m["acc"]
+        print(f"  {name:<17} {m['seconds']:.4f} s  {rate:8.0f}x real time  ACC {acc:.3f}")
     print()
     for key, target in r["targets"].items():
         if key in r:

@@ -52,12 +52,22 @@ class Statistics:
 
 def frame_log_likelihood(log_comp: np.ndarray) -> np.ndarray:
     """log b_j(o_t) = logsumexp_k log c_jk N_jk(o_t): (T, N, M) -> (T, N)."""
+    return mixture_posteriors(log_comp)[0]
+
+
+def mixture_posteriors(log_comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(log b_j(o_t), P(m_t = k | q_t = j, o_t))`` from (T, N, M) component log-likelihoods.
+
+    One exponential pass serves both: shapes (T, N) and (T, N, M).
+    """
     top = log_comp.max(axis=2)
     safe = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(under="ignore"):
-        total = np.exp(log_comp - safe[:, :, None]).sum(axis=2)
-    with np.errstate(divide="ignore"):
-        return safe + np.log(total)
+        resp = np.exp(log_comp - safe[:, :, None])
+    total = resp.sum(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        resp /= total[:, :, None]
+        return safe + np.log(total), resp
 
 
 def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
@@ -73,15 +83,12 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
     """
     n, m, d = params.means.shape
     log_comp = GaussianEmissions(params).log_likelihood(X)
-    log_b = frame_log_likelihood(log_comp)
+    log_b, resp = mixture_posteriors(log_comp)
+    del log_comp
     post = forward_backward_many(log_b, lengths, params.startprob, params.transmat)
-    gamma = post.gamma
-    with np.errstate(under="ignore"):
-        log_comp -= log_b[:, :, None]
-        np.exp(log_comp, out=log_comp)
-        log_comp *= gamma[:, :, None]  # now the component posteriors γ_t(j, k)
+    resp *= post.gamma[:, :, None]  # now the component posteriors γ_t(j, k)
     counts, first, second = moment_statistics(
-        X, log_comp.reshape(len(X), n * m), params.covariance_type
+        X, resp.reshape(len(X), n * m), params.covariance_type
     )
     return Statistics(
         log_prob=float(np.sum(post.log_prob)),
@@ -134,6 +141,34 @@ def _floor_full(covars: np.ndarray, floor: float) -> np.ndarray:
     return out.reshape(covars.shape)
 
 
+def floor_probabilities(counts: np.ndarray, floor: float) -> np.ndarray:
+    """Rows p maximising Σ_j c_j log p_j subject to p_j ≥ floor and Σ_j p_j = 1.
+
+    The KKT solution is p_j = max(c_j / λ, floor), with λ such that the row sums to 1: the
+    entries below the floor are clamped to it and the others share the rest in proportion
+    to their counts. ``floor = 0`` gives the plain normalisation c / Σ c.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n_rows, n), non-negative with positive row sums
+    floor : float
+        In [0, 1/n).
+    """
+    counts = np.asarray(counts, dtype=np.float64)
+    if floor <= 0:
+        return counts / counts.sum(axis=1, keepdims=True)
+    clamped = np.zeros(counts.shape, dtype=bool)
+    for _ in range(counts.shape[1]):
+        free_mass = 1.0 - floor * clamped.sum(axis=1, keepdims=True)
+        total = np.where(clamped, 0.0, counts).sum(axis=1, keepdims=True)
+        p = np.where(clamped, floor, counts * free_mass / np.where(total > 0, total, 1.0))
+        newly = ~clamped & (p < floor)
+        if not newly.any():
+            return p
+        clamped |= newly
+    return p
+
+
 def _covariances(stats: Statistics, means: np.ndarray, covariance_type: str) -> np.ndarray:
     """E[(x − μ)(x − μ)ᵀ] per component for the given means (new or kept)."""
     n, m, d = means.shape
@@ -157,8 +192,12 @@ def m_step(
     params: str = "stmcw",
     covariance_floor: float,
     min_count: float,
+    transition_floor: float = 0.0,
 ) -> tuple[HMMParams, int]:
     """Re-estimate the parameters named in ``params`` (hmmlearn's letters: s, t, m, c, w).
+
+    Initial and transition probabilities are kept ≥ ``transition_floor`` (the exact
+    constrained maximiser, :func:`floor_probabilities`).
 
     Components with fewer than ``min_count`` expected frames keep their parameters and, when
     means, covariances and weights are all re-estimated, are re-seeded. Returns the new
@@ -168,10 +207,11 @@ def m_step(
     startprob, transmat = old.startprob, old.transmat
     weights, means, covars = old.weights, old.means, old.covars
     if "s" in params:
-        startprob = stats.start / stats.start.sum()
+        startprob = floor_probabilities(stats.start[None], transition_floor)[0]
     if "t" in params:
-        rows = stats.trans.sum(axis=1, keepdims=True)
-        transmat = np.where(rows > 0, stats.trans / np.where(rows > 0, rows, 1.0), transmat)
+        seen = stats.trans.sum(axis=1) > 0
+        transmat = np.array(transmat)
+        transmat[seen] = floor_probabilities(stats.trans[seen], transition_floor)
     state_counts = stats.counts.sum(axis=1, keepdims=True)
     if "w" in params:
         weights = np.where(

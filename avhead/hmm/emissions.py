@@ -86,24 +86,28 @@ def pair_indices(n_features: int, covariance_type: str) -> tuple[np.ndarray, np.
     return idx, idx
 
 
-def feature_map(X: np.ndarray, covariance_type: str) -> np.ndarray:
+def feature_map(
+    X: np.ndarray, covariance_type: str, *, out: np.ndarray | None = None
+) -> np.ndarray:
     """z(x) = [x_i x_j for the pairs | x | 1] for every row of ``X``.
 
     Parameters
     ----------
     X : ndarray, shape (n_frames, n_features)
     covariance_type : {"full", "diag"}
+    out : ndarray, shape (n_map, >= n_frames), optional
+        Buffer to fill (its first ``n_frames`` columns), reused across chunks.
 
     Returns
     -------
-    Z : ndarray, shape (n_frames, n_pairs + n_features + 1)
-        ``n_pairs`` is D(D+1)/2 for ``"full"`` and D for ``"diag"``.
+    Z : ndarray, shape (n_frames, n_map)
+        ``n_map = n_pairs + n_features + 1`` with ``n_pairs`` D(D+1)/2 for ``"full"`` and D
+        for ``"diag"``. A transposed view: the map is built one contiguous block per i.
     """
     t, d = X.shape
     n_pairs = d * (d + 1) // 2 if covariance_type == "full" else d
-    # Built transposed (one contiguous block per i), returned as a (t, n_map) view.
     XT = np.ascontiguousarray(X.T)
-    ZT = np.empty((n_pairs + d + 1, t))
+    ZT = np.empty((n_pairs + d + 1, t)) if out is None else out[:, :t]
     if covariance_type == "full":
         off = 0
         for i in range(d):
@@ -116,9 +120,11 @@ def feature_map(X: np.ndarray, covariance_type: str) -> np.ndarray:
     return ZT.T
 
 
-def _chunks(n_frames: int, width: int) -> list[slice]:
-    step = max(64, _CHUNK_BYTES // (8 * width))
-    return [slice(s, min(s + step, n_frames)) for s in range(0, n_frames, step)]
+def _chunks(n_frames: int, width: int) -> tuple[list[slice], np.ndarray]:
+    """Frame slices of a bounded feature-map size, and one buffer to build them in."""
+    step = min(n_frames, max(64, _CHUNK_BYTES // (8 * width)))
+    slices = [slice(s, min(s + step, n_frames)) for s in range(0, n_frames, step)]
+    return slices, np.empty((width, step))
 
 
 class QuadraticForms:
@@ -155,8 +161,10 @@ class QuadraticForms:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         """Values for every frame, shape (n_frames, K)."""
         out = np.empty((X.shape[0], self.weights.shape[1]))
-        for sl in _chunks(X.shape[0], self.weights.shape[0]):
-            np.matmul(feature_map(X[sl], self.covariance_type), self.weights, out=out[sl])
+        slices, buf = _chunks(X.shape[0], self.weights.shape[0])
+        for sl in slices:
+            Z = feature_map(X[sl], self.covariance_type, out=buf)
+            np.matmul(Z, self.weights, out=out[sl])
         return out
 
 
@@ -243,8 +251,9 @@ def moment_statistics(
     d = X.shape[1]
     n_pairs = d * (d + 1) // 2 if covariance_type == "full" else d
     acc = np.zeros((posteriors.shape[1], n_pairs + d + 1))
-    for sl in _chunks(X.shape[0], n_pairs + d + 1):
-        acc += posteriors[sl].T @ feature_map(X[sl], covariance_type)
+    slices, buf = _chunks(X.shape[0], n_pairs + d + 1)
+    for sl in slices:
+        acc += posteriors[sl].T @ feature_map(X[sl], covariance_type, out=buf)
     return acc[:, -1], acc[:, n_pairs:-1], acc[:, :n_pairs]
 
 

@@ -16,7 +16,13 @@ import numpy as np
 
 from avhead._progress import progress
 from avhead.errors import ConfigError, ModelError
-from avhead.hmm.baum_welch import e_step, frame_log_likelihood, m_step, score_sequences
+from avhead.hmm.baum_welch import (
+    e_step,
+    floor_probabilities,
+    frame_log_likelihood,
+    m_step,
+    score_sequences,
+)
 from avhead.hmm.emissions import Frame, GaussianEmissions
 from avhead.hmm.forward_backward import forward_backward_many, viterbi
 from avhead.hmm.init import kmeans_init
@@ -70,6 +76,10 @@ class AVHMM:
         (eigenvalues in standardised coordinates); must be > 0.
     min_count : float
         Components whose expected number of frames falls below this are re-seeded.
+    transition_floor : float
+        Initial and transition probabilities are kept ≥ this (a constrained M-step, so EM
+        stays monotone). Every state path stays possible, which keeps inference on unseen
+        audio finite and fast; 0 gives plain Baum-Welch. Must be < 1 / n_states.
     params, init_params : str
         hmmlearn's letters: which parameters EM updates, and which :meth:`fit` initialises by
         k-means (the others must be set as attributes before ``fit``): ``s`` start
@@ -96,6 +106,7 @@ class AVHMM:
         tol: float = 1e-4,
         covariance_floor: float = 1e-3,
         min_count: float = 1.0,
+        transition_floor: float = 1e-5,
         params: str = _LETTERS,
         init_params: str = _LETTERS,
         random_state=None,
@@ -108,6 +119,7 @@ class AVHMM:
         self.tol = tol
         self.covariance_floor = covariance_floor
         self.min_count = min_count
+        self.transition_floor = transition_floor
         self.params = params
         self.init_params = init_params
         self.random_state = random_state
@@ -159,6 +171,11 @@ class AVHMM:
             raise ConfigError(
                 f"covariance_floor must be a positive number, got {self.covariance_floor!r}"
             )
+        if not 0 <= self.transition_floor < 1.0 / self.n_states:
+            raise ConfigError(
+                f"transition_floor must be in [0, 1/n_states) = [0, {1.0 / self.n_states:.3g}), "
+                f"got {self.transition_floor!r}"
+            )
         if not self.tol >= 0:
             raise ConfigError(f"tol must be >= 0, got {self.tol!r}")
         for name in ("params", "init_params"):
@@ -189,6 +206,15 @@ class AVHMM:
         frame = Frame.of_data(X)
         Xs = frame.apply(X)
         params = self._initial(Xs, lengths, frame, rng)
+        if self.transition_floor > 0:  # start inside the constraint set (monotone EM)
+            params = HMMParams(
+                floor_probabilities(params.startprob[None], self.transition_floor)[0],
+                floor_probabilities(params.transmat, self.transition_floor),
+                params.weights,
+                params.means,
+                params.covars,
+                covariance_type=params.covariance_type,
+            )
         monitor = ConvergenceMonitor(tol=self.tol, n_iter=self.n_iter, n_frames=X.shape[0])
         jacobian = X.shape[0] * frame.log_jacobian()
         bar = progress(total=self.n_iter, desc="EM", unit="iter") if self.verbose else None
@@ -201,6 +227,7 @@ class AVHMM:
                 params=self.params,
                 covariance_floor=self.covariance_floor,
                 min_count=self.min_count,
+                transition_floor=self.transition_floor,
             )
             monitor.report(stats.log_prob + jacobian, time.perf_counter() - tic)
             if n_reseeded:

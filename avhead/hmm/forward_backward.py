@@ -2,9 +2,9 @@
 
 Both use the scaled recursion of Rabiner (1989) on emission probabilities normalised per
 frame (``exp(log b_t − max_j log b_t(j))``), which is exact and fast. When a scale factor
-comes close to underflow (below 1e-200: near-zero transition probabilities into the only
-states that explain a frame) or a backward variable overflows, that sequence is recomputed
-in the log domain.
+underflows (below 1e-300: zero or near-zero transition probabilities into the only states
+that explain a frame, see ``AVHMM(transition_floor=...)``) or a backward variable
+overflows, that sequence is recomputed in the log domain.
 
 - :func:`forward_backward_many` runs the recursions over *all* training sequences at once
   (one small matrix product per time step for the whole batch), in NumPy: training needs no
@@ -31,8 +31,9 @@ __all__ = [
     "viterbi",
 ]
 
-#: Below this a scale factor risks overflowing the backward variables (they grow like 1/c_t).
-_MIN_SCALE = 1e-200
+#: Below this a scale factor loses precision (subnormal); the backward variables grow like
+#: 1/c_t and are checked for overflow separately.
+_MIN_SCALE = 1e-300
 
 
 @dataclass(frozen=True, eq=False)

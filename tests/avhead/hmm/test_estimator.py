@@ -221,3 +221,36 @@ def test_unfitted_and_mismatched_use(make_params, rng):
         model.score(np.zeros((3, 2)))
     with pytest.raises(ConfigError, match="n_samples must be a positive integer"):
         model.sample(0)
+
+
+def test_floor_probabilities_is_the_constrained_maximum(rng):
+    from scipy.optimize import minimize
+
+    from avhead.hmm.baum_welch import floor_probabilities
+
+    counts = np.array([[50.0, 3.0, 0.0, 1e-9, 20.0], [0.0, 0.0, 0.0, 0.0, 1.0]])
+    got = floor_probabilities(counts, 0.01)
+    np.testing.assert_allclose(got.sum(axis=1), 1.0)
+    assert got.min() >= 0.01 - 1e-15
+    np.testing.assert_allclose(got[1], [0.01, 0.01, 0.01, 0.01, 0.96])
+    for row, p in zip(counts, got, strict=True):  # no feasible point is better
+        best = minimize(
+            lambda q, row=row: -np.sum(row * np.log(q)),
+            np.full(5, 0.2),
+            bounds=[(0.01, 1.0)] * 5,
+            constraints=[{"type": "eq", "fun": lambda q: q.sum() - 1.0}],
+        ).x
+        assert np.sum(row * np.log(p)) >= np.sum(row * np.log(best)) - 1e-6
+    np.testing.assert_allclose(floor_probabilities(counts[:1], 0.0), counts[:1] / counts[0].sum())
+
+
+def test_transition_floor(make_params, sample, rng):
+    X, lengths = sample(make_params(rng, stay=0.999), 6, 100, seed=12)
+    model = AVHMM(3, 2, n_iter=30, tol=0.0, transition_floor=1e-3, random_state=0).fit(X, lengths)
+    assert model.transmat_.min() >= 1e-3 - 1e-12 and model.startprob_.min() >= 1e-3 - 1e-12
+    history = np.array(model.monitor_.history)
+    assert np.all(np.diff(history) >= -1e-9 * np.abs(history[:-1]))
+    plain = AVHMM(3, 2, n_iter=30, tol=0.0, transition_floor=0.0, random_state=0).fit(X, lengths)
+    assert plain.transmat_.min() < 1e-3
+    with pytest.raises(ConfigError, match=r"transition_floor must be in \[0, 1/n_states\)"):
+        AVHMM(3, 2, transition_floor=0.5).fit(X, lengths)

@@ -47,7 +47,7 @@ def run_both(X, lengths, start, params, reference_cls, n_iter=8):
     )  # fmt: skip
     ours = AVHMM(
         3, 2, "full", n_iter=n_iter, tol=0.0, covariance_floor=1e-9, min_count=0.0,
-        params=params, init_params="",
+        transition_floor=0.0, params=params, init_params="",
     )  # fmt: skip
     for model in (ref, ours):
         model.startprob_ = np.array(start.startprob)
