@@ -202,7 +202,7 @@ def invert_visual(
     n_visual: int,
     init: str | np.ndarray = "conditional",
     n_iter: int = 30,
-    tol: float = 1e-6,
+    tol: float = 1e-3,
     random_state=None,
     return_history: bool = False,
 ):
@@ -223,7 +223,8 @@ def invert_visual(
     n_iter : int
         Maximum number of EM iterations.
     tol : float
-        Stop when the relative change of log P(O_a, Õ_v | λ) falls below ``tol``.
+        Stop when no visual parameter changes by more than ``tol`` (in units of the model's
+        standard deviation of that parameter) in an iteration: Õ_v stopped changing.
     random_state : int, numpy.random.Generator or None
         For ``init="random"``.
     return_history : bool
@@ -263,8 +264,10 @@ def invert_visual(
     for _ in range(n_iter):
         log_prob, gamma = _e_step(prep, terms, x_v)
         history.append(log_prob + jacobian)
-        x_v = _m_step(prep, terms, gamma)
-        if len(history) > 1 and history[-1] - history[-2] < tol * abs(history[-2]):
+        new = _m_step(prep, terms, gamma)
+        change = float(np.max(np.abs(new - x_v)))
+        x_v = new
+        if change < tol:
             break
     o_v = _to_units(prep, x_v)
     return (o_v, history) if return_history else o_v

@@ -102,7 +102,7 @@ class SpeechModel:
         method: str = "hmmi",
         init: str | np.ndarray = "conditional",
         n_iter: int = 30,
-        tol: float = 1e-6,
+        tol: float = 1e-3,
         random_state=0,
     ) -> np.ndarray:
         """Visual parameters (original units) from *unstandardised* audio features.
@@ -115,7 +115,8 @@ class SpeechModel:
         init : {"conditional", "random"} or ndarray, shape (n_frames, n_visual)
             HMMI's starting sequence (an array is in original units).
         n_iter, tol, random_state
-            HMMI's iteration limit, relative tolerance and seed (for ``init="random"``).
+            HMMI's iteration limit, tolerance (largest change of a visual parameter, in
+            standard deviations) and seed (for ``init="random"``).
 
         Returns
         -------
@@ -156,7 +157,7 @@ class SpeechModel:
         method: str = "hmmi",
         init: str | np.ndarray = "conditional",
         n_iter: int = 30,
-        tol: float = 1e-6,
+        tol: float = 1e-3,
         random_state=0,
     ) -> np.ndarray:
         """Visual parameters for every video frame of a waveform, in original units.

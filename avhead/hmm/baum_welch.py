@@ -34,6 +34,7 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+_TINY = 1e-250  # probabilities below this are flushed to zero (no subnormals)
 _SPLIT_OFFSET = 0.2  # standard deviations along the principal axis (HTK HHEd "MU")
 
 
@@ -58,12 +59,15 @@ def frame_log_likelihood(log_comp: np.ndarray) -> np.ndarray:
 def mixture_posteriors(log_comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(log b_j(o_t), P(m_t = k | q_t = j, o_t))`` from (T, N, M) component log-likelihoods.
 
-    One exponential pass serves both: shapes (T, N) and (T, N, M).
+    One exponential pass serves both: shapes (T, N) and (T, N, M). Responsibilities below
+    1e-250 are set to zero: they carry no weight, and subnormal numbers would slow every
+    product that follows (the M-step's moment GEMM) by an order of magnitude.
     """
     top = log_comp.max(axis=2)
     safe = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(under="ignore"):
         resp = np.exp(log_comp - safe[:, :, None])
+    resp[resp < _TINY] = 0.0
     total = resp.sum(axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         resp /= total[:, :, None]
@@ -87,6 +91,7 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
     del log_comp
     post = forward_backward_many(log_b, lengths, params.startprob, params.transmat)
     resp *= post.gamma[:, :, None]  # now the component posteriors γ_t(j, k)
+    resp[resp < _TINY] = 0.0
     counts, first, second = moment_statistics(
         X, resp.reshape(len(X), n * m), params.covariance_type
     )

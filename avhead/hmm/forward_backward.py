@@ -34,6 +34,8 @@ __all__ = [
 #: Below this a scale factor loses precision (subnormal); the backward variables grow like
 #: 1/c_t and are checked for overflow separately.
 _MIN_SCALE = 1e-300
+#: Emission probabilities (relative to each frame's best state) below this are zero.
+_TINY = 1e-250
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +197,7 @@ def forward_backward_many(
         for row, s in enumerate(group):
             sl = slice(starts[s], starts[s] + lengths[s])
             frameprob[row, : lengths[s]] = np.exp(log_b[sl] - top[sl, None])
+        frameprob[frameprob < _TINY] = 0.0  # no subnormals (slow arithmetic)
         alpha, beta, scale = _padded_pass(frameprob, lens, startprob, transmat, backward)
         ok = np.all(scale > _MIN_SCALE, axis=1)
         if backward:
@@ -242,6 +245,7 @@ def forward_backward(
     if np.isneginf(top).any():
         raise _impossible()
     frameprob = np.exp(log_b - top[:, None])
+    frameprob[frameprob < _TINY] = 0.0  # no subnormals (slow arithmetic)
     alpha, scale = _compiled.forward_scaled(startprob, transmat, frameprob)
     if np.all(scale > _MIN_SCALE):
         beta = _compiled.backward_scaled(transmat, frameprob, scale)

@@ -59,7 +59,7 @@ def test_single_gaussian_gives_the_conditional_mean(rng):
         o_a, params, n_visual=N_VISUAL, init="random", random_state=0, return_history=True
     )
     np.testing.assert_allclose(est, expected, rtol=1e-9, atol=1e-9)
-    assert len(history) == 3 and history[1] == pytest.approx(history[2], rel=1e-12)
+    assert len(history) == 2 and history[1] > history[0]  # the 2nd update changes nothing
     one = invert_visual(o_a, params, n_visual=N_VISUAL, init="random", random_state=0, n_iter=1)
     np.testing.assert_allclose(one, expected, rtol=1e-9, atol=1e-9)  # one update is enough
     np.testing.assert_allclose(mmse_visual(o_a, params, n_visual=N_VISUAL), expected, atol=1e-9)
