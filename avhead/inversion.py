@@ -9,9 +9,13 @@ features visual). Three estimators of the visual sequence given the audio sequen
 
       õ_vt = [Σ_jk γ_t(j,k) P_vv,jk]⁻¹ Σ_jk γ_t(j,k) [P_vv,jk μ_v,jk − P_va,jk (o_at − μ_a,jk)]
 
-  where γ_t(j,k) comes from forward-backward with the current Õ_v. The audio Mahalanobis
-  parts (o_a − μ_a)ᵀ P_aa (o_a − μ_a) and r = P_va (o_a − μ_a) are computed once (one GEMM
-  each); an iteration then costs O(T·N·M·D_v²) plus the forward-backward.
+  where γ_t(j,k) comes from forward-backward with the current Õ_v. Everything that depends
+  on the audio alone is computed once per utterance, through the factorisation
+  N(o; μ, Σ) = N(o_a; μ_a, Σ_aa) · N(o_v; m(o_a), S) with m(o_a) = μ_v + B (o_a − μ_a),
+  B = Σ_va Σ_aa⁻¹, S = Σ_vv − B Σ_av = P_vv⁻¹ (so −P_va (o_a − μ_a) = P_vv B (o_a − μ_a)):
+  the audio Mahalanobis parts in one GEMM (see :mod:`avhead.hmm.emissions`) and the
+  regressions m(o_a) in another; an iteration then costs O(T·N·M·D_v²) plus a compiled
+  forward-backward pass.
 - :func:`mmse_visual` — E[o_v | O_a] under the audio-marginal HMM (state and mixture
   posteriors from the audio alone, then the Gaussian conditional means);
 - :func:`viterbi_visual` — the best state path on the audio, then the conditional mean of
