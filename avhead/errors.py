@@ -17,6 +17,7 @@ __all__ = [
     "ConvergenceError",
     "CorpusError",
     "TrackingError",
+    "TrackerConfigError",
     "HeadError",
     "CalibrationError",
     "RenderError",
@@ -61,6 +62,10 @@ class CorpusError(AvheadError):
 
 class TrackingError(AvheadError):
     """The face tracker cannot initialise or run on the given video."""
+
+
+class TrackerConfigError(TrackingError, ConfigError):
+    """A tracker parameter has an invalid value (both a tracking and a configuration error)."""
 
 
 class HeadError(AvheadError):

@@ -1,0 +1,147 @@
+"""The tracker's parameters, validated when a :class:`TrackerConfig` is made."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from avhead.candide import MOUTH_UNITS
+from avhead.errors import TrackerConfigError
+from avhead.tracking.appearance import ROBUST_LOSSES
+
+__all__ = ["TrackerConfig", "CHANNELS"]
+
+#: Texture channels: luminance only, or luminance and lip redness (CIE a*).
+CHANNELS = ("gray", "gray+redness")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of the appearance-based Candide-3 tracker (see docs/tracking.md).
+
+    Geometry and texture
+        ``units``: animation units in the state, after the pose (default the four mouth units
+        AUV0, AUV11, AUV2, AUV14). ``texture_width``: width in pixels of the shape-free
+        reference texture (its height follows the mesh's aspect). ``channels``: ``"gray"`` or
+        ``"gray+redness"``. ``smoothing``: Gaussian blur (σ, frame pixels) before sampling.
+    Optimisation (Levenberg-Marquardt with IRLS weights)
+        ``max_iterations`` per frame, ``tolerance`` (stop when no vertex moves more than this
+        many pixels), ``loss`` (``"huber"``, ``"geman-mcclure"``, ``"none"``) and its scale
+        ``loss_scale`` in standard deviations, ``unit_prior`` (standard deviation of a zero-mean
+        Gaussian prior on each unit value), ``unit_bounds`` (every unit is kept in this range).
+    Appearance model
+        ``learning_rate`` (forgetting rate of the recursive mean/variance), ``variance_init`` and
+        ``variance_floor`` (in units of the normalised texture).
+    Initialisation and loss
+        ``fit_shape``: fit the mouth shape units to the first frame. ``min_face``: smallest face
+        as a fraction of the frame's shorter side. ``init_frames``: how many leading frames
+        :func:`~avhead.tracking.track_video` searches for a face. ``lost_residual``: a frame
+        whose texture RMS error exceeds this is lost. ``max_rotation`` (radians) and
+        ``scale_range`` (relative to the initial scale) bound plausible poses.
+        ``reinitialise``: re-detect the face after a loss.
+    """
+
+    units: tuple[str, ...] = MOUTH_UNITS
+    texture_width: int = 64
+    channels: str = "gray"
+    smoothing: float = 1.0
+    max_iterations: int = 12
+    tolerance: float = 0.02
+    loss: str = "huber"
+    loss_scale: float = 2.0
+    unit_prior: float = 1.0
+    unit_bounds: tuple[float, float] = (-1.0, 2.0)
+    learning_rate: float = 0.05
+    variance_init: float = 0.04
+    variance_floor: float = 0.0025
+    fit_shape: bool = True
+    min_face: float = 0.2
+    init_frames: int = 25
+    lost_residual: float = 0.8
+    max_rotation: float = 0.7
+    scale_range: tuple[float, float] = (0.5, 2.0)
+    reinitialise: bool = True
+
+    def __post_init__(self) -> None:
+        units = self.units
+        if isinstance(units, str) or not all(isinstance(u, str) and u for u in units):
+            raise TrackerConfigError(
+                f"TrackerConfig.units must be a sequence of animation-unit names, got {units!r}"
+            )
+        object.__setattr__(self, "units", tuple(units))
+        if len(set(self.units)) != len(self.units):
+            raise TrackerConfigError(f"TrackerConfig.units has duplicates: {self.units}")
+        if self.channels not in CHANNELS:
+            raise TrackerConfigError(
+                f"TrackerConfig.channels must be one of {CHANNELS}, got {self.channels!r}"
+            )
+        if self.loss not in ROBUST_LOSSES:
+            raise TrackerConfigError(
+                f"TrackerConfig.loss must be one of {ROBUST_LOSSES}, got {self.loss!r}"
+            )
+        ints = {"texture_width": (16, 512), "max_iterations": (1, 200), "init_frames": (1, 10000)}
+        for name, (lo, hi) in ints.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise TrackerConfigError(
+                    f"TrackerConfig.{name} must be an integer in [{lo}, {hi}], got {value!r}"
+                )
+        positive = (
+            "tolerance",
+            "loss_scale",
+            "unit_prior",
+            "learning_rate",
+            "variance_init",
+            "variance_floor",
+            "min_face",
+            "lost_residual",
+            "max_rotation",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+                or value <= 0
+            ):
+                raise TrackerConfigError(
+                    f"TrackerConfig.{name} must be a positive number, got {value!r}"
+                )
+        if not isinstance(self.smoothing, int | float) or not 0 <= self.smoothing <= 10:
+            raise TrackerConfigError(
+                f"TrackerConfig.smoothing must be in [0, 10] pixels, got {self.smoothing!r}"
+            )
+        if self.learning_rate > 1:
+            raise TrackerConfigError(
+                f"TrackerConfig.learning_rate must be in (0, 1], got {self.learning_rate!r}"
+            )
+        if self.min_face >= 1:
+            raise TrackerConfigError(
+                f"TrackerConfig.min_face must be a fraction in (0, 1), got {self.min_face!r}"
+            )
+        for name in ("unit_bounds", "scale_range"):
+            value = getattr(self, name)
+            try:
+                lo, hi = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise TrackerConfigError(
+                    f"TrackerConfig.{name} must be a pair (low, high), got {value!r}"
+                ) from None
+            if not lo < hi:
+                raise TrackerConfigError(
+                    f"TrackerConfig.{name} must have low < high, got {value!r}"
+                )
+            object.__setattr__(self, name, (lo, hi))
+        if self.scale_range[0] <= 0:
+            raise TrackerConfigError(
+                f"TrackerConfig.scale_range must be positive, got {self.scale_range!r}"
+            )
+
+    def to_dict(self) -> dict:
+        """The parameters as plain Python values (for JSON provenance records)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
