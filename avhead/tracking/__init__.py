@@ -13,6 +13,7 @@ from avhead.tracking.config import TrackerConfig
 from avhead.tracking.detect import Landmarks, detect_landmarks
 from avhead.tracking.geometry import POSE_NAMES
 from avhead.tracking.overlay import draw_overlay
+from avhead.tracking.person import PersonModel
 from avhead.tracking.result import TrackResult, track_video
 from avhead.tracking.tracker import FaceTracker, TrackState
 
@@ -22,6 +23,7 @@ __all__ = [
     "TrackerConfig",
     "FaceTracker",
     "TrackState",
+    "PersonModel",
     "draw_overlay",
     "detect_landmarks",
     "Landmarks",

@@ -22,7 +22,9 @@ class TrackerConfig:
     Geometry and texture
         ``units``: animation units in the state, after the pose (default the four mouth units
         AUV0, AUV11, AUV2, AUV14). ``texture_width``: width in pixels of the shape-free
-        reference texture (its height follows the mesh's aspect). ``channels``: ``"gray"`` or
+        reference texture (its height follows the mesh's aspect). ``texture_top``: only the
+        triangles at or below this Candide-3 height are in the texture (0.4: eyebrows and
+        below, no forehead or hair; ``None``: the whole mesh). ``channels``: ``"gray"`` or
         ``"gray+redness"``. ``smoothing``: Gaussian blur (σ, frame pixels) before sampling.
     Optimisation (Levenberg-Marquardt with IRLS weights)
         ``max_iterations`` per frame, ``tolerance`` (stop when no vertex moves more than this
@@ -43,6 +45,7 @@ class TrackerConfig:
 
     units: tuple[str, ...] = MOUTH_UNITS
     texture_width: int = 64
+    texture_top: float | None = 0.4
     channels: str = "gray"
     smoothing: float = 1.0
     max_iterations: int = 12
@@ -108,6 +111,15 @@ class TrackerConfig:
                 raise TrackerConfigError(
                     f"TrackerConfig.{name} must be a positive number, got {value!r}"
                 )
+        if self.texture_top is not None and (
+            isinstance(self.texture_top, bool)
+            or not isinstance(self.texture_top, int | float)
+            or self.texture_top <= -0.8
+        ):
+            raise TrackerConfigError(
+                f"TrackerConfig.texture_top must be None or a Candide-3 height above -0.8, "
+                f"got {self.texture_top!r}"
+            )
         if not isinstance(self.smoothing, int | float) or not 0 <= self.smoothing <= 10:
             raise TrackerConfigError(
                 f"TrackerConfig.smoothing must be in [0, 10] pixels, got {self.smoothing!r}"

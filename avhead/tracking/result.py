@@ -16,6 +16,7 @@ from avhead.candide import Candide
 from avhead.errors import TrackerConfigError, TrackingError, VideoError
 from avhead.tracking.config import TrackerConfig
 from avhead.tracking.geometry import POSE_NAMES
+from avhead.tracking.person import PersonModel
 from avhead.tracking.tracker import FaceTracker, TrackState
 
 __all__ = ["TrackResult", "track_video"]
@@ -47,6 +48,9 @@ class TrackResult:
     source : str or None
         The video path when tracking a file.
     config : TrackerConfig
+    person : PersonModel
+        The shape and neutral texture used (given, or made from the first tracked frame):
+        pass it to :func:`track_video` for the other clips of the same person.
     """
 
     times: np.ndarray
@@ -60,6 +64,7 @@ class TrackResult:
     fps: float
     source: str | None = None
     config: TrackerConfig | None = None
+    person: PersonModel | None = None
 
     pose_names = POSE_NAMES
 
@@ -144,6 +149,7 @@ def track_video(
     progress: bool | Callable[[int, int | None], None] = False,
     fps: float | None = None,
     candide: Candide | None = None,
+    person: PersonModel | None = None,
     on_frame: Callable[[np.ndarray, TrackState], None] | None = None,
 ) -> TrackResult:
     """Track Candide-3 through a video file or a sequence of RGB uint8 frames.
@@ -158,6 +164,10 @@ def track_video(
         Frame rate of in-memory frames (default 25; a file's own rate is used for files).
     candide : Candide, optional
         The face model (default: Candide-3 from the data folder).
+    person : PersonModel, optional
+        Shape and neutral texture of the person (e.g. ``track_video(first_clip).person``):
+        the first frame is then fitted to it instead of being assumed neutral, and the units
+        of all clips tracked with it share one zero.
     on_frame : callable, optional
         Called as ``on_frame(frame, state)`` for every frame (e.g. to write an overlay).
 
@@ -185,7 +195,7 @@ def track_video(
             times.append(t)
             if tracker.state_ is None:
                 try:
-                    state = tracker.init(frame)
+                    state = tracker.init(frame, person=person)
                 except TrackingError as exc:
                     if "no face" not in str(exc):
                         raise
@@ -233,6 +243,7 @@ def track_video(
         fps=float(rate),
         source=source,
         config=config,
+        person=tracker.person_,
     )
     _log.info(
         "%s: tracked %d frames, %d lost, median residual %.3f",

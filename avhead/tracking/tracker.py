@@ -27,6 +27,7 @@ from avhead.tracking.appearance import AppearanceModel, robust_cost, robust_weig
 from avhead.tracking.config import TrackerConfig
 from avhead.tracking.detect import Landmarks, detect_landmarks, fit_initial
 from avhead.tracking.geometry import N_POSE, FaceGeometry
+from avhead.tracking.person import PersonModel
 from avhead.tracking.warp import TextureMap, build_texture_map
 
 __all__ = ["TrackState", "FaceTracker", "reference_texture_map"]
@@ -62,17 +63,27 @@ class TrackState:
 
 
 @cache
-def reference_texture_map(candide: Candide, width: int) -> TextureMap:
-    """The shape-free texture: the neutral mesh ḡ, frontal, ``width`` pixels across."""
+def reference_texture_map(candide: Candide, width: int, top: float | None = None) -> TextureMap:
+    """The shape-free texture: the neutral mesh ḡ, frontal, ``width`` pixels across.
+
+    With ``top``, only triangles whose vertices all lie at or below model height ``top`` are
+    part of it (0.4 keeps the eyebrows and everything below, dropping forehead and hair).
+    """
     g = candide.vertices
+    faces = candide.faces
+    if top is not None:
+        faces = faces[g[faces, 1].max(axis=1) <= top + 1e-9]
+        if faces.size == 0:
+            raise TrackerConfigError(f"TrackerConfig.texture_top={top} leaves no triangle")
+    used = np.unique(faces)
     margin = 1.0
-    lo, hi = g[:, :2].min(axis=0), g[:, :2].max(axis=0)
+    lo, hi = g[used, :2].min(axis=0), g[used, :2].max(axis=0)
     scale = (width - 2 * margin - 1) / (hi[0] - lo[0])
     height = int(np.ceil((hi[1] - lo[1]) * scale + 2 * margin + 1))
     ref = np.empty((g.shape[0], 2))
     ref[:, 0] = margin + (g[:, 0] - lo[0]) * scale
     ref[:, 1] = margin + (hi[1] - g[:, 1]) * scale
-    return build_texture_map(ref, candide.faces, width=width, height=height, depth=g[:, 2])
+    return build_texture_map(ref, faces, width=width, height=height, depth=g[:, 2])
 
 
 @cache
@@ -100,8 +111,9 @@ class FaceTracker:
     >>> states = [tracker.step(f) for f in frames[1:]]
 
     Attributes (after :meth:`init`): ``geometry_`` (the fitted :class:`FaceGeometry`, with
-    ``shape_params``), ``texture_map_``, ``appearance_``, ``landmarks_`` (what the
-    initialisation detected), ``state_`` (the last :class:`TrackState`).
+    ``shape_params``), ``person_`` (the :class:`PersonModel` in use: given, or made from the
+    first frame), ``texture_map_``, ``appearance_``, ``landmarks_`` (what the initialisation
+    detected), ``state_`` (the last :class:`TrackState`).
     """
 
     def __init__(self, config: TrackerConfig | None = None, *, candide: Candide | None = None):
@@ -127,12 +139,19 @@ class FaceTracker:
         self,
         frame: np.ndarray,
         *,
+        person: PersonModel | None = None,
         shape_params: np.ndarray | None = None,
         landmarks: Landmarks | None = None,
     ) -> TrackState:
-        """Detect the face in ``frame`` (assumed neutral), fit pose and shape, and start the
-        appearance model. ``shape_params`` (σ) skips the shape fit; ``landmarks`` the
-        detection."""
+        """Start tracking on ``frame``.
+
+        Without ``person`` the frame is assumed neutral (mouth closed, units zero, head
+        frontal): the face is detected, pose and shape fitted to the landmarks, and the frame's
+        texture starts the appearance model. With a :class:`PersonModel` its shape and neutral
+        texture are used instead, and the pose and units of ``frame`` are fitted to that
+        texture (the frame need not be neutral). ``shape_params`` (σ) replaces the shape fit;
+        ``landmarks`` the detection.
+        """
         cfg = self.config
         frame = _check_frame(frame)
         candide = self.candide if self.candide is not None else _default_candide()
@@ -141,9 +160,19 @@ class FaceTracker:
                 candide.unit_index(name)
         except ConfigError as exc:
             raise TrackerConfigError(f"TrackerConfig.units: {exc}") from None
+        if person is not None:
+            made = (person.texture_width, person.texture_top, person.channels)
+            if made != (cfg.texture_width, cfg.texture_top, cfg.channels):
+                raise TrackingError(
+                    "the person model was made with (texture_width, texture_top, channels) = "
+                    f"{made}; the tracker has {(cfg.texture_width, cfg.texture_top, cfg.channels)}"
+                )
+            shape_params = person.shape_params
         if landmarks is None:
             landmarks = detect_landmarks(frame, min_face=cfg.min_face)
-        pose, sigma = fit_initial(candide, landmarks, fit_shape=cfg.fit_shape)
+        pose, sigma = fit_initial(
+            candide, landmarks, fit_shape=cfg.fit_shape and shape_params is None
+        )
         if shape_params is not None:
             sigma = np.asarray(shape_params, dtype=float)
             if sigma.shape != (len(candide.shape_units),):
@@ -153,19 +182,45 @@ class FaceTracker:
                 )
         self.landmarks_ = landmarks
         self.geometry_ = FaceGeometry(candide, cfg.units, sigma)
-        self.texture_map_ = reference_texture_map(candide, cfg.texture_width)
+        self.texture_map_ = reference_texture_map(candide, cfg.texture_width, cfg.texture_top)
+        n_values = self.texture_map_.n_pixels * (2 if cfg.channels == "gray+redness" else 1)
+        if person is not None and person.texture.shape != (n_values,):
+            raise TrackingError(
+                f"the person model's texture has {person.texture.size} values, the tracker's "
+                f"reference texture {n_values} (made with another Candide model?)"
+            )
         self.initial_scale_ = float(pose[3])
         self._frame_index = 0
-        b = np.concatenate([pose, np.zeros(len(cfg.units))])
-        features = self._features(frame, self.geometry_.project(b))
-        texture, _ = self._texture(features, self.geometry_.project(b))
         self.appearance_ = AppearanceModel(
             rate=cfg.learning_rate,
             variance_init=cfg.variance_init,
             variance_floor=cfg.variance_floor,
         )
-        self.appearance_.start(texture)
-        self.state_ = self._make_state(b, 0.0, False, 0)
+        b = np.concatenate([pose, np.zeros(len(cfg.units))])
+        if person is None:
+            features = self._features(frame, self.geometry_.project(b))
+            texture, _ = self._texture(features, self.geometry_.project(b))
+            self.appearance_.start(texture)
+            self.person_ = PersonModel(
+                shape_params=sigma.copy(),
+                texture=texture.copy(),
+                texture_width=cfg.texture_width,
+                channels=cfg.channels,
+                texture_top=cfg.texture_top,
+            )
+            self.state_ = self._make_state(b, 0.0, False, 0)
+            return self.state_
+        self.person_ = person
+        self.appearance_.start(person.texture)
+        self._mean, self._std = self.appearance_.mean_, self.appearance_.std_
+        # The pose alone first (from the eyes it can be a few pixels off), then everything.
+        features = self._features(frame, self.geometry_.project(b))
+        pose_only = np.arange(b.size) < N_POSE
+        b, *_ = self._fit(features, b, 2 * cfg.max_iterations, active=pose_only)
+        b, texture, weights, iterations = self._fit(features, b, 4 * cfg.max_iterations)
+        residual = float(np.sqrt(np.mean((texture - self._mean) ** 2)))
+        self.appearance_.update(texture, np.minimum(weights, 1.0))
+        self.state_ = self._make_state(b, residual, residual > cfg.lost_residual, iterations)
         return self.state_
 
     # ------------------------------------------------------------------ features
@@ -233,8 +288,9 @@ class FaceTracker:
         prior = 0.5 * float(np.sum((b[N_POSE:] / cfg.unit_prior) ** 2))
         return robust_cost(r, loss=cfg.loss, c=cfg.loss_scale) + prior, r
 
-    def _fit(self, features, b: np.ndarray, max_iterations: int):
-        """Levenberg-Marquardt from ``b``; returns (b, texture, weights, iterations)."""
+    def _fit(self, features, b: np.ndarray, max_iterations: int, active=None):
+        """Levenberg-Marquardt from ``b`` (only the ``active`` parameters, default all);
+        returns (b, texture, weights, iterations)."""
         cfg = self.config
         n = b.size
         lo, hi = cfg.unit_bounds
@@ -251,6 +307,11 @@ class FaceTracker:
             g = jw.T @ (w * r)
             h[np.diag_indices(n)] += prior_h
             g = g + prior_h * b
+            if active is not None:
+                h[~active, :] = 0.0
+                h[:, ~active] = 0.0
+                h[~active, ~active] = 1.0
+                g[~active] = 0.0
             accepted = False
             for _ in range(6):
                 a = h + lam * np.diag(np.diag(h))
