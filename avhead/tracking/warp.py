@@ -54,21 +54,56 @@ def triangle_ids(
     return ids
 
 
-def _barycentric(
-    points: np.ndarray, faces: np.ndarray, face_index: np.ndarray, xy: np.ndarray
-) -> np.ndarray:
-    """Barycentric coordinates of pixel positions ``xy`` (n, 2) in their triangles."""
-    tri = points[faces[face_index]]  # (n, 3, 2)
+def _raw_barycentric(tri: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of points ``xy`` (n, 2) in triangles ``tri`` (n, 3, 2)."""
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     v0, v1, v2 = b - a, c - a, xy - a
     den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
     den = np.where(np.abs(den) < 1e-12, 1e-12, den)
     w1 = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / den
     w2 = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / den
-    bary = np.stack([1.0 - w1 - w2, w1, w2], axis=1)
-    # Pixels on an edge may fall a hair outside their triangle: clamp, then renormalise.
+    return np.stack([1.0 - w1 - w2, w1, w2], axis=1)
+
+
+def _barycentric(
+    points: np.ndarray,
+    faces: np.ndarray,
+    face_index: np.ndarray,
+    xy: np.ndarray,
+    depth: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle and barycentric coordinates of pixel positions ``xy`` (n, 2).
+
+    The rasteriser also marks pixels whose centres lie a hair outside their triangle (on an
+    edge shared with a neighbour, or on the mesh's border). Those are moved to the front-most
+    triangle that contains them when there is one; the rest keep their triangle with clamped,
+    renormalised coordinates. Returns ``(face_index, bary)``.
+    """
+    face_index = np.array(face_index, copy=True)
+    bary = _raw_barycentric(points[faces[face_index]], xy)
+    outside = np.nonzero(bary.min(axis=1) < -1e-9)[0]
+    if outside.size:
+        n_faces = faces.shape[0]
+        # Per face, the inverse of [[x_a x_b x_c], [y_a y_b y_c], [1 1 1]] maps (x, y, 1) to
+        # barycentric coordinates; degenerate faces get a matrix that rejects every point.
+        corners = np.ones((n_faces, 3, 3))
+        corners[:, :2, :] = points[faces].transpose(0, 2, 1)
+        det = np.linalg.det(corners)
+        good = np.abs(det) > 1e-9
+        inverse = np.zeros((n_faces, 3, 3))
+        inverse[good] = np.linalg.inv(corners[good])
+        inverse[~good] = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+        xyh = np.concatenate([xy[outside], np.ones((outside.size, 1))], axis=1)
+        all_bary = np.einsum("fij,nj->nfi", inverse, xyh)
+        inside = all_bary.min(axis=2) >= -1e-9
+        face_depth = np.zeros(n_faces) if depth is None else np.asarray(depth)[faces].mean(axis=1)
+        score = np.where(inside, face_depth[None, :], -np.inf)
+        best = score.argmax(axis=1)
+        found = np.isfinite(score[np.arange(outside.size), best])
+        face_index[outside[found]] = best[found]
+        bary[outside[found]] = all_bary[np.arange(outside.size), best][found]
     bary = np.clip(bary, 0.0, 1.0)
-    return bary / bary.sum(axis=1, keepdims=True)
+    return face_index, bary / bary.sum(axis=1, keepdims=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,9 +184,8 @@ def build_texture_map(
     rows, cols = np.nonzero(ids >= 0)
     if rows.size == 0:
         raise ConfigError("the reference mesh covers no pixel of the texture")
-    face_index = ids[rows, cols].astype(np.int64)
     xy = np.stack([cols, rows], axis=1).astype(np.float64)
-    bary = _barycentric(reference, faces, face_index, xy)
+    face_index, bary = _barycentric(reference, faces, ids[rows, cols].astype(np.int64), xy, depth)
     n = rows.size
     weights = sp.csr_matrix(
         (bary.ravel(), (np.repeat(np.arange(n), 3), faces[face_index].ravel())),
@@ -190,9 +224,10 @@ def rasterize(
     target_points = np.asarray(target_points, dtype=np.float64)
     ids = triangle_ids(target_points, faces, depth, shape)
     rows, cols = np.nonzero(ids >= 0)
-    face_index = ids[rows, cols].astype(np.int64)
     xy = np.stack([cols, rows], axis=1).astype(np.float64)
-    bary = _barycentric(target_points, faces, face_index, xy)
+    face_index, bary = _barycentric(
+        target_points, faces, ids[rows, cols].astype(np.int64), xy, depth
+    )
     src = np.einsum("nk,nkc->nc", bary, source_points[faces[face_index]])
     if background is None:
         out = np.zeros((*shape, *source.shape[2:]), dtype=source.dtype)
