@@ -265,9 +265,21 @@ class FaceTracker:
         points, dpts = self.geometry_.project_jacobian(b)
         image, offset = features
         tmap = self.texture_map_
-        samples = tmap.sample(image, points - offset).astype(np.float64)
-        jx = tmap.weights @ dpts[:, 0, :]  # (P, n)
-        jy = tmap.weights @ dpts[:, 1, :]
+        n = b.size
+        # One sparse product gives the pixel positions and their derivatives.
+        stacked = tmap.weights @ np.concatenate([points - offset, dpts[:, 0, :], dpts[:, 1, :]], 1)
+        samples = (
+            cv2.remap(
+                image,
+                stacked[:, 0].astype(np.float32).reshape(1, -1),
+                stacked[:, 1].astype(np.float32).reshape(1, -1),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            .reshape(tmap.n_pixels, -1)
+            .astype(np.float64)
+        )
+        jx, jy = stacked[:, 2 : 2 + n], stacked[:, 2 + n :]
         textures, jacobians = [], []
         for c in range(samples.shape[1] // 3):
             v, gx, gy = samples[:, 3 * c], samples[:, 3 * c + 1], samples[:, 3 * c + 2]
