@@ -12,12 +12,15 @@ at the closure must be smaller than at the word's vowel:
 The opening is ``AUV11 + AUV0`` (jaw drop + upper-lip raiser, unit values) and, as a second
 measure, the gap between the inner lip midpoints in Candide-3 model units,
 ``0.26 AUV11 + 0.065 AUV0`` (vertices 40 and 87). A stricter variant compares the single
-frame k0 with the word's middle frame. Lost frames are counted over all clips.
+frame k0 with the word's middle frame. Lost frames are counted over all clips. The units in
+each clip's closing silence (mouth at rest) are averaged: their spread across clips measures
+drift and per-clip zero offsets.
 
 Run (nice'd: the machine is shared)::
 
     AVHEAD_DATA=../shared/data nice -n 10 python benchmarks/validate_tracking_grid.py
     ... --limit 20 --config texture_width=80 --overlays /tmp/overlays --overlay-clips bbaf2n
+    ... --person-from bbaf2n   (one person model, from that clip, for every clip)
 
 Writes benchmarks/results/tracking_grid.json (unless --no-write).
 """
@@ -90,7 +93,7 @@ def closure_checks(result, words, fps: float) -> list[dict]:
     return out
 
 
-def write_overlay(clip, config: TrackerConfig, out_dir: Path) -> Path:
+def write_overlay(clip, config: TrackerConfig, out_dir: Path, person=None) -> Path:
     from avhead.tracking import draw_overlay
     from avhead.video import VideoWriter, probe, read_audio
 
@@ -108,6 +111,7 @@ def write_overlay(clip, config: TrackerConfig, out_dir: Path) -> Path:
         track_video(
             clip.video,
             config=config,
+            person=person,
             on_frame=lambda frame, state: writer.write(draw_overlay(frame, state, scale=scale)),
         )
     return path
@@ -120,6 +124,12 @@ def main(argv=None) -> int:
     parser.add_argument("--config", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--overlays", type=Path, default=None, help="folder for overlay mp4s")
     parser.add_argument("--overlay-clips", nargs="*", default=[])
+    parser.add_argument(
+        "--person-from",
+        default=None,
+        metavar="CLIP_ID",
+        help="track this clip first and use its person model for every clip",
+    )
     parser.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1)")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument(
@@ -129,13 +139,17 @@ def main(argv=None) -> int:
     cv2.setNumThreads(args.threads)
     config = _config(args.config)
     clips = list_grid_clips()[:: args.every][: args.limit]
+    person = None
+    if args.person_from:
+        ref = {c.id: c for c in list_grid_clips()}[args.person_from]
+        person = track_video(ref.video, config=config).person
     records, per_clip = [], []
     t_total = time.perf_counter()
     n_frames = 0
     for i, clip in enumerate(clips):
         t0 = time.perf_counter()
         try:
-            result = track_video(clip.video, config=config)
+            result = track_video(clip.video, config=config, person=person)
         except TrackingError as exc:
             print(f"{clip.id}: FAILED {exc}", file=sys.stderr)
             per_clip.append({"id": clip.id, "error": str(exc)})
@@ -143,6 +157,8 @@ def main(argv=None) -> int:
         dt = time.perf_counter() - t0
         n_frames += result.n_frames
         checks = closure_checks(result, clip.words, result.fps)
+        # The closing silence (mouth at rest): the units should return near 0 in every clip.
+        rest = result.units[int(np.ceil(clip.words[-1].end * result.fps)) + 2 :]
         for c in checks:
             c["clip"] = clip.id
         records += checks
@@ -156,6 +172,7 @@ def main(argv=None) -> int:
                 "max_residual": round(float(result.residual.max()), 4),
                 "bilabial_ok": sum(c["ok"] for c in checks),
                 "bilabial_n": len(checks),
+                "rest_units": rest.mean(axis=0).round(4).tolist() if len(rest) else None,
             }
         )
         if (i + 1) % 10 == 0 or i + 1 == len(clips):
@@ -165,6 +182,7 @@ def main(argv=None) -> int:
     by_word = defaultdict(list)
     for r in records:
         by_word[r["word"]].append(r)
+    rest = np.array([c["rest_units"] for c in per_clip if c.get("rest_units") is not None])
     summary = {
         "clips": len(clips),
         "failed_clips": sum("error" in c for c in per_clip),
@@ -175,9 +193,13 @@ def main(argv=None) -> int:
         "closure_smaller_than_vowel": float(np.mean([r["ok"] for r in records])),
         "closure_smaller_than_vowel_gap": float(np.mean([r["ok_gap"] for r in records])),
         "closure_smaller_than_vowel_strict": float(np.mean([r["ok_strict"] for r in records])),
+        "unit_names": list(config.units),
+        "rest_units_mean": rest.mean(axis=0).round(4).tolist(),
+        "rest_units_std_across_clips": rest.std(axis=0).round(4).tolist(),
         "seconds": round(elapsed, 1),
         "frames_per_second": round(n_frames / elapsed, 1),
         "opencv_threads": args.threads,
+        "person_from": args.person_from,
     }
     print(f"\n{'word':>8} {'n':>4} {'ok':>6} {'gap':>6} {'strict':>6} {'closure':>8} {'vowel':>7}")
     for word in BILABIAL_WORDS:
@@ -197,7 +219,7 @@ def main(argv=None) -> int:
         wanted = set(args.overlay_clips)
         for clip in list_grid_clips():
             if clip.id in wanted:
-                print("overlay:", write_overlay(clip, config, args.overlays))
+                print("overlay:", write_overlay(clip, config, args.overlays, person))
     if not args.no_write:
         payload = {
             "summary": summary,

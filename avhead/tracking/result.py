@@ -6,7 +6,7 @@ import csv
 import io
 import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -195,7 +195,7 @@ def track_video(
             times.append(t)
             if tracker.state_ is None:
                 try:
-                    state = tracker.init(frame, person=person)
+                    state = tracker.init(frame, person=person, frame_index=len(pending))
                 except TrackingError as exc:
                     if "no face" not in str(exc):
                         raise
@@ -207,8 +207,8 @@ def track_video(
                             f"({init_error})"
                         ) from None
                     continue
-                for missed in pending:
-                    states.append(_lost_copy(state))
+                for i, missed in enumerate(pending):
+                    states.append(replace(state, lost=True, frame_index=i))
                     if on_frame is not None:
                         on_frame(missed, states[-1])
                 pending = []
@@ -253,9 +253,3 @@ def track_video(
         float(np.median(result.residual)),
     )
     return result
-
-
-def _lost_copy(state: TrackState) -> TrackState:
-    from dataclasses import replace
-
-    return replace(state, lost=True)

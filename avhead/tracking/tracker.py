@@ -142,8 +142,9 @@ class FaceTracker:
         person: PersonModel | None = None,
         shape_params: np.ndarray | None = None,
         landmarks: Landmarks | None = None,
+        frame_index: int = 0,
     ) -> TrackState:
-        """Start tracking on ``frame``.
+        """Start tracking on ``frame`` (number ``frame_index`` of its video).
 
         Without ``person`` the frame is assumed neutral (mouth closed, units zero, head
         frontal): the face is detected, pose and shape fitted to the landmarks, and the frame's
@@ -190,7 +191,7 @@ class FaceTracker:
                 f"reference texture {n_values} (made with another Candide model?)"
             )
         self.initial_scale_ = float(pose[3])
-        self._frame_index = 0
+        self._frame_index = int(frame_index)
         self.appearance_ = AppearanceModel(
             rate=cfg.learning_rate,
             variance_init=cfg.variance_init,

@@ -78,3 +78,15 @@ def test_tracker_flags_a_lost_face_and_recovers(synthetic, candide, rng):
 def test_step_before_init_is_an_error(synthetic):
     with pytest.raises(TrackingError, match="not initialised"):
         FaceTracker().step(synthetic.frames[0])
+
+
+def test_leading_frames_without_a_face_are_lost(synthetic, candide, rng):
+    frames = synthetic.frames[:8].copy()
+    frames[:2] = rng.integers(0, 256, frames[:2].shape, dtype=np.uint8)
+    indices = []
+    result = track_video(
+        frames, candide=candide, on_frame=lambda f, s: indices.append(s.frame_index)
+    )
+    assert result.lost.tolist() == [True, True] + [False] * 6
+    assert indices == list(range(8))
+    np.testing.assert_allclose(result.units[0], result.units[2])  # filled with the first fit
