@@ -14,7 +14,9 @@ measure, the gap between the inner lip midpoints in Candide-3 model units,
 ``0.26 AUV11 + 0.065 AUV0`` (vertices 40 and 87). A stricter variant compares the single
 frame k0 with the word's middle frame. Lost frames are counted over all clips. The units in
 each clip's closing silence (mouth at rest) are averaged: their spread across clips measures
-drift and per-clip zero offsets.
+drift and per-clip zero offsets. Drift proper: the units of each clip's last frame, tracked
+through the clip, minus those of the same frame fitted alone (no history) to the clip's neutral
+texture (its person model).
 
 Run (nice'd: the machine is shared)::
 
@@ -44,7 +46,7 @@ sys.path.insert(0, str(ROOT))
 from avhead._atomic import atomic_write_text  # noqa: E402
 from avhead.corpus.grid import list_grid_clips  # noqa: E402
 from avhead.errors import TrackingError  # noqa: E402
-from avhead.tracking import TrackerConfig, track_video  # noqa: E402
+from avhead.tracking import FaceTracker, TrackerConfig, track_video  # noqa: E402
 
 BILABIAL_WORDS = ("bin", "place", "blue", "by", "please", "b", "p")
 
@@ -148,8 +150,14 @@ def main(argv=None) -> int:
     n_frames = 0
     for i, clip in enumerate(clips):
         t0 = time.perf_counter()
+        last = {}
         try:
-            result = track_video(clip.video, config=config, person=person)
+            result = track_video(
+                clip.video,
+                config=config,
+                person=person,
+                on_frame=lambda frame, state, last=last: last.update(frame=frame),
+            )
         except TrackingError as exc:
             print(f"{clip.id}: FAILED {exc}", file=sys.stderr)
             per_clip.append({"id": clip.id, "error": str(exc)})
@@ -159,6 +167,10 @@ def main(argv=None) -> int:
         checks = closure_checks(result, clip.words, result.fps)
         # The closing silence (mouth at rest): the units should return near 0 in every clip.
         rest = result.units[int(np.ceil(clip.words[-1].end * result.fps)) + 2 :]
+        # Drift: the last frame tracked through the clip vs fitted on its own to the same
+        # neutral texture (the clip's person model), with no history.
+        direct = FaceTracker(config).init(last["frame"], person=result.person)
+        drift = (result.units[-1] - direct.units).round(4).tolist()
         for c in checks:
             c["clip"] = clip.id
         records += checks
@@ -173,6 +185,7 @@ def main(argv=None) -> int:
                 "bilabial_ok": sum(c["ok"] for c in checks),
                 "bilabial_n": len(checks),
                 "rest_units": rest.mean(axis=0).round(4).tolist() if len(rest) else None,
+                "drift_last_frame": drift,
             }
         )
         if (i + 1) % 10 == 0 or i + 1 == len(clips):
@@ -196,6 +209,12 @@ def main(argv=None) -> int:
         "unit_names": list(config.units),
         "rest_units_mean": rest.mean(axis=0).round(4).tolist(),
         "rest_units_std_across_clips": rest.std(axis=0).round(4).tolist(),
+        "drift_last_frame_mean_abs": np.abs(
+            [c["drift_last_frame"] for c in per_clip if "drift_last_frame" in c]
+        )
+        .mean(axis=0)
+        .round(4)
+        .tolist(),
         "seconds": round(elapsed, 1),
         "frames_per_second": round(n_frames / elapsed, 1),
         "opencv_threads": args.threads,

@@ -83,7 +83,9 @@ def reference_texture_map(candide: Candide, width: int, top: float | None = None
     ref = np.empty((g.shape[0], 2))
     ref[:, 0] = margin + (g[:, 0] - lo[0]) * scale
     ref[:, 1] = margin + (hi[1] - g[:, 1]) * scale
-    return build_texture_map(ref, faces, width=width, height=height, depth=g[:, 2])
+    return build_texture_map(
+        ref, faces, width=width, height=height, depth=g[:, 2], model_spacing=1.0 / scale
+    )
 
 
 @cache
@@ -237,14 +239,17 @@ class FaceTracker:
         if x1 - x0 < 8 or y1 - y0 < 8:
             x0, y0, x1, y1 = 0, 0, width, height
         crop = frame[y0:y1, x0:x1]
+        # A face much larger than the texture would alias: blur at least half a texture pixel.
+        spacing = self.initial_scale_ * self.texture_map_.model_spacing
+        sigma = max(cfg.smoothing, 0.5 * spacing) if cfg.smoothing > 0 else 0.0
         chans = [cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0]
         if cfg.channels == "gray+redness":
             lab = cv2.cvtColor(crop, cv2.COLOR_RGB2LAB)
             chans.append(lab[..., 1].astype(np.float32) / 255.0)
         stack = []
         for ch in chans:
-            if cfg.smoothing > 0:
-                ch = cv2.GaussianBlur(ch, (0, 0), cfg.smoothing)
+            if sigma > 0:
+                ch = cv2.GaussianBlur(ch, (0, 0), sigma)
             stack += [
                 ch,
                 cv2.Sobel(ch, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),

@@ -125,6 +125,8 @@ class TextureMap:
         ``weights @ points`` gives every pixel's position for a mesh placement ``points``.
     reference : ndarray, shape (n_vertices, 2)
         The vertex positions that define the reference texture.
+    model_spacing : float
+        Size of one texture pixel in the units of the mesh it was drawn from (1 if unknown).
     """
 
     width: int
@@ -136,6 +138,7 @@ class TextureMap:
     faces: np.ndarray
     weights: sp.csr_matrix
     reference: np.ndarray
+    model_spacing: float = 1.0
 
     @property
     def n_pixels(self) -> int:
@@ -174,8 +177,10 @@ def build_texture_map(
     width: int,
     height: int,
     depth: np.ndarray | None = None,
+    model_spacing: float = 1.0,
 ) -> TextureMap:
-    """Rasterise the mesh drawn at ``reference`` (pixels) into a :class:`TextureMap`."""
+    """Rasterise the mesh drawn at ``reference`` (pixels) into a :class:`TextureMap`;
+    ``model_spacing`` records the size of a pixel in the mesh's own units."""
     reference = np.asarray(reference, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if width < 4 or height < 4:
@@ -201,6 +206,7 @@ def build_texture_map(
         faces=faces,
         weights=weights,
         reference=reference,
+        model_spacing=float(model_spacing),
     )
 
 

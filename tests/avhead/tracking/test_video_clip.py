@@ -49,3 +49,19 @@ def test_draw_overlay(synthetic, candide):
     plain = draw_overlay(frame, state, text=False)
     assert plain.shape == frame.shape and not np.array_equal(plain, frame)
     assert np.array_equal(frame, synthetic.frames[0])  # the input is not drawn on
+
+
+def test_a_face_three_times_larger(grid_clip):
+    """The texture stays 64 pixels wide: a large face is blurred, not aliased, and tracks."""
+    import cv2
+
+    from avhead.video import read_video
+
+    frames, _, _ = read_video(grid_clip, max_frames=30)
+    small = track_video(frames)
+    big = np.stack([cv2.resize(f, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC) for f in frames])
+    large = track_video(big)
+    assert not large.lost.any()
+    np.testing.assert_allclose(large.pose[:, 3], 3 * small.pose[:, 3], rtol=0.05)
+    jaw_small, jaw_large = small.visual(["AUV11"])[:, 0], large.visual(["AUV11"])[:, 0]
+    assert np.corrcoef(jaw_small, jaw_large)[0, 1] > 0.9
