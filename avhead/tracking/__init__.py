@@ -10,7 +10,7 @@ See docs/tracking.md for the algorithm, the units of the values and measured acc
 
 from avhead.errors import TrackerConfigError, TrackingError
 from avhead.tracking.config import TrackerConfig
-from avhead.tracking.detect import Landmarks, detect_landmarks
+from avhead.tracking.detect import FaceNotFoundError, Landmarks, detect_landmarks
 from avhead.tracking.geometry import POSE_NAMES
 from avhead.tracking.overlay import draw_overlay
 from avhead.tracking.person import PersonModel
@@ -30,4 +30,5 @@ __all__ = [
     "POSE_NAMES",
     "TrackingError",
     "TrackerConfigError",
+    "FaceNotFoundError",
 ]

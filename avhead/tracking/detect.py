@@ -20,7 +20,7 @@ import numpy as np
 from avhead.candide import Candide
 from avhead.errors import TrackingError
 
-__all__ = ["Landmarks", "detect_landmarks", "fit_initial", "SHAPE_FIT_UNITS"]
+__all__ = ["Landmarks", "FaceNotFoundError", "detect_landmarks", "fit_initial", "SHAPE_FIT_UNITS"]
 
 _log = logging.getLogger(__name__)
 
@@ -35,6 +35,10 @@ SHAPE_FIT_UNITS: tuple[str, ...] = ("Mouth vertical position", "Mouth width")
 
 # Face-box geometry used when the eye cascade fails (fractions of the box, measured on GRID).
 _EYE_FRACTIONS = ((0.32, 0.39), (0.66, 0.39))
+
+
+class FaceNotFoundError(TrackingError):
+    """The face detector found no face in a frame."""
 
 
 @cache
@@ -75,7 +79,7 @@ def _detect_face(gray: np.ndarray, min_face: float) -> tuple[int, int, int, int]
         cv2.equalizeHist(gray), scaleFactor=1.1, minNeighbors=5, minSize=(size, size)
     )
     if len(faces) == 0:
-        raise TrackingError(
+        raise FaceNotFoundError(
             f"no face found by the Haar cascade in the {width}x{height} frame "
             f"(faces smaller than {size} pixels are ignored)"
         )
@@ -151,7 +155,8 @@ def _detect_mouth(frame: np.ndarray, gray: np.ndarray, eyes) -> tuple:
 def detect_landmarks(frame: np.ndarray, *, min_face: float = 0.2) -> Landmarks:
     """Find the face, eyes and mouth in an RGB (or gray) uint8 frame.
 
-    Raises :class:`~avhead.errors.TrackingError` when no face is found.
+    Raises :class:`FaceNotFoundError` (a :class:`~avhead.errors.TrackingError`) when no face is
+    found.
     """
     frame = np.asarray(frame)
     if frame.dtype != np.uint8 or frame.ndim not in (2, 3):

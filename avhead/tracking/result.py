@@ -15,6 +15,7 @@ from avhead._atomic import atomic_write_text
 from avhead.candide import Candide
 from avhead.errors import TrackerConfigError, TrackingError, VideoError
 from avhead.tracking.config import TrackerConfig
+from avhead.tracking.detect import FaceNotFoundError
 from avhead.tracking.geometry import POSE_NAMES
 from avhead.tracking.person import PersonModel
 from avhead.tracking.tracker import FaceTracker, TrackState
@@ -189,16 +190,14 @@ def track_video(
     times: list[float] = []
     states: list[TrackState] = []
     pending: list[np.ndarray] = []
-    init_error: TrackingError | None = None
+    init_error: FaceNotFoundError | None = None
     try:
         for t, frame in frames:
             times.append(t)
             if tracker.state_ is None:
                 try:
                     state = tracker.init(frame, person=person, frame_index=len(pending))
-                except TrackingError as exc:
-                    if "no face" not in str(exc):
-                        raise
+                except FaceNotFoundError as exc:
                     init_error = exc
                     pending.append(frame)
                     if len(pending) >= config.init_frames:

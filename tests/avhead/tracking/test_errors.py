@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from avhead.errors import ConfigError, TrackerConfigError, TrackingError
-from avhead.tracking import FaceTracker, TrackerConfig, detect_landmarks, track_video
+from avhead.tracking import (
+    FaceNotFoundError,
+    FaceTracker,
+    TrackerConfig,
+    detect_landmarks,
+    track_video,
+)
 
 
 @pytest.mark.parametrize(
@@ -58,8 +64,10 @@ def test_config_must_be_a_tracker_config():
 
 def test_no_face_in_a_frame(rng):
     noise = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
-    with pytest.raises(TrackingError, match="no face found by the Haar cascade"):
+    with pytest.raises(FaceNotFoundError, match="no face found by the Haar cascade"):
         detect_landmarks(noise)
+    with pytest.raises(TrackingError, match="expected an RGB or gray uint8 frame"):
+        detect_landmarks(noise.astype(np.float32))
 
 
 def test_no_face_in_a_video(rng, candide):
