@@ -344,14 +344,8 @@ class FaceTracker:
                 t_cost, t_r = self._cost(t_texture, trial)
                 if t_cost <= cost:
                     moved = float(np.abs(t_points - points).max())
-                    b, texture, jac, points, cost, r = (
-                        trial,
-                        t_texture,
-                        t_jac,
-                        t_points,
-                        t_cost,
-                        t_r,
-                    )
+                    b, cost, r = trial, t_cost, t_r
+                    texture, jac, points = t_texture, t_jac, t_points
                     lam = max(lam / 10, 1e-7)
                     accepted = True
                     break
@@ -400,28 +394,29 @@ class FaceTracker:
         previous = self.state_
         b0 = previous.params
         if previous.lost and cfg.reinitialise:
-            state = self._reinitialise(frame, b0)
+            state = self._reinitialise(frame)
             if state is not None:
                 self.state_ = state
                 return state
         features = self._features(frame, self.geometry_.project(b0))
         b, texture, weights, iterations = self._fit(features, b0, cfg.max_iterations)
         residual = float(np.sqrt(np.mean((texture - self._mean) ** 2)))
-        reason = self._implausible(b, frame.shape)
+        implausible = self._implausible(b, frame.shape)
+        reason = implausible
         if reason is None and residual > cfg.lost_residual:
             reason = f"texture residual {residual:.2f} > {cfg.lost_residual}"
         if reason is not None:
+            # An implausible pose is dropped (the last one is kept); a poor texture match keeps
+            # the fit but does not teach the appearance model.
             _log.info("frame %d: lost (%s)", self._frame_index, reason)
-            state = self._make_state(
-                b0 if self._implausible(b, frame.shape) else b, residual, True, iterations
-            )
+            state = self._make_state(b0 if implausible else b, residual, True, iterations)
         else:
             self.appearance_.update(texture, np.minimum(weights, 1.0))
             state = self._make_state(b, residual, False, iterations)
         self.state_ = state
         return state
 
-    def _reinitialise(self, frame: np.ndarray, b_previous: np.ndarray) -> TrackState | None:
+    def _reinitialise(self, frame: np.ndarray) -> TrackState | None:
         """Re-detect the face and fit from there; ``None`` when that fails too."""
         cfg = self.config
         try:
