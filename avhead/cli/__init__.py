@@ -28,6 +28,10 @@ __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
+    ("track", "avhead.cli.track"),
+    ("train", "avhead.cli.train"),
+    ("invert", "avhead.cli.invert"),
+    ("evaluate", "analysis.cli.evaluate"),
     ("protocol", "perceptual.cli.protocol"),
     ("stimuli", "perceptual.cli.stimuli"),
 )
