@@ -1,0 +1,669 @@
+"""Target heads: load glTF/GLB, OBJ(+MTL) and PLY through trimesh, keep their parts and roles.
+
+A :class:`Head` is a tuple of :class:`Part` objects (one per mesh of a glTF scene, one per
+material group of an OBJ), each with its vertices, triangles, UVs, normals, texture image and
+base colour, plus a *role* that says how the part moves when the face talks:
+
+``skin``
+    driven by Candide-3 through the UV interpolation of :mod:`avhead.retarget`;
+``eyes``, ``upper_teeth``
+    rigid with the skull (they never move under mouth units);
+``lower_teeth``, ``tongue``
+    follow the jaw;
+``other``
+    follows the nearest skin vertex (eyelashes, eyebrows, beards, tear films...).
+
+Roles are guessed from part and material names (:func:`guess_role`) and can be overridden with
+``roles={"part name": "role"}``. A part whose name says teeth without saying upper or lower is
+split geometrically into its upper and lower arch (connected components on either side of the
+largest vertical gap between them); a part named gums-and-tongue is split into upper gums, lower
+gums and tongue (by height relative to the occlusal plane of the teeth, and by distance from the
+lower teeth). "Vertical" is the head's ``up`` axis, +y by default (the glTF convention).
+
+Vertices that are one point of the surface but were split by the file format (UV seams, one
+vertex list per glTF primitive) share a *weld id* (:attr:`Head.weld`): the retargeting gives
+them one displacement, so UV seams never tear. For OBJ files the weld ids are the file's own
+vertex numbers; for other formats coincident vertices are welded unless welding them would make
+an edge non-manifold (a cut mouth whose lips touch keeps its two lips apart).
+
+Texture convention: ``Part.texture`` is an image array whose row 0 is the top of the image; a
+vertex with texture coordinate ``(u, v)`` samples column ``u * W`` and row ``(1 - v) * H``
+(OpenGL's convention, which pyrender follows).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from avhead.errors import HeadError
+
+__all__ = [
+    "ROLES",
+    "REFERENCE_HEADS",
+    "Part",
+    "Head",
+    "load_head",
+    "resolve_head",
+    "guess_role",
+]
+
+_log = logging.getLogger(__name__)
+
+#: The roles a part can take (see the module docstring for what each means).
+ROLES: tuple[str, ...] = ("skin", "eyes", "upper_teeth", "lower_teeth", "tongue", "other")
+
+#: Reference heads by name: files relative to the data folder (:func:`avhead.data.data_path`).
+#: ``texture`` is attached when the file carries none; ``flip_texture_v`` flips the image
+#: vertically (Lee Perry-Smith's UVs, as trimesh reads them, address the image bottom-up).
+REFERENCE_HEADS: dict[str, dict] = {
+    "lee-perry-smith": {
+        "path": "heads/lee-perry-smith/LeePerrySmith.glb",
+        "texture": "heads/lee-perry-smith/Map-COL.jpg",
+        "flip_texture_v": True,
+    },
+    "ict-facekit": {"path": "heads/ict-facekit/generic_neutral_mesh.obj"},
+}
+
+_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
+
+# (pattern, role) tried in order on "part name + material name", lower-cased.
+_ROLE_PATTERNS: tuple[tuple[str, str], ...] = (
+    (r"gum.*tongue|tongue.*gum", "mouth"),  # split geometrically
+    (r"tongue", "tongue"),
+    (r"(upper|top|maxill).*(teeth|tooth|gum)|(teeth|tooth|gum).*(upper|top)", "upper_teeth"),
+    (
+        r"(lower|bottom|mandib|jaw).*(teeth|tooth|gum)|(teeth|tooth|gum).*(lower|bottom)",
+        "lower_teeth",
+    ),
+    (r"teeth|tooth|dent", "teeth"),  # split geometrically
+    (r"gum", "mouth"),
+    (r"lash|brow|lacrimal|tear|occlusion|eyeblend|eye_?blend|hair|beard|mustache", "other"),
+    (r"eye|iris|sclera|cornea|pupil", "eyes"),
+    (r"skin|face|head|body|neck|scalp|ear|skull", "skin"),
+)
+
+
+def guess_role(name: str, material: str | None = None) -> str | None:
+    """The role suggested by a part's name and material, or ``None`` when nothing matches.
+
+    Besides the :data:`ROLES` it may return ``"teeth"`` (upper and lower teeth in one part) or
+    ``"mouth"`` (gums and tongue in one part): :func:`load_head` splits those geometrically.
+    """
+    text = f"{name} {material or ''}".lower()
+    for pattern, role in _ROLE_PATTERNS:
+        if re.search(pattern, text):
+            return role
+    return None
+
+
+@dataclass(frozen=True, eq=False)
+class Part:
+    """One mesh of a head: geometry, texture coordinates, appearance and role."""
+
+    name: str
+    role: str
+    vertices: np.ndarray  # (n, 3) float64
+    faces: np.ndarray  # (m, 3) int64, indices into vertices
+    normals: np.ndarray  # (n, 3) unit vertex normals
+    uv: np.ndarray | None = None  # (n, 2) texture coordinates, OpenGL convention
+    texture: np.ndarray | None = None  # (h, w, 3|4) uint8, row 0 at the top
+    color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)  # base colour, RGBA 0-1
+    material: str | None = None
+    weld: np.ndarray | None = None  # (n,) int: weld ids, see Head.weld
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Head:
+    """A target head: its parts, where it came from, and the weld of split vertices."""
+
+    parts: tuple[Part, ...]
+    source: str = ""
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    sha256: str = ""
+
+    # ------------------------------------------------------------------ stacked views
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """Start of each part in the stacked vertex array, shape ``(n_parts + 1,)``."""
+        return np.concatenate([[0], np.cumsum([p.n_vertices for p in self.parts])]).astype(int)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.offsets[-1])
+
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        """All parts' vertices stacked in part order, shape ``(n_vertices, 3)``."""
+        return np.concatenate([p.vertices for p in self.parts])
+
+    @cached_property
+    def faces(self) -> np.ndarray:
+        """All triangles, indexing :attr:`vertices`, shape ``(n_faces, 3)``."""
+        return np.concatenate([p.faces + o for p, o in zip(self.parts, self.offsets, strict=False)])
+
+    @cached_property
+    def vertex_part(self) -> np.ndarray:
+        """Part index of every stacked vertex, shape ``(n_vertices,)``."""
+        return np.repeat(np.arange(len(self.parts)), np.diff(self.offsets))
+
+    @cached_property
+    def vertex_role(self) -> np.ndarray:
+        """Role name of every stacked vertex, shape ``(n_vertices,)``."""
+        return np.array([p.role for p in self.parts], dtype=object)[self.vertex_part]
+
+    @cached_property
+    def weld(self) -> np.ndarray:
+        """Weld id of every stacked vertex, shape ``(n_vertices,)``, ids ``0 .. n_welded - 1``.
+
+        Vertices with the same weld id are one point of the surface.
+        """
+        raw = np.concatenate(
+            [
+                p.weld if p.weld is not None else -1 - np.arange(p.n_vertices) - o
+                for p, o in zip(self.parts, self.offsets, strict=False)
+            ]
+        )
+        _, ids = np.unique(raw, return_inverse=True)
+        return ids.astype(np.int64)
+
+    @property
+    def n_welded(self) -> int:
+        return int(self.weld.max()) + 1 if self.n_vertices else 0
+
+    @cached_property
+    def welded_vertices(self) -> np.ndarray:
+        """One position per weld id (the first member's), shape ``(n_welded, 3)``."""
+        first = np.full(self.n_welded, -1)
+        first[self.weld[::-1]] = np.arange(self.n_vertices)[::-1]
+        return self.vertices[first]
+
+    @cached_property
+    def welded_faces(self) -> np.ndarray:
+        """Triangles over weld ids, shape ``(n_faces, 3)``."""
+        return self.weld[self.faces]
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise HeadError(
+            f"{self.source}: no part named {name!r} (parts: {', '.join(self.part_names)})"
+        )
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parts)
+
+    @property
+    def roles(self) -> dict[str, str]:
+        """Part name -> role."""
+        return {p.name: p.role for p in self.parts}
+
+    def role_mask(self, *roles: str) -> np.ndarray:
+        """Boolean mask over stacked vertices whose part has one of ``roles``."""
+        return np.isin(self.vertex_role.astype(str), roles)
+
+    @cached_property
+    def skin_has_uv(self) -> bool:
+        skin = [p for p in self.parts if p.role == "skin"]
+        return bool(skin) and all(p.uv is not None for p in skin)
+
+    def with_roles(self, roles: Mapping[str, str]) -> Head:
+        """A copy with some parts' roles replaced (``{part name: role}``)."""
+        _check_roles(roles, self.part_names, self.source)
+        parts = tuple(replace(p, role=roles.get(p.name, p.role)) for p in self.parts)
+        return replace(self, parts=parts)
+
+    def with_vertices(self, vertices: np.ndarray) -> Head:
+        """A copy with new stacked vertex positions (normals recomputed)."""
+        vertices = np.asarray(vertices, dtype=float)
+        if vertices.shape != (self.n_vertices, 3):
+            raise HeadError(
+                f"expected vertices of shape {(self.n_vertices, 3)}, got {vertices.shape}"
+            )
+        parts = []
+        for p, a, b in zip(self.parts, self.offsets[:-1], self.offsets[1:], strict=False):
+            v = vertices[a:b]
+            parts.append(replace(p, vertices=v, normals=vertex_normals(v, p.faces)))
+        return replace(self, parts=tuple(parts))
+
+    @cached_property
+    def scale(self) -> float:
+        """Diagonal of the skin's bounding box (all parts' if there is no skin)."""
+        mask = self.role_mask("skin")
+        points = self.vertices[mask] if mask.any() else self.vertices
+        return float(np.linalg.norm(points.max(0) - points.min(0)))
+
+
+# ---------------------------------------------------------------------------------- geometry
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, shape ``(n_vertices, 3)`` (zero-area -> +z)."""
+    vertices = np.asarray(vertices, dtype=float)
+    tri = vertices[faces]
+    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_n)
+    length = np.linalg.norm(normals, axis=1)
+    bad = length <= 1e-20
+    normals[bad] = (0.0, 0.0, 1.0)
+    length[bad] = 1.0
+    return normals / length[:, None]
+
+
+def _weld_by_position(vertices: np.ndarray, faces: np.ndarray, *, tol: float) -> np.ndarray:
+    """Weld ids for coincident vertices, except where welding creates non-manifold edges."""
+    if len(vertices) == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = np.round(vertices / tol).astype(np.int64)
+    _, ids = np.unique(keys, axis=0, return_inverse=True)
+    ids = ids.ravel().astype(np.int64)
+    welded = ids[faces]
+    edges = np.sort(np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]]), 1)
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    bad = np.unique(uniq[counts > 2])
+    if len(bad):
+        # Welding these groups glues two sheets together (e.g. touching lips): keep them apart.
+        _log.debug("not welding %d coincident vertex groups (non-manifold)", len(bad))
+        revert = np.isin(ids, bad)
+        ids = ids.copy()
+        ids[revert] = ids.max() + 1 + np.arange(int(revert.sum()))
+    return ids
+
+
+# ---------------------------------------------------------------------------------- loading
+
+
+def resolve_head(head: str | Path) -> tuple[Path, dict]:
+    """Path and loading options of a head given as a reference name or a file path."""
+    name = str(head)
+    if name in REFERENCE_HEADS:
+        from avhead.data import data_path
+
+        spec = REFERENCE_HEADS[name]
+        options = {}
+        if "texture" in spec:
+            options["texture"] = data_path(spec["texture"])
+            options["flip_texture_v"] = spec.get("flip_texture_v", False)
+        return data_path(spec["path"]), options
+    path = Path(head).expanduser()
+    if not path.is_file():
+        raise HeadError(
+            f"head {name!r} is neither a reference head ({', '.join(REFERENCE_HEADS)}) "
+            "nor an existing file"
+        )
+    if path.suffix.lower() not in _SUFFIXES:
+        raise HeadError(
+            f"{path}: unsupported head format {path.suffix!r} (expected one of "
+            f"{', '.join(_SUFFIXES)})"
+        )
+    return path, {}
+
+
+def load_head(
+    head: str | Path,
+    *,
+    roles: Mapping[str, str] | None = None,
+    texture: str | Path | np.ndarray | None = None,
+    flip_texture_v: bool | None = None,
+    up: Sequence[float] = (0.0, 1.0, 0.0),
+    require_uv: bool = False,
+) -> Head:
+    """Load a head from a file (glTF/GLB, OBJ+MTL, PLY) or a reference-head name.
+
+    Parameters
+    ----------
+    head : str or Path
+        A file path or a name in :data:`REFERENCE_HEADS` (``"lee-perry-smith"``,
+        ``"ict-facekit"``).
+    roles : mapping, optional
+        ``{part name: role}`` overriding the guessed roles. A name may be a part of the file
+        (then that part is not split) or a part made by the geometric split (``"M_Teeth:upper"``).
+    texture : path or array, optional
+        Colour texture for the skin parts that carry UVs but no image.
+    flip_texture_v : bool, optional
+        Flip the texture image vertically (see :data:`REFERENCE_HEADS`).
+    up : (3,) float
+        The head's up axis, used to split teeth and gums into upper and lower.
+    require_uv : bool
+        Raise :class:`HeadError` when a skin part has no texture coordinates (otherwise the
+        retargeting falls back to a frontal projection, see :mod:`avhead.retarget`).
+    """
+    path, options = resolve_head(head)
+    if texture is None:
+        texture = options.get("texture")
+    if flip_texture_v is None:
+        flip_texture_v = bool(options.get("flip_texture_v", False))
+    source = str(head) if str(head) in REFERENCE_HEADS else str(path)
+    up_axis = np.asarray(up, dtype=float)
+    if up_axis.shape != (3,) or not np.linalg.norm(up_axis) > 0:
+        raise HeadError(f"up must be a non-zero 3-vector, got {up!r}")
+    up_axis = up_axis / np.linalg.norm(up_axis)
+
+    raw = _read_parts(path)
+    if texture is not None:
+        image = _load_image(texture, flip_texture_v)
+        raw = [
+            replace(p, texture=image) if p.uv is not None and p.texture is None else p for p in raw
+        ]
+    elif flip_texture_v:
+        raw = [
+            replace(p, texture=p.texture[::-1].copy()) if p.texture is not None else p for p in raw
+        ]
+
+    roles = dict(roles or {})
+    parts: list[Part] = []
+    for p in raw:
+        if p.name in roles:
+            parts.append(replace(p, role=roles[p.name]))
+            continue
+        guessed = guess_role(p.name, p.material) or "skin"
+        parts.append(replace(p, role=guessed))
+    parts = _split_mouth_parts(parts, up_axis)
+    _check_roles(roles, tuple(p.name for p in parts) + tuple(p.name for p in raw), source)
+    parts = [replace(p, role=roles.get(p.name, p.role)) for p in parts]
+
+    head_obj = Head(
+        parts=tuple(parts), source=source, up=tuple(up_axis.tolist()), sha256=_sha256(path)
+    )
+    if not head_obj.role_mask("skin").any():
+        raise HeadError(f"{source}: no part has the role 'skin' (roles: {head_obj.roles})")
+    if require_uv:
+        for p in head_obj.parts:
+            if p.role == "skin" and p.uv is None:
+                raise HeadError(
+                    f"{source}: skin part {p.name!r} has no texture coordinates (UVs); "
+                    "the paper's interpolation needs them"
+                )
+    return head_obj
+
+
+def _check_roles(roles: Mapping[str, str], names: Sequence[str], source: str) -> None:
+    for name, role in roles.items():
+        if role not in ROLES:
+            raise HeadError(
+                f"{source}: role {role!r} for part {name!r} is not one of {', '.join(ROLES)}"
+            )
+        if name not in names:
+            raise HeadError(
+                f"{source}: roles name a part {name!r} that the head does not have "
+                f"(parts: {', '.join(dict.fromkeys(names))})"
+            )
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _load_image(texture, flip: bool) -> np.ndarray:
+    if isinstance(texture, np.ndarray):
+        image = texture
+    else:
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(texture) as im:
+                image = np.asarray(im.convert("RGB"))
+        except (OSError, UnidentifiedImageError) as exc:
+            raise HeadError(f"cannot read texture image {texture}: {exc}") from exc
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise HeadError(
+            f"texture must be an (h, w, 3|4) uint8 image, got {image.shape} {image.dtype}"
+        )
+    return np.ascontiguousarray(image[::-1] if flip else image)
+
+
+def _material_appearance(material) -> tuple[np.ndarray | None, tuple, str | None]:
+    """(texture image or None, RGBA colour, material name) of a trimesh material."""
+    if material is None:
+        return None, (0.8, 0.8, 0.8, 1.0), None
+    name = getattr(material, "name", None)
+    image = getattr(material, "baseColorTexture", None)
+    if image is None:
+        image = getattr(material, "image", None)
+    color = getattr(material, "baseColorFactor", None)
+    if color is None:
+        color = getattr(material, "diffuse", None)
+    if color is None:
+        color = np.array([204, 204, 204, 255])
+    color = np.asarray(color, dtype=float).ravel()
+    if color.max() > 1.0:
+        color = color / 255.0
+    if color.size == 3:
+        color = np.append(color, 1.0)
+    tex = None
+    if image is not None:
+        tex = np.asarray(image.convert("RGBA" if image.mode in ("RGBA", "LA") else "RGB"))
+    return tex, tuple(float(c) for c in color[:4]), name
+
+
+def _read_parts(path: Path) -> list[Part]:
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False)
+    except Exception as exc:  # trimesh raises many types on corrupt input
+        raise HeadError(f"cannot read head file {path}: {type(exc).__name__}: {exc}") from exc
+    geometry_nodes = list(loaded.graph.nodes_geometry)
+    parts: list[Part] = []
+    names_seen: set[str] = set()
+    for node in geometry_nodes:
+        transform, geom_name = loaded.graph.get(node)
+        mesh = loaded.geometry.get(geom_name)
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            continue
+        vertices = np.asarray(mesh.vertices, dtype=float)
+        normals = np.asarray(mesh.vertex_normals, dtype=float)
+        if not np.allclose(transform, np.eye(4)):
+            vertices = vertices @ transform[:3, :3].T + transform[:3, 3]
+            normals = normals @ np.linalg.inv(transform[:3, :3])
+            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        uv = None
+        visual = mesh.visual
+        if getattr(visual, "kind", None) == "texture" and getattr(visual, "uv", None) is not None:
+            uv_arr = np.asarray(visual.uv, dtype=float)
+            if uv_arr.shape == (len(vertices), 2) and np.all(np.isfinite(uv_arr)):
+                uv = uv_arr
+        texture, color, material = _material_appearance(getattr(visual, "material", None))
+        if getattr(visual, "kind", None) == "vertex":
+            color = tuple(float(c) for c in np.asarray(visual.vertex_colors)[:, :4].mean(0) / 255)
+        name = str(node if node != geom_name and geom_name in names_seen else geom_name)
+        while name in names_seen:
+            name += "_"
+        names_seen.add(name)
+        parts.append(
+            Part(
+                name=name,
+                role="skin",
+                vertices=vertices,
+                faces=faces,
+                normals=normals,
+                uv=uv,
+                texture=texture if uv is not None else None,
+                color=color,
+                material=material,
+            )
+        )
+    if not parts:
+        raise HeadError(f"{path}: the file holds no triangle mesh (an empty scene or only points)")
+    return _assign_welds(parts, path)
+
+
+def _assign_welds(parts: list[Part], path: Path) -> list[Part]:
+    vertices = np.concatenate([p.vertices for p in parts])
+    offsets = np.concatenate([[0], np.cumsum([p.n_vertices for p in parts])])
+    ids = None
+    if path.suffix.lower() == ".obj":
+        ids = _obj_vertex_ids(path, parts)
+    if ids is None:
+        faces = np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=False)])
+        extent = float(np.linalg.norm(vertices.max(0) - vertices.min(0))) or 1.0
+        ids = _weld_by_position(vertices, faces, tol=1e-7 * extent)
+    return [
+        replace(p, weld=ids[a:b]) for p, a, b in zip(parts, offsets[:-1], offsets[1:], strict=False)
+    ]
+
+
+def _obj_vertex_ids(path: Path, parts: list[Part]) -> np.ndarray | None:
+    """The OBJ file's own vertex number of every loaded vertex (None if it cannot be matched).
+
+    trimesh splits an OBJ vertex into one vertex per (position, texture coordinate) pair; the
+    pair identifies the file's vertex again, even where two file vertices coincide (lips).
+    """
+    text = path.read_text(errors="replace")
+    v_lines = re.findall(r"^v\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.MULTILINE)
+    vt_lines = re.findall(r"^vt\s+(\S+)\s+(\S+)", text, flags=re.MULTILINE)
+    corners = re.findall(
+        r"(-?\d+)(?:/(-?\d*))?(?:/-?\d*)?",
+        " ".join(line[2:] for line in re.findall(r"^f\s.*$", text, flags=re.MULTILINE)),
+    )
+    try:
+        v = np.array(v_lines, dtype=float).reshape(-1, 3)
+        vt = np.array(vt_lines, dtype=float).reshape(-1, 2)
+        vi = np.array([int(a) for a, _ in corners], dtype=np.int64)
+        ti = np.array([int(b) if b else 0 for _, b in corners], dtype=np.int64)
+    except ValueError:
+        return None
+    if len(v) == 0 or len(vi) == 0:
+        return None
+    vi = np.where(vi < 0, len(v) + vi, vi - 1)
+    has_t = ti != 0
+    ti = np.where(ti < 0, len(vt) + ti, ti - 1)
+    lookup: dict[bytes, int] = {}
+    for a, b, t in zip(vi.tolist(), ti.tolist(), has_t.tolist(), strict=False):
+        key = v[a].tobytes() + (vt[b].tobytes() if t and 0 <= b < len(vt) else b"")
+        lookup.setdefault(key, a)
+    ids = []
+    for p in parts:
+        for k in range(p.n_vertices):
+            key = p.vertices[k].tobytes() + (p.uv[k].tobytes() if p.uv is not None else b"")
+            a = lookup.get(key)
+            if a is None:
+                return None
+            ids.append(a)
+    return np.asarray(ids, dtype=np.int64)
+
+
+# ---------------------------------------------------------------------------------- splits
+
+
+def _components(n: int, faces: np.ndarray) -> np.ndarray:
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _split_part(
+    part: Part, labels: np.ndarray, names_roles: Sequence[tuple[str, str]]
+) -> list[Part]:
+    """Split ``part`` by a per-vertex label; a face goes to the label most of its vertices have."""
+    f = labels[part.faces]
+    face_label = np.where(f[:, 1] == f[:, 2], f[:, 1], f[:, 0])
+    out = []
+    for label, (suffix, role) in enumerate(names_roles):
+        faces = part.faces[face_label == label]
+        if len(faces) == 0:
+            continue
+        keep = np.unique(faces)
+        remap = np.full(part.n_vertices, -1)
+        remap[keep] = np.arange(len(keep))
+        out.append(
+            replace(
+                part,
+                name=f"{part.name}:{suffix}",
+                role=role,
+                vertices=part.vertices[keep],
+                faces=remap[faces],
+                normals=part.normals[keep],
+                uv=None if part.uv is None else part.uv[keep],
+                weld=None if part.weld is None else part.weld[keep],
+            )
+        )
+    return out
+
+
+def _largest_gap_split(heights: np.ndarray) -> float:
+    """The middle of the largest gap between sorted values."""
+    order = np.sort(heights)
+    if len(order) < 2:
+        return float(order[0]) if len(order) else 0.0
+    k = int(np.argmax(np.diff(order)))
+    return float(0.5 * (order[k] + order[k + 1]))
+
+
+def _upper_mask(part: Part, up: np.ndarray) -> tuple[np.ndarray, float]:
+    """Upper-arch vertices of a teeth part and the height of the split (occlusal plane).
+
+    Teeth are separate connected components: the components are split at the largest gap
+    between their mean heights. A single connected mesh is split at the largest gap between
+    vertex heights.
+    """
+    h = part.vertices @ up
+    labels = _components(part.n_vertices, part.faces)
+    n_comp = int(labels.max()) + 1
+    if n_comp >= 2:
+        comp_h = np.bincount(labels, weights=h) / np.bincount(labels)
+        split = _largest_gap_split(comp_h)
+        return comp_h[labels] > split, split
+    split = _largest_gap_split(h)
+    return h > split, split
+
+
+def _split_mouth_parts(parts: list[Part], up: np.ndarray) -> list[Part]:
+    """Split 'teeth' parts into upper/lower arches and 'mouth' parts into gums and tongue.
+
+    Gums and tongue: vertices above the occlusal plane of the teeth are the upper gums (rigid
+    with the skull), those below it are the lower gums when they lie within 8 % of the lower
+    arch's size from a lower tooth, the tongue otherwise (both follow the jaw). Without a teeth
+    part the split height is the median vertex height.
+    """
+    splits = {p.name: _upper_mask(p, up) for p in parts if p.role == "teeth"}
+    occlusal = float(np.mean([s for _, s in splits.values()])) if splits else None
+    lower_teeth = [p.vertices[~splits[p.name][0]] for p in parts if p.name in splits]
+    out: list[Part] = []
+    for p in parts:
+        if p.role == "teeth":
+            upper = splits[p.name][0]
+            labels = np.where(upper, 0, 1)
+            out += _split_part(p, labels, (("upper", "upper_teeth"), ("lower", "lower_teeth")))
+        elif p.role == "mouth":
+            h = p.vertices @ up
+            split = occlusal if occlusal is not None else float(np.median(h))
+            labels = np.where(h > split, 0, 1)
+            teeth = np.concatenate(lower_teeth) if lower_teeth else np.zeros((0, 3))
+            if len(teeth):
+                from scipy.spatial import cKDTree
+
+                dist = cKDTree(teeth).query(p.vertices)[0]
+                extent = float(np.linalg.norm(teeth.max(0) - teeth.min(0)))
+                labels[(labels == 1) & (dist > 0.08 * extent)] = 2
+            out += _split_part(
+                p,
+                labels,
+                (("upper", "upper_teeth"), ("lower", "lower_teeth"), ("tongue", "tongue")),
+            )
+        else:
+            out.append(p)
+    return out

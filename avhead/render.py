@@ -1,0 +1,414 @@
+"""Offscreen rendering of heads with pyrender (EGL), and Candide-3 wireframe overlays.
+
+:class:`HeadRenderer` builds one pyrender scene per head: one textured (or coloured) mesh per
+visible part, a key and a fill light from the camera's side, ambient light, and a perspective
+camera placed explicitly (:class:`Camera`, :func:`face_camera` frames the face from the
+calibration). Each :meth:`HeadRenderer.render` call may pass new vertex positions: the vertex
+buffers already on the GPU are overwritten in place (``glBufferSubData``; no new pyrender Mesh
+per frame), with normals recomputed on the welded surface so that UV seams stay smooth.
+
+:func:`draw_wireframe` draws Candide-3's edges (and optionally its vertices as dots) projected
+with the same camera over any frame, for diagnostics and for the calibration tool.
+
+pyrender is imported lazily; ``PYOPENGL_PLATFORM`` defaults to ``egl`` and ``np.infty`` is
+restored for pyrender 0.1.45 under numpy 2.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from avhead.errors import RenderError
+from avhead.head import Head
+
+__all__ = [
+    "Camera",
+    "face_camera",
+    "head_camera",
+    "project",
+    "HeadRenderer",
+    "draw_wireframe",
+    "HIDDEN_PARTS",
+]
+
+#: Parts not drawn by default: overlay meshes made for special shaders (ICT's eye occlusion,
+#: eye blend and tear film meshes render as grey shells with a plain material).
+HIDDEN_PARTS = r"occlusion|eye_?blend|lacrimal|tear|lash"
+
+
+# Multisample count of the framebuffer pyrender creates next (it hard-codes 4).
+_MSAA = {"samples": 4, "patched": False}
+
+
+def _import_pyrender():
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if not hasattr(np, "infty"):
+        np.inf = np.inf  # pyrender 0.1.45 uses np.infty, removed in numpy 2
+    try:
+        import pyrender
+        import pyrender.renderer
+    except Exception as exc:  # ImportError, or OpenGL platform errors
+        raise RenderError(f"cannot import pyrender (PYOPENGL_PLATFORM=egl): {exc}") from exc
+    if not _MSAA["patched"]:
+        # pyrender 0.1.45 always renders with 4x MSAA, which costs Mesa's software rasteriser
+        # about 3x the time of a plain framebuffer: make the sample count selectable.
+        original = pyrender.renderer.glRenderbufferStorageMultisample
+
+        def storage(target, _samples, internal_format, width, height):
+            return original(target, _MSAA["samples"], internal_format, width, height)
+
+        pyrender.renderer.glRenderbufferStorageMultisample = storage
+        _MSAA["patched"] = True
+    return pyrender
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A perspective camera: ``eye`` looking at ``target`` with ``up``; vertical field of view."""
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    yfov: float = math.radians(20.0)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Camera-to-world 4x4 matrix (OpenGL: the camera looks down its -z axis)."""
+        eye, target, up = (np.asarray(a, dtype=float) for a in (self.eye, self.target, self.up))
+        back = eye - target
+        if np.linalg.norm(back) < 1e-12:
+            raise RenderError("camera eye and target coincide")
+        back /= np.linalg.norm(back)
+        right = np.cross(up, back)
+        if np.linalg.norm(right) < 1e-9:
+            raise RenderError("camera up is parallel to the viewing direction")
+        right /= np.linalg.norm(right)
+        true_up = np.cross(back, right)
+        pose = np.eye(4)
+        pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, true_up, back, eye
+        return pose
+
+    def focal(self, height: int) -> float:
+        """Focal length in pixels for an image ``height`` pixels tall."""
+        return 0.5 * height / math.tan(0.5 * self.yfov)
+
+
+def project(points: np.ndarray, camera: Camera, size: tuple[int, int]) -> np.ndarray:
+    """Pixel coordinates (x right, y down) of world points, shape ``(..., 2)``.
+
+    The same projection as the renderer's: pinhole at the image centre.
+    """
+    width, height = size
+    pose = camera.pose
+    p = (np.asarray(points, dtype=float) - pose[:3, 3]) @ pose[:3, :3]
+    z = np.where(-p[..., 2] > 1e-12, -p[..., 2], 1e-12)
+    f = camera.focal(height)
+    out = np.empty((*p.shape[:-1], 2))
+    out[..., 0] = 0.5 * width + f * p[..., 0] / z
+    out[..., 1] = 0.5 * height - f * p[..., 1] / z
+    return out
+
+
+def face_camera(
+    calibration,
+    candide,
+    *,
+    aspect: float = 4 / 3,
+    fill: float = 0.62,
+    yfov: float = math.radians(20.0),
+) -> Camera:
+    """A camera facing Candide-3's front, framing the face (``fill`` of the image height)."""
+    from avhead.calibration import candide_vertices
+
+    points = candide_vertices(calibration, candide)
+    rot = calibration.pose.matrix
+    forward, up = rot[:, 2], rot[:, 1]
+    height = float(np.ptp(points @ up))
+    width = float(np.ptp(points @ rot[:, 0]))
+    center = points.mean(0) - 0.05 * height * up
+    half = 0.5 * max(height, width / aspect) / fill
+    distance = half / math.tan(0.5 * yfov) + float(np.ptp(points @ forward))
+    eye = center + distance * forward
+    return Camera(eye=tuple(eye), target=tuple(center), up=tuple(up), yfov=yfov)
+
+
+def head_camera(head: Head, *, aspect: float = 4 / 3, yfov: float = math.radians(20.0)) -> Camera:
+    """A camera looking at the skin's bounding box along -z (from +z), +y up."""
+    points = head.vertices[head.role_mask("skin")]
+    lo, hi = points.min(0), points.max(0)
+    center = 0.5 * (lo + hi)
+    half = 0.55 * max(hi[1] - lo[1], (hi[0] - lo[0]) / aspect)
+    distance = half / math.tan(0.5 * yfov) + 0.5 * (hi[2] - lo[2])
+    return Camera(eye=(center[0], center[1], center[2] + distance), target=tuple(center), yfov=yfov)
+
+
+class _Normals:
+    """Per-frame vertex normals on the welded surface through one sparse product."""
+
+    def __init__(self, head: Head):
+        import scipy.sparse as sp
+
+        faces = head.welded_faces
+        n_faces = len(faces)
+        rows = faces.ravel()
+        cols = np.repeat(np.arange(n_faces), 3)
+        self.incidence = sp.csr_matrix(
+            (np.ones(len(rows)), (rows, cols)), shape=(head.n_welded, n_faces)
+        )
+        self.faces = head.faces
+        self.weld = head.weld
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        tri = vertices[self.faces]
+        face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        welded = self.incidence @ face_n
+        normals = welded[self.weld]
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        return normals / np.maximum(length, 1e-20)
+
+
+class HeadRenderer:
+    """Render a head offscreen; pass new vertex positions per frame to animate it.
+
+    >>> with HeadRenderer(head, size=(320, 240), camera=cam) as r:
+    ...     frame = r.render(vertices)     # (240, 320, 3) uint8
+
+    Parameters
+    ----------
+    head : Head
+    size : (width, height)
+    camera : Camera, optional
+        Default :func:`head_camera`.
+    background : (3,) float
+        Background colour, RGB 0-1.
+    hidden : str
+        Regular expression of part names not to draw (default :data:`HIDDEN_PARTS`).
+    antialias : int
+        Multisample anti-aliasing samples (0 = off, 4 = pyrender's default). On Mesa's software
+        rasteriser 4x MSAA costs about three times the rendering time.
+    vertex_colors : ndarray, shape (n_vertices, 4), optional
+        RGBA multipliers of the lit colour per stacked vertex
+        (:func:`avhead.shading.mouth_shading`).
+    skin_color : (3,) or (4,) float, optional
+        Base colour for skin parts that have no texture (default: the file's material colour).
+    """
+
+    def __init__(
+        self,
+        head: Head,
+        *,
+        size: tuple[int, int] = (640, 480),
+        camera: Camera | None = None,
+        background: Sequence[float] = (0.32, 0.34, 0.38),
+        hidden: str | None = HIDDEN_PARTS,
+        ambient: float = 0.35,
+        antialias: int = 0,
+        vertex_colors: np.ndarray | None = None,
+        skin_color: Sequence[float] | None = None,
+    ):
+        width, height = (int(size[0]), int(size[1]))
+        if width <= 0 or height <= 0:
+            raise RenderError(f"render size must be positive, got {width}x{height}")
+        pyrender = _import_pyrender()
+        self.head = head
+        self.size = (width, height)
+        self.camera = camera or head_camera(head, aspect=width / height)
+        self._normals = _Normals(head)
+        self._hidden = re.compile(hidden, re.IGNORECASE) if hidden else None
+        self.scene = pyrender.Scene(bg_color=[*background[:3], 1.0], ambient_light=[ambient] * 3)
+        self._parts = []  # (part index, primitive, slice, texcoords, colours)
+        normals = self._normals(head.vertices)
+        if vertex_colors is not None:
+            vertex_colors = np.asarray(vertex_colors, dtype=np.float32)
+            if vertex_colors.shape != (head.n_vertices, 4):
+                raise RenderError(
+                    f"vertex_colors must have shape {(head.n_vertices, 4)}, "
+                    f"got {vertex_colors.shape}"
+                )
+        self._skin_color = None if skin_color is None else tuple(float(c) for c in skin_color)
+        for k, part in enumerate(head.parts):
+            if self._hidden is not None and self._hidden.search(part.name):
+                continue
+            sl = slice(int(head.offsets[k]), int(head.offsets[k + 1]))
+            material = self._material(pyrender, part, self._skin_color)
+            texcoord = part.uv if part.texture is not None and part.uv is not None else None
+            colors = None if vertex_colors is None else vertex_colors[sl]
+            primitive = pyrender.Primitive(
+                positions=part.vertices.astype(np.float32),
+                normals=normals[sl].astype(np.float32),
+                texcoord_0=None if texcoord is None else texcoord.astype(np.float32),
+                color_0=colors,
+                indices=part.faces.astype(np.uint32),
+                material=material,
+            )
+            self.scene.add(pyrender.Mesh(primitives=[primitive], name=part.name))
+            self._parts.append((k, primitive, sl, texcoord, colors))
+        cam = pyrender.PerspectiveCamera(yfov=self.camera.yfov, aspectRatio=width / height)
+        pose = self.camera.pose
+        self._camera_node = self.scene.add(cam, pose=pose)
+        self._add_lights(pyrender, pose)
+        try:
+            self._renderer = pyrender.OffscreenRenderer(width, height)
+        except Exception as exc:
+            raise RenderError(
+                f"cannot create a {width}x{height} offscreen OpenGL context (EGL): {exc}"
+            ) from exc
+        self._uploaded = False
+        if antialias not in (0, 2, 4, 8):
+            raise RenderError(f"antialias must be 0, 2, 4 or 8 samples, got {antialias!r}")
+        self.antialias = int(antialias)
+
+    @staticmethod
+    def _material(pyrender, part, skin_color=None):
+        color = list(part.color)
+        plain_skin = part.role == "skin" and part.texture is None and part.material != "generated"
+        if skin_color is not None and plain_skin:
+            color = [*skin_color[:3], skin_color[3] if len(skin_color) > 3 else 1.0]
+        kwargs = {
+            "metallicFactor": 0.0,
+            "roughnessFactor": 0.75,
+            "doubleSided": True,
+            "baseColorFactor": color,
+        }
+        if part.texture is not None and part.uv is not None:
+            channels = "RGBA" if part.texture.shape[2] == 4 else "RGB"
+            kwargs["baseColorTexture"] = pyrender.Texture(
+                source=part.texture, source_channels=channels
+            )
+            kwargs["baseColorFactor"] = [1.0, 1.0, 1.0, 1.0]
+        if re.search(r"teeth|tooth|sclera|gum|tongue", part.name, re.IGNORECASE):
+            kwargs["roughnessFactor"] = 0.45
+        return pyrender.MetallicRoughnessMaterial(**kwargs)
+
+    def _add_lights(self, pyrender, camera_pose: np.ndarray) -> None:
+        def offset_pose(yaw, pitch):
+            c, s = math.cos(yaw), math.sin(yaw)
+            r_y = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+            c, s = math.cos(pitch), math.sin(pitch)
+            r_x = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+            pose = camera_pose.copy()
+            pose[:3, :3] = camera_pose[:3, :3] @ r_y @ r_x
+            return pose
+
+        self.scene.add(pyrender.DirectionalLight(intensity=2.6), pose=offset_pose(-0.45, 0.35))
+        self.scene.add(pyrender.DirectionalLight(intensity=1.2), pose=offset_pose(0.6, -0.1))
+
+    def set_camera(self, camera: Camera) -> None:
+        self.camera = camera
+        self.scene.set_pose(self._camera_node, pose=camera.pose)
+
+    def _update_buffers(self, vertices: np.ndarray) -> None:
+        from OpenGL.GL import GL_ARRAY_BUFFER, glBindBuffer, glBufferSubData
+
+        normals = self._normals(vertices)
+        self._renderer._platform.make_current()
+        try:
+            for _k, primitive, sl, texcoord, colors in self._parts:
+                columns = [vertices[sl], normals[sl]]
+                if texcoord is not None:
+                    columns.append(texcoord)
+                if colors is not None:
+                    columns.append(colors)
+                data = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
+                glBindBuffer(GL_ARRAY_BUFFER, primitive._buffers[0])
+                glBufferSubData(GL_ARRAY_BUFFER, 0, data.nbytes, data)
+            glBindBuffer(GL_ARRAY_BUFFER, 0)
+        finally:
+            self._renderer._platform.make_uncurrent()
+
+    def render(self, vertices: np.ndarray | None = None) -> np.ndarray:
+        """An RGB frame ``(height, width, 3)`` uint8; ``vertices`` ``(n_vertices, 3)`` replace
+        the head's stacked vertex positions for this and later frames."""
+        if vertices is not None:
+            vertices = np.asarray(vertices, dtype=float)
+            if vertices.shape != (self.head.n_vertices, 3):
+                raise RenderError(
+                    f"expected vertices of shape {(self.head.n_vertices, 3)}, got {vertices.shape}"
+                )
+            if not self._uploaded:
+                self._render()  # the first render uploads the buffers
+            self._update_buffers(vertices)
+        return self._render()
+
+    def _render(self) -> np.ndarray:
+        _MSAA["samples"] = self.antialias  # read when the first render makes the framebuffer
+        try:
+            color, _depth = self._renderer.render(self.scene)
+        except Exception as exc:
+            raise RenderError(f"offscreen rendering failed: {exc}") from exc
+        self._uploaded = True
+        return np.ascontiguousarray(color[:, :, :3])
+
+    def close(self) -> None:
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+    def __enter__(self) -> HeadRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def draw_wireframe(
+    image: np.ndarray,
+    points: np.ndarray,
+    edges: np.ndarray,
+    camera: Camera,
+    *,
+    color: Sequence[int] = (60, 220, 255),
+    thickness: int = 1,
+    dots: np.ndarray | None = None,
+    dot_color: Sequence[int] = (255, 30, 30),
+    dot_radius: int = 2,
+) -> np.ndarray:
+    """Draw projected edges (and ``dots``, world points) over an RGB image; returns a copy.
+
+    ``edges`` is ``(k, 2)`` vertex index pairs into ``points`` (e.g. the triangle edges of
+    Candide-3).
+    """
+    import cv2
+
+    out = np.ascontiguousarray(np.array(image, dtype=np.uint8, copy=True))
+    size = (out.shape[1], out.shape[0])
+    px = project(points, camera, size)
+    shift = 4
+    scale = 1 << shift
+    pts = np.round(px * scale).astype(np.int64)
+    for a, b in np.asarray(edges, dtype=int):
+        cv2.line(
+            out,
+            tuple(pts[a]),
+            tuple(pts[b]),
+            tuple(int(c) for c in color),
+            thickness,
+            cv2.LINE_AA,
+            shift,
+        )
+    if dots is not None and len(dots):
+        dpx = np.round(project(dots, camera, size) * scale).astype(np.int64)
+        for p in dpx:
+            cv2.circle(
+                out,
+                tuple(p),
+                dot_radius * scale,
+                tuple(int(c) for c in dot_color),
+                -1,
+                cv2.LINE_AA,
+                shift,
+            )
+    return out
+
+
+def triangle_edges(faces: np.ndarray) -> np.ndarray:
+    """Unique undirected edges of a triangle list, shape ``(k, 2)``."""
+    faces = np.asarray(faces, dtype=int)
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+    return np.unique(edges, axis=0)

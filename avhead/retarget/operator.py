@@ -1,0 +1,348 @@
+"""Assembling the sparse operator from Candide-3 displacements to head displacements.
+
+See :mod:`avhead.retarget.weights` for the rules; this module applies them to a prepared head
+and returns a ``scipy.sparse.csr_matrix`` of shape ``(head.n_vertices, candide.n_vertices)``.
+Rows are computed once per welded vertex and copied to its stacked members, so vertices split
+by UV seams or parts always move together.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from avhead.calibration import Calibration, candide_vertices
+from avhead.candide import Candide
+from avhead.errors import CalibrationError
+from avhead.head import Head
+from avhead.mouth import surface_graph
+from avhead.retarget.projection import project_candide
+from avhead.retarget.weights import (
+    affine_frame,
+    affine_rows,
+    fade,
+    idw_rows,
+    locate,
+    triangle_uvs,
+)
+
+__all__ = [
+    "build_operator",
+    "parameterisation",
+    "still_vertices",
+    "jaw_vertices",
+    "REGION_STILL",
+    "REGION_FACE",
+    "REGION_FADED",
+    "REGION_PART",
+]
+
+#: Per welded vertex, which rule drives it (``Rig.region``): skin beyond the fade radius
+#: (rigid with the skull), skin inside a Candide-3 triangle, skin outside the triangles with a
+#: faded displacement, a vertex of a non-skin part.
+REGION_STILL, REGION_FACE, REGION_FADED, REGION_PART = 0, 1, 2, 3
+
+_log = logging.getLogger(__name__)
+
+
+def still_vertices(candide: Candide) -> np.ndarray:
+    """Candide-3 vertices used by a triangle that no animation unit moves."""
+    moved = np.zeros(candide.n_vertices, dtype=bool)
+    for unit in candide.animation_units:
+        moved[unit.vertices[np.abs(unit.deltas).sum(1) > 0]] = True
+    used = np.zeros(candide.n_vertices, dtype=bool)
+    used[candide.faces.ravel()] = True
+    return np.nonzero(used & ~moved)[0]
+
+
+def jaw_vertices(candide: Candide, unit: str = "AUV11") -> np.ndarray:
+    """Candide-3 vertices moved by the jaw-drop unit."""
+    u = candide.animation_units[candide.unit_index(unit)]
+    return np.unique(u.vertices[np.abs(u.deltas).sum(1) > 0])
+
+
+def _driven_mask(head: Head) -> np.ndarray:
+    """Stacked vertices of skin parts from the file (not generated)."""
+    mask = np.zeros(head.n_vertices, dtype=bool)
+    for k, p in enumerate(head.parts):
+        if p.role == "skin" and p.material != "generated":
+            mask[head.offsets[k] : head.offsets[k + 1]] = True
+    return mask
+
+
+def parameterisation(
+    head: Head, calibration: Calibration, candide: Candide
+) -> tuple[np.ndarray, str]:
+    """Per stacked vertex 2D parameter (NaN where none) and the source used.
+
+    ``texture``: the texture coordinates of the skin parts. ``frontal`` (heads without UVs):
+    the first two coordinates in Candide-3's frame, ``R^T (x - t) / s``, i.e. a projection
+    onto Candide-3's image plane.
+    """
+    source = str(calibration.options["uv_source"])
+    driven = _driven_mask(head)
+    has_uv = all(
+        p.uv is not None for p in head.parts if p.role == "skin" and p.material != "generated"
+    )
+    if source == "auto":
+        source = "texture" if has_uv else "frontal"
+    uv = np.full((head.n_vertices, 2), np.nan)
+    if source == "texture":
+        if not has_uv:
+            missing = [p.name for p in head.parts if p.role == "skin" and p.uv is None]
+            raise CalibrationError(
+                f"{head.source}: uv_source 'texture' needs UVs, but skin parts "
+                f"{', '.join(map(repr, missing))} have none (use 'frontal' or 'auto')"
+            )
+        for k, p in enumerate(head.parts):
+            if p.role == "skin" and p.uv is not None and p.material != "generated":
+                uv[head.offsets[k] : head.offsets[k + 1]] = p.uv
+        uv = _main_island(head, uv, candide_vertices(calibration, candide))
+    else:
+        pose = calibration.pose
+        local = (head.vertices - np.asarray(pose.translation)) @ pose.matrix / pose.scale
+        uv[driven] = local[driven, :2]
+    return uv, source
+
+
+def uv_islands(head: Head, uv: np.ndarray) -> np.ndarray:
+    """Island label of every stacked vertex with a parameter (-1 elsewhere): connected
+    components of the stacked (unwelded) triangles, whose vertices are split at UV seams."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    ok = np.isfinite(uv[:, 0])
+    faces = head.faces[ok[head.faces].all(1)]
+    n = head.n_vertices
+    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    labels = connected_components(graph, directed=False)[1]
+    return np.where(ok, labels, -1)
+
+
+def _main_island(head: Head, uv: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Keep the parameters of the UV island holding most of Candide-3's nearest head vertices
+    (a face spread over several islands cannot be interpolated across them)."""
+    from scipy.spatial import cKDTree
+
+    labels = uv_islands(head, uv)
+    ok = labels >= 0
+    if not ok.any():
+        return uv
+    idx = np.nonzero(ok)[0]
+    _, nn = cKDTree(head.vertices[idx]).query(points)
+    votes = np.bincount(labels[idx[nn]])
+    main = int(np.argmax(votes))
+    out = uv.copy()
+    out[labels != main] = np.nan
+    return out
+
+
+def _rows_to_coo(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
+    return rows.ravel(), cols.ravel(), vals.ravel()
+
+
+def build_operator(head: Head, calibration: Calibration, candide: Candide):
+    """(operator csr (n_vertices, n_candide), control (n_candide,), region (n_welded,) int8,
+    report dict)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    opts = calibration.options
+    rule = str(opts["interpolation"])
+    compensate = rule == "barycentric" and bool(opts.get("rigid_compensation", True))
+    points = candide_vertices(calibration, candide)
+    n_c = candide.n_vertices
+    faces = candide.faces
+    face_height = calibration.pose.scale * float(np.ptp(candide.vertices[:, 1]))
+    uv, uv_source = parameterisation(head, calibration, candide)
+    graph = surface_graph(head)
+    projection = project_candide(
+        head,
+        points,
+        faces,
+        graph,
+        candidates=int(opts["candidates"]),
+        geodesic_ratio=float(opts["geodesic_ratio"]),
+        need_uv=uv_source == "texture",
+        forward=calibration.pose.matrix[:, 2],
+    )
+    control = projection.control
+    active = projection.active
+    pos = head.welded_vertices
+    n_w = head.n_welded
+
+    tri_xyz = pos[control[faces]]
+    longest = np.max(np.linalg.norm(tri_xyz - np.roll(tri_xyz, 1, axis=1), axis=2), axis=1)
+    limit = 1.6 * float(longest.max())
+    row_of = np.full(n_c, -1, dtype=np.int64)
+    row_of[active] = np.arange(len(active))
+    geo = dijkstra(graph, indices=control[active], limit=limit)
+    tri_uv, tri_ok = triangle_uvs(head, control, faces, uv, candide.vertices[:, :2])
+    candidates = _driven_mask(head) & np.isfinite(uv[:, 0])
+    from avhead.retarget.projection import welded_normals
+
+    face_of, bary, _dist3 = locate(
+        head,
+        uv,
+        tri_uv,
+        tri_ok,
+        tri_xyz,
+        geo,
+        row_of[faces],
+        candidates=candidates,
+        normals=welded_normals(head),
+        forward=calibration.pose.matrix[:, 2],
+    )
+    inside = np.nonzero(face_of >= 0)[0]
+    if len(inside) == 0:
+        raise CalibrationError(f"{head.source}: no skin vertex lies in a Candide-3 triangle")
+    # ---- residual rows for inside vertices (3 entries each)
+    in_cols = faces[face_of[inside]]  # (n_in, 3) Candide vertex ids
+    if rule == "paper":
+        z = tri_xyz[face_of[inside]]  # (n_in, 3 corners, 3 coords)
+        zmat = np.transpose(z, (0, 2, 1))  # columns are control points
+        cond = np.linalg.cond(zmat)
+        in_vals = np.linalg.solve(zmat, pos[inside][:, :, None])[:, :, 0]
+        paper_stats = {
+            "max_abs_gamma": float(np.max(np.abs(in_vals))),
+            "max_abs_gamma_sum_minus_1": float(np.max(np.abs(in_vals.sum(1) - 1.0))),
+            "median_condition_number": float(np.median(cond)),
+            "max_condition_number": float(np.max(cond)),
+        }
+    else:
+        in_vals = bary[inside]
+        paper_stats = None
+
+    # ---- outside skin: nearest inside vertex along the surface, faded
+    skin_w = np.zeros(n_w, dtype=bool)
+    skin_w[head.weld[head.role_mask("skin")]] = True
+    is_inside = np.zeros(n_w, dtype=bool)
+    is_inside[inside] = True
+    radius = float(opts["fade_radius"]) * face_height
+    dist, _pred, sources = dijkstra(
+        graph, indices=inside, min_only=True, return_predecessors=True, limit=radius
+    )
+    outside = np.nonzero(skin_w & ~is_inside)[0]
+    reached = outside[np.isfinite(dist[outside]) & (sources[outside] >= 0)]
+    unreached = np.setdiff1d(outside, reached)
+    slot = np.full(n_w, -1, dtype=np.int64)
+    slot[inside] = np.arange(len(inside))
+    src = slot[sources[reached]]
+    f_reached = fade(dist[reached] / radius)
+    keep = f_reached > 0
+    reached, src, f_reached = reached[keep], src[keep], f_reached[keep]
+    # vertices beyond the fade radius (or not reachable along the skin): no residual motion
+    rest_ids = np.setdiff1d(outside, reached)
+    far_3d = np.array([], dtype=np.int64)
+    if len(unreached):
+        # skin that no surface path reaches within the radius: nearest inside vertex in 3D
+        d3, nn = cKDTree(pos[inside]).query(pos[unreached])
+        f3 = fade(d3 / radius)
+        near = f3 > 0
+        far_3d = unreached[near]
+        reached = np.concatenate([reached, far_3d])
+        src = np.concatenate([src, nn[near]])
+        f_reached = np.concatenate([f_reached, f3[near]])
+        rest_ids = np.setdiff1d(rest_ids, far_3d)
+    out_cols = in_cols[src]
+    out_vals = in_vals[src] * f_reached[:, None]
+
+    res_rows = np.concatenate([inside, reached])
+    res_cols = np.concatenate([in_cols, out_cols])
+    res_vals = np.concatenate([in_vals, out_vals])
+
+    rows_list, cols_list, vals_list = [res_rows.repeat(3)], [res_cols.ravel()], [res_vals.ravel()]
+    frame = affine_frame(points, still_vertices(candide))
+    alpha_c = affine_rows(points, points, frame)  # (n_c, 4)
+    if compensate:
+        skin_ids = np.concatenate([res_rows, rest_ids])
+        alpha_x = affine_rows(pos[skin_ids], points, frame)
+        corr = alpha_x.copy()
+        n_res = len(res_rows)
+        corr[:n_res] -= np.einsum("kj,kjf->kf", res_vals, alpha_c[res_cols])
+        rows_list.append(skin_ids.repeat(4))
+        cols_list.append(np.tile(frame, len(skin_ids)))
+        vals_list.append(corr.ravel())
+    skin_op = sp.csr_matrix(
+        (np.concatenate(vals_list), (np.concatenate(rows_list), np.concatenate(cols_list))),
+        shape=(n_w, n_c),
+    )
+    skin_op.sum_duplicates()
+
+    # ---- disconnected parts
+    role_of = head.vertex_role.astype(str)
+    jaw = jaw_vertices(candide)
+    h = 0.1 * face_height
+    blocks = [skin_op.multiply(skin_w[:, None]).tocsr()]
+    part_counts = {}
+    role_members: dict[str, np.ndarray] = {}
+    for role in ("eyes", "upper_teeth", "lower_teeth", "tongue", "other"):
+        ids = np.unique(head.weld[role_of == role])
+        ids = ids[~skin_w[ids]]
+        role_members[role] = ids
+        part_counts[role] = len(ids)
+    n_roles = np.zeros(n_w)
+    for ids in role_members.values():
+        n_roles[ids] += 1
+    other_ops = []
+    for role, ids in role_members.items():
+        if len(ids) == 0:
+            continue
+        x = pos[ids]
+        if role in ("eyes", "upper_teeth"):
+            vals = affine_rows(x, points, frame)
+            cols = np.tile(frame, (len(ids), 1))
+            block = sp.csr_matrix((vals.ravel(), (ids.repeat(4), cols.ravel())), shape=(n_w, n_c))
+        elif role in ("lower_teeth", "tongue"):
+            w = idw_rows(x, points[jaw], h)
+            corr = affine_rows(x, points, frame) - w @ alpha_c[jaw]
+            rows = np.concatenate([ids.repeat(len(jaw)), ids.repeat(4)])
+            cols = np.concatenate([np.tile(jaw, len(ids)), np.tile(frame, len(ids))])
+            block = sp.csr_matrix(
+                (np.concatenate([w.ravel(), corr.ravel()]), (rows, cols)), shape=(n_w, n_c)
+            )
+        else:  # other: the nearest skin vertex's row
+            skin_ids = np.nonzero(skin_w)[0]
+            _, nn = cKDTree(pos[skin_ids]).query(x)
+            sel = skin_op[skin_ids[nn]].tocoo()
+            block = sp.csr_matrix((sel.data, (ids[sel.row], sel.col)), shape=(n_w, n_c))
+        other_ops.append(block)
+    welded_op = blocks[0]
+    for block in other_ops:
+        welded_op = welded_op + block
+    if np.any(n_roles > 1):
+        scale = np.where(n_roles > 1, 1.0 / np.maximum(n_roles, 1), 1.0)
+        scale[skin_w] = 1.0
+        welded_op = sp.diags(scale) @ welded_op
+    welded_op = welded_op.tocsr()
+    welded_op.eliminate_zeros()
+    operator = welded_op[head.weld].tocsr()
+
+    region = np.zeros(n_w, dtype=np.int8)  # REGION_STILL
+    region[reached] = REGION_FADED
+    region[inside] = REGION_FACE
+    for ids in role_members.values():
+        region[ids] = REGION_PART
+    report = {
+        "interpolation": rule,
+        "rigid_compensation": compensate,
+        "uv_source": uv_source,
+        "projection": projection.report,
+        "triangles_used": int(tri_ok.sum()),
+        "triangles_dropped": [int(f) for f in np.nonzero(~tri_ok)[0]],
+        "welded_vertices": int(n_w),
+        "inside": len(inside),
+        "outside_faded": len(reached),
+        "outside_still": len(rest_ids),
+        "fade_radius": radius,
+        "parts": part_counts,
+        "affine_frame": [int(v) for v in frame],
+        "operator_nnz": int(operator.nnz),
+    }
+    if paper_stats:
+        report["paper_rule"] = paper_stats
+    return operator, control, region, report
