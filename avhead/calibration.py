@@ -313,16 +313,19 @@ def coarse_calibration(
 ) -> tuple[Calibration, dict]:
     """Symmetry frame + profile landmarks -> pose and scale (σ = 0). Returns the calibration and
     the landmarks in head coordinates."""
-    from avhead.landmarks import midline_profile, profile_landmarks, symmetry_frame
+    from avhead.landmarks import (
+        midline_profile,
+        nose_tip_index,
+        profile_landmarks,
+        symmetry_frame,
+    )
 
     candide = candide or load_candide()
     vertices, faces, used, _ = _skin_surface(head)
     frame = symmetry_frame(vertices[used], up=head.up, forward=forward)
     heights, depths = midline_profile(vertices, faces, frame)
     coords = frame.to_frame(vertices[used])
-    good = np.isfinite(depths)
-    upper = heights > np.nanmin(heights[good]) + 0.5 * np.ptp(heights[good])
-    nose_h = heights[good & upper][np.nanargmax(depths[good & upper])]
+    nose_h = heights[nose_tip_index(heights, depths)]
     band = np.abs(coords[:, 1] - nose_h) < 0.02 * np.ptp(coords[:, 1])
     face_width = float(np.ptp(coords[band, 0])) if band.sum() > 2 else float(np.ptp(coords[:, 0]))
     cand_width = float(np.ptp(candide.vertices[:, 0]))

@@ -23,8 +23,9 @@ lower teeth). "Vertical" is the head's ``up`` axis, +y by default (the glTF conv
 Vertices that are one point of the surface but were split by the file format (UV seams, one
 vertex list per glTF primitive) share a *weld id* (:attr:`Head.weld`): the retargeting gives
 them one displacement, so UV seams never tear. For OBJ files the weld ids are the file's own
-vertex numbers; for other formats coincident vertices are welded unless welding them would make
-an edge non-manifold (a cut mouth whose lips touch keeps its two lips apart).
+vertex numbers; for other formats coincident vertices are welded unless their normals differ by
+more than 60 degrees or welding them would make an edge non-manifold (the touching lips of a
+closed mouth face opposite ways and stay apart).
 
 Texture convention: ``Part.texture`` is an image array whose row 0 is the top of the image; a
 vertex with texture coordinate ``(u, v)`` samples column ``u * W`` and row ``(1 - v) * H``
@@ -264,13 +265,46 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / length[:, None]
 
 
-def _weld_by_position(vertices: np.ndarray, faces: np.ndarray, *, tol: float) -> np.ndarray:
-    """Weld ids for coincident vertices, except where welding creates non-manifold edges."""
+def _weld_by_position(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    tol: float,
+    normals: np.ndarray | None = None,
+    max_angle: float = 60.0,
+) -> np.ndarray:
+    """Weld ids for coincident vertices.
+
+    Coincident vertices are one surface point split by a UV seam or a part boundary, unless
+    their ``normals`` differ by more than ``max_angle`` degrees (the two lips of a closed mouth
+    touch with opposite normals) or welding them would make an edge non-manifold.
+    """
     if len(vertices) == 0:
         return np.zeros(0, dtype=np.int64)
     keys = np.round(vertices / tol).astype(np.int64)
     _, ids = np.unique(keys, axis=0, return_inverse=True)
     ids = ids.ravel().astype(np.int64)
+    if normals is not None:
+        counts = np.bincount(ids)
+        shared = np.nonzero(counts[ids] > 1)[0]
+        if len(shared):
+            cos_max = np.cos(np.radians(max_angle))
+            next_id = int(ids.max()) + 1
+            order = shared[np.argsort(ids[shared], kind="stable")]
+            groups = np.split(order, np.nonzero(np.diff(ids[order]))[0] + 1)
+            for group in groups:
+                leaders: list[int] = []
+                for member in group:
+                    match = next(
+                        (g for g in leaders if normals[g] @ normals[member] >= cos_max), None
+                    )
+                    if match is None:
+                        if leaders:
+                            ids[member] = next_id
+                            next_id += 1
+                        leaders.append(int(member))
+                    else:
+                        ids[member] = ids[match]
     welded = ids[faces]
     edges = np.sort(np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]]), 1)
     edges = edges[edges[:, 0] != edges[:, 1]]
@@ -516,7 +550,8 @@ def _assign_welds(parts: list[Part], path: Path) -> list[Part]:
     if ids is None:
         faces = np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=False)])
         extent = float(np.linalg.norm(vertices.max(0) - vertices.min(0))) or 1.0
-        ids = _weld_by_position(vertices, faces, tol=1e-7 * extent)
+        normals = np.concatenate([p.normals for p in parts])
+        ids = _weld_by_position(vertices, faces, tol=1e-7 * extent, normals=normals)
     return [
         replace(p, weld=ids[a:b]) for p, a, b in zip(parts, offsets[:-1], offsets[1:], strict=False)
     ]
@@ -526,40 +561,79 @@ def _obj_vertex_ids(path: Path, parts: list[Part]) -> np.ndarray | None:
     """The OBJ file's own vertex number of every loaded vertex (None if it cannot be matched).
 
     trimesh splits an OBJ vertex into one vertex per (position, texture coordinate) pair; the
-    pair identifies the file's vertex again, even where two file vertices coincide (lips).
+    pair identifies the file's vertex again. Where two file vertices share both (touching lips
+    with a frontal UV map), the loaded triangle is matched to the file polygon holding its
+    corners, which says which file vertex each corner is.
     """
     text = path.read_text(errors="replace")
     v_lines = re.findall(r"^v\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.MULTILINE)
     vt_lines = re.findall(r"^vt\s+(\S+)\s+(\S+)", text, flags=re.MULTILINE)
-    corners = re.findall(
-        r"(-?\d+)(?:/(-?\d*))?(?:/-?\d*)?",
-        " ".join(line[2:] for line in re.findall(r"^f\s.*$", text, flags=re.MULTILINE)),
-    )
+    face_lines = re.findall(r"^f\s+(.*)$", text, flags=re.MULTILINE)
     try:
         v = np.array(v_lines, dtype=float).reshape(-1, 3)
         vt = np.array(vt_lines, dtype=float).reshape(-1, 2)
-        vi = np.array([int(a) for a, _ in corners], dtype=np.int64)
-        ti = np.array([int(b) if b else 0 for _, b in corners], dtype=np.int64)
+        polygons = []
+        for line in face_lines:
+            corners = []
+            for token in line.split():
+                fields = token.split("/")
+                a = int(fields[0])
+                b = int(fields[1]) if len(fields) > 1 and fields[1] else 0
+                corners.append(
+                    (len(v) + a if a < 0 else a - 1, len(vt) + b if b < 0 else b - 1, b != 0)
+                )
+            polygons.append(corners)
     except ValueError:
         return None
-    if len(v) == 0 or len(vi) == 0:
+    if len(v) == 0 or not polygons:
         return None
-    vi = np.where(vi < 0, len(v) + vi, vi - 1)
-    has_t = ti != 0
-    ti = np.where(ti < 0, len(vt) + ti, ti - 1)
-    lookup: dict[bytes, int] = {}
-    for a, b, t in zip(vi.tolist(), ti.tolist(), has_t.tolist(), strict=False):
-        key = v[a].tobytes() + (vt[b].tobytes() if t and 0 <= b < len(vt) else b"")
-        lookup.setdefault(key, a)
+
+    def key(a: int, b: int, has_t: bool) -> bytes:
+        return v[a].tobytes() + (vt[b].tobytes() if has_t and 0 <= b < len(vt) else b"")
+
+    owners: dict[bytes, set[int]] = {}
+    poly_keys = []
+    for poly in polygons:
+        keys = {}
+        for a, b, t in poly:
+            k = key(a, b, t)
+            keys[k] = a
+            owners.setdefault(k, set()).add(a)
+        poly_keys.append(keys)
+    by_key: dict[bytes, list[int]] = {}
+    ambiguous = {k for k, s in owners.items() if len(s) > 1}
+    if ambiguous:
+        for pi, keys in enumerate(poly_keys):
+            for k in keys:
+                if k in ambiguous:
+                    by_key.setdefault(k, []).append(pi)
     ids = []
     for p in parts:
-        for k in range(p.n_vertices):
-            key = p.vertices[k].tobytes() + (p.uv[k].tobytes() if p.uv is not None else b"")
-            a = lookup.get(key)
-            if a is None:
+        local = np.full(p.n_vertices, -1, dtype=np.int64)
+        keys = [
+            p.vertices[k].tobytes() + (p.uv[k].tobytes() if p.uv is not None else b"")
+            for k in range(p.n_vertices)
+        ]
+        for k, kk in enumerate(keys):
+            s = owners.get(kk)
+            if s is None:
                 return None
-            ids.append(a)
-    return np.asarray(ids, dtype=np.int64)
+            if len(s) == 1:
+                local[k] = next(iter(s))
+        if (local < 0).any():
+            for tri in p.faces:
+                tri_keys = [keys[c] for c in tri]
+                for c, kk in zip(tri, tri_keys, strict=True):
+                    if local[c] >= 0:
+                        continue
+                    for pi in by_key.get(kk, []):
+                        if all(t in poly_keys[pi] for t in tri_keys):
+                            local[c] = poly_keys[pi][kk]
+                            break
+            if (local < 0).any():
+                return None
+        ids.append(local)
+    return np.concatenate(ids)
 
 
 # ---------------------------------------------------------------------------------- splits

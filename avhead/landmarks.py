@@ -10,7 +10,9 @@ They drive the coarse step of the automatic calibration
 * **Profile.** The skin is cut by the symmetry plane (:func:`midline_profile`); for each height
   the front-most point of the cut is the facial profile.
 * **Landmarks** on the profile (:func:`profile_landmarks`): the nose tip is the front-most
-  profile point in the upper half of the skin; below it, the profile alternates between valleys
+  profile point above the lowest quarter of the skin (a neck or shoulders may protrude less
+  than the nose, a head without a neck has its nose low); below it, the profile (median
+  filtered) alternates between valleys
   and bumps: subnasale (valley), upper lip (bump), mouth line (valley), lower lip (bump), the
   chin's sulcus (valley) and chin (bump). The search windows are fractions of the nose-to-chin
   distance measured on Candide-3, scaled by the head's face width.
@@ -24,7 +26,14 @@ import numpy as np
 
 from avhead.errors import CalibrationError
 
-__all__ = ["Frame", "symmetry_frame", "midline_profile", "profile_landmarks", "Landmarks"]
+__all__ = [
+    "Frame",
+    "symmetry_frame",
+    "midline_profile",
+    "nose_tip_index",
+    "profile_landmarks",
+    "Landmarks",
+]
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,17 @@ def _smooth(values: np.ndarray, width: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
+def nose_tip_index(heights: np.ndarray, depths: np.ndarray) -> int:
+    """Index of the front-most profile point above the lowest quarter of the profile."""
+    good = np.isfinite(depths)
+    if not good.any():
+        raise CalibrationError("the midline profile is empty")
+    h = heights[good]
+    upper = heights >= h.min() + 0.25 * (h.max() - h.min())
+    cand = np.nonzero(upper & good)[0]
+    return int(cand[np.argmax(depths[cand])])
+
+
 def profile_landmarks(heights: np.ndarray, depths: np.ndarray, *, nose_chin: float) -> Landmarks:
     """Nose tip, subnasale, upper lip, mouth line, lower lip, sulcus and chin on a profile.
 
@@ -204,11 +224,12 @@ def profile_landmarks(heights: np.ndarray, depths: np.ndarray, *, nose_chin: flo
     h = heights[good]
     d = depths[good]
     step = float(np.median(np.diff(h)))
-    d = _smooth(d, max(1, int(0.01 * nose_chin / step)))
-    upper = h > h.min() + 0.5 * (h.max() - h.min())
-    if not upper.any():
-        raise CalibrationError("no profile in the upper half of the skin")
-    nose_i = int(np.nonzero(upper)[0][np.argmax(d[upper])])
+    from scipy.ndimage import median_filter
+
+    # a median removes the spikes where the cut runs into a mouth opening or a nostril
+    width = max(3, int(0.03 * nose_chin / step) | 1)
+    d = _smooth(median_filter(d, size=width, mode="nearest"), max(1, int(0.01 * nose_chin / step)))
+    nose_i = nose_tip_index(h, d)
     nose_h = h[nose_i]
 
     def extremum(lo_frac, hi_frac, kind):

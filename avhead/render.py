@@ -236,7 +236,9 @@ class HeadRenderer:
             if self._hidden is not None and self._hidden.search(part.name):
                 continue
             sl = slice(int(head.offsets[k]), int(head.offsets[k + 1]))
-            material = self._material(pyrender, part, self._skin_color)
+            material = self._material(
+                pyrender, part, self._skin_color, double_sided=part.material == "generated"
+            )
             texcoord = part.uv if part.texture is not None and part.uv is not None else None
             colors = None if vertex_colors is None else vertex_colors[sl]
             primitive = pyrender.Primitive(
@@ -265,7 +267,7 @@ class HeadRenderer:
         self.antialias = int(antialias)
 
     @staticmethod
-    def _material(pyrender, part, skin_color=None):
+    def _material(pyrender, part, skin_color=None, double_sided=False):
         color = list(part.color)
         plain_skin = part.role == "skin" and part.texture is None and part.material != "generated"
         if skin_color is not None and plain_skin:
@@ -273,7 +275,7 @@ class HeadRenderer:
         kwargs = {
             "metallicFactor": 0.0,
             "roughnessFactor": 0.75,
-            "doubleSided": True,
+            "doubleSided": double_sided,
             "baseColorFactor": color,
         }
         if part.texture is not None and part.uv is not None:

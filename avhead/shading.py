@@ -5,7 +5,7 @@ Two things a speech-reading viewer needs that a plain material may not give:
 * **A dark mouth interior.** Skin behind the lips' contact (a mouth socket, a scan's inner
   mouth, the generated cavity) is lit like the face by a simple renderer; a real mouth opening
   is dark. The interior is the skin outside the interpolated face region (``Rig.region``),
-  within a box around the mouth (1.6 mouth widths wide, from 0.4 below to 0.6 above its
+  within a box around the mouth (1.4 mouth widths wide, from 0.35 below to 0.6 above its
   centre, up to 2 deep behind the lip line: lower down is the neck hidden by the chin) that
   the head hides from the front at rest (an orthographic depth render along Candide-3's
   forward axis). Its colour multiplier falls smoothly from 1 at 2 % of the mouth's
@@ -126,9 +126,9 @@ def mouth_shading(
     from avhead.retarget.operator import REGION_FACE
 
     near = (
-        (np.abs(local[:, 0] - center[0]) < 0.8 * width)
+        (np.abs(local[:, 0] - center[0]) < 0.7 * width)
         & (local[:, 1] - center[1] < 0.6 * width)
-        & (local[:, 1] - center[1] > -0.4 * width)
+        & (local[:, 1] - center[1] > -0.35 * width)
         & (depth > 0)
         & (depth < 2.0 * width)
     )

@@ -28,6 +28,8 @@ __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
+    ("fit", "avhead.cli.fit"),
+    ("animate", "avhead.cli.animate"),
 )
 
 _log = logging.getLogger("avhead")

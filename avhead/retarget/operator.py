@@ -167,8 +167,9 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         graph,
         candidates=int(opts["candidates"]),
         geodesic_ratio=float(opts["geodesic_ratio"]),
-        need_uv=uv_source == "texture",
+        allowed=np.isfinite(uv[:, 0]),
         forward=calibration.pose.matrix[:, 2],
+        up=calibration.pose.matrix[:, 1],
     )
     control = projection.control
     active = projection.active
@@ -183,8 +184,12 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     geo = dijkstra(graph, indices=control[active], limit=limit)
     tri_uv, tri_ok = triangle_uvs(head, control, faces, uv, candide.vertices[:, :2])
     candidates = _driven_mask(head) & np.isfinite(uv[:, 0])
-    from avhead.retarget.projection import welded_normals
+    from avhead.retarget.projection import fan_vectors, welded_normals
 
+    up = calibration.pose.matrix[:, 1]
+    skin_faces = head.welded_faces[head.role_mask("skin")[head.faces].all(1)]
+    fan_up = fan_vectors(pos, skin_faces) @ up
+    side = np.where(np.abs(fan_up) > 0.1, np.sign(fan_up), 0.0)
     face_of, bary, _dist3 = locate(
         head,
         uv,
@@ -196,8 +201,12 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         candidates=candidates,
         normals=welded_normals(head),
         forward=calibration.pose.matrix[:, 2],
+        side=side,
+        up=up,
     )
-    inside = np.nonzero(face_of >= 0)[0]
+    is_control = np.zeros(n_w, dtype=bool)
+    is_control[control[active]] = True
+    inside = np.nonzero((face_of >= 0) & ~is_control)[0]
     if len(inside) == 0:
         raise CalibrationError(f"{head.source}: no skin vertex lies in a Candide-3 triangle")
     # ---- residual rows for inside vertices (3 entries each)
@@ -216,6 +225,10 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     else:
         in_vals = bary[inside]
         paper_stats = None
+    # control points follow their Candide-3 vertex exactly, whatever triangles they are in
+    inside = np.concatenate([inside, control[active]])
+    in_cols = np.concatenate([in_cols, np.repeat(active[:, None], 3, axis=1)])
+    in_vals = np.concatenate([in_vals, np.tile([1.0, 0.0, 0.0], (len(active), 1))])
 
     # ---- outside skin: nearest inside vertex along the surface, faded
     skin_w = np.zeros(n_w, dtype=bool)

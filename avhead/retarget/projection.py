@@ -4,7 +4,10 @@
    ``candidates`` nearest skin vertices (3D) are candidates; ``linear_sum_assignment`` picks the
    assignment with the least total distance in which no head vertex is used twice (the paper's
    greedy nearest-unused rule depends on the visiting order; the optimum does not). Vertices on a
-   UV seam cost a little more, so control points sit inside UV islands when they can.
+   UV seam cost a little more, so control points sit inside UV islands when they can; a head
+   vertex facing away from the Candide-3 vertex's normal, or lying on the other side of a
+   horizontal slit (its triangles above where the Candide-3 vertex's are below, or the reverse,
+   see :func:`fan_vectors`), costs much more.
 2. **Geodesic check.** For every Candide-3 edge, the geodesic distance on the head's skin
    (Dijkstra on the welded mesh, ``scipy.sparse.csgraph``) between the two assigned vertices is
    compared with the edge's 3D length: an edge longer than ``geodesic_ratio`` times that (plus two
@@ -58,16 +61,18 @@ def candide_edges(faces: np.ndarray) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def control_candidates(head: Head, *, need_uv: bool) -> np.ndarray:
-    """Welded ids that may hold a control point: skin vertices (with a UV if ``need_uv``),
-    not of generated parts."""
+def control_candidates(head: Head, *, allowed: np.ndarray | None = None) -> np.ndarray:
+    """Welded ids that may hold a control point: vertices of skin triangles, not of generated
+    parts, and (if given) with a stacked member in ``allowed`` (e.g. those with a parameter in
+    the face's UV island)."""
     ok = np.zeros(head.n_welded, dtype=bool)
     for k, part in enumerate(head.parts):
         if part.role != "skin" or part.material == "generated":
             continue
-        if need_uv and part.uv is None:
-            continue
-        ok[head.weld[head.offsets[k] : head.offsets[k + 1]]] = True
+        used = head.offsets[k] + np.unique(part.faces)
+        if allowed is not None:
+            used = used[allowed[used]]
+        ok[head.weld[used]] = True
     return np.nonzero(ok)[0]
 
 
@@ -86,6 +91,27 @@ def candide_normals(points: np.ndarray, faces: np.ndarray, *, forward=None) -> n
         np.add.at(out, faces[:, k], n)
     length = np.linalg.norm(out, axis=1, keepdims=True)
     return out / np.maximum(length, 1e-20)
+
+
+def fan_vectors(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per vertex, the mean offset to its triangles' centroids over its mean edge length.
+
+    About zero inside a surface, about 0.5 pointing into the surface at a boundary: it tells
+    the two sides of a slit apart.
+    """
+    n = len(points)
+    cent = points[faces].mean(1)
+    acc = np.zeros((n, 3))
+    count = np.zeros(n)
+    length = np.zeros(n)
+    for k in range(3):
+        v = faces[:, k]
+        np.add.at(acc, v, cent - points[v])
+        np.add.at(count, v, 1.0)
+        e = np.linalg.norm(points[faces[:, (k + 1) % 3]] - points[v], axis=1)
+        np.add.at(length, v, e)
+    mean_len = np.where(count > 0, length / np.maximum(count, 1), 1.0)
+    return acc / np.maximum(count, 1)[:, None] / np.maximum(mean_len, 1e-20)[:, None]
 
 
 def welded_normals(head: Head) -> np.ndarray:
@@ -123,9 +149,10 @@ def project_candide(
     *,
     candidates: int = 12,
     geodesic_ratio: float = 3.0,
-    need_uv: bool = True,
+    allowed: np.ndarray | None = None,
     max_repairs: int = 200,
     forward: np.ndarray | None = None,
+    up: np.ndarray | None = None,
 ) -> Projection:
     """Assign each Candide-3 vertex used by ``faces`` to one skin vertex (welded id).
 
@@ -138,9 +165,14 @@ def project_candide(
         Candide-3 triangles.
     graph : scipy.sparse matrix, shape (n_welded, n_welded)
         The skin's edge-length graph (:func:`avhead.mouth.surface_graph`).
+    allowed : ndarray of bool, shape (n_vertices,), optional
+        Stacked vertices that may hold control points (default: every skin vertex).
     forward : (3,) float, optional
         Candide-3's facing direction on the head (orients its normals); default: the mean
         normal's side that agrees with most head normals near Candide-3.
+    up : (3,) float, optional
+        Candide-3's up direction on the head (default +y): a Candide-3 vertex on one side of a
+        horizontal slit (inner lips) must go to a head vertex on the same side.
     """
     from scipy.optimize import linear_sum_assignment
     from scipy.sparse.csgraph import dijkstra
@@ -150,7 +182,7 @@ def project_candide(
     used = np.zeros(len(points), dtype=bool)
     used[faces.ravel()] = True
     active = np.nonzero(used)[0]
-    pool = control_candidates(head, need_uv=need_uv)
+    pool = control_candidates(head, allowed=allowed)
     if len(pool) < len(active):
         raise CalibrationError(
             f"{head.source}: the skin has {len(pool)} usable vertices, fewer than the "
@@ -170,7 +202,17 @@ def project_candide(
     c_normals = candide_normals(points, faces, forward=forward)
     h_normals = welded_normals(head)
     facing = np.einsum("kc,kjc->kj", c_normals[active], h_normals[cand])
-    cost_vals = dist + 0.25 * edge_len * seam[cand] + 4.0 * float(dist.max()) * (facing < 0.3)
+    # Coincident vertices on the two sides of a slit (Candide-3's inner lips, 81/83 ...) differ
+    # only in which side their triangles lie: both fans must point the same way.
+    c_fan = fan_vectors(points, faces)
+    h_fan = fan_vectors(pos, head.welded_faces[head.role_mask("skin")[head.faces].all(1)])
+    # The face's slits (mouth, eyes) are horizontal: compare the fans' vertical components.
+    vertical = np.asarray(up if up is not None else (0.0, 1.0, 0.0), dtype=float)
+    fa = (c_fan[active] @ vertical)[:, None]
+    fh = h_fan[cand] @ vertical
+    opposite = (np.abs(fa) > 0.1) & (np.abs(fh) > 0.1) & (fa * fh < 0)
+    penalty = 4.0 * float(dist.max())
+    cost_vals = dist + 0.25 * edge_len * seam[cand] + penalty * (facing < 0.3) + penalty * opposite
     cols, inverse = np.unique(cand, return_inverse=True)
     inverse = inverse.reshape(cand.shape)
     big = 1e6 * (float(dist.max()) + 1.0)

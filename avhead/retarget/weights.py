@@ -21,7 +21,8 @@ A 2D parameter inside a triangle counts only if the vertex is near the triangle 
 half its longest side of the barycentric point), on the surface (geodesically within 1.5 of its
 longest side from one of its control points) and faces the same way (normals less than 90
 degrees apart): this rejects other UV islands, the back of the head in a frontal projection,
-inner lips and the inside of the mouth.
+inner lips and the inside of the mouth; a vertex on the edge of a horizontal slit (a lip at a
+closed mouth) is only inside triangles on its own side.
 
 **Outside** (neck, back of head, inner lips, UV seams, the mouth cavity): a skin vertex takes the
 row of the nearest inside vertex along the surface (multi-source Dijkstra), times
@@ -168,6 +169,8 @@ def locate(
     candidates: np.ndarray,
     normals: np.ndarray | None = None,
     forward: np.ndarray | None = None,
+    side: np.ndarray | None = None,
+    up: np.ndarray | None = None,
     chunk: int = 4096,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The Candide-3 triangle holding each welded skin vertex, with barycentric weights.
@@ -189,6 +192,10 @@ def locate(
         Head normals; with ``forward`` (Candide-3's facing direction, which orients the
         triangles' normals), a vertex facing away from the triangle (normals at more than 90
         degrees: inner lips, the inside of the mouth) is not inside it.
+    side, up : ndarray, shape (n_welded,), and (3,), optional
+        For vertices on a horizontal slit's edge (touching lips share their 2D parameters),
+        ``side`` is +1 if the vertex's own triangles lie above it along ``up``, -1 below, 0
+        elsewhere: such a vertex is only inside triangles on its own side.
 
     Returns
     -------
@@ -234,6 +241,10 @@ def locate(
         ok = (d3 <= 0.5 * longest[cols]) & (geo <= 1.5 * longest[cols])
         if normals is not None and forward is not None:
             ok &= np.einsum("kc,kc->k", normals[w], tri_n[cols]) > 0.0
+        if side is not None and up is not None:
+            s_w = side[w]
+            rel = (xyz[cols].mean(1) - pos[sel[rows]]) @ np.asarray(up)
+            ok &= (s_w == 0) | (np.sign(rel) == s_w)
         rows, cols, bb, d3, w = rows[ok], cols[ok], bb[ok], d3[ok], w[ok]
         # keep, per welded vertex, the closest candidate (over triangles and stacked members)
         order = np.lexsort((d3, w))

@@ -1,0 +1,327 @@
+"""Talking heads: Candide-3 unit values -> retargeted head -> rendered frames -> mp4 with speech.
+
+The functions the rest of avhead (and the stimulus generator) call:
+
+* :func:`animate_params` - an iterator of RGB frames for a parameter sequence;
+* :func:`write_talking_head` - the same frames, with the speech, into an mp4;
+* :func:`render_still` - one neutral frame (audio-only stimuli show it, or nothing);
+* :func:`get_rig` - a rig for a head name or file, a calibration or rig file, or nothing (an
+  automatic calibration), cached on disk so that the next call is fast.
+
+``params`` is an array ``(n_frames, len(names))`` of Candide-3 animation-unit values, by default
+the paper's four mouth units :data:`avhead.candide.MOUTH_UNITS` (AUV0 upper lip raiser, AUV11 jaw
+drop, AUV2 lip stretcher, AUV14 lip corner depressor). Frame ``k`` shows time ``k / fps``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from avhead.candide import MOUTH_UNITS
+from avhead.errors import CalibrationError, ConfigError
+
+__all__ = [
+    "DEFAULT_SIZE",
+    "SKIN_TONE",
+    "get_rig",
+    "TalkingHead",
+    "animate_params",
+    "write_talking_head",
+    "render_still",
+    "check_params",
+    "read_params_csv",
+]
+
+#: Column names accepted for the time (seconds) of each row of a parameter CSV.
+TIME_COLUMNS = ("time", "time_s", "t", "seconds")
+
+_log = logging.getLogger(__name__)
+
+DEFAULT_SIZE = (640, 480)
+#: Base colour of untextured skin in rendered talking heads (RGB 0-1).
+SKIN_TONE = (0.86, 0.70, 0.60)
+CACHE_ENV = "AVHEAD_CACHE"
+
+_MEMORY: dict[tuple, object] = {}
+
+
+def cache_dir() -> Path:
+    """Where automatic calibrations and rigs are cached: ``$AVHEAD_CACHE`` or the user cache."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env).expanduser()
+    import pooch
+
+    return Path(pooch.os_cache("avhead"))
+
+
+def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
+    """``params`` as a finite float array ``(n_frames, len(names))``; errors name the problem."""
+    names = list(names)
+    if not names:
+        raise ConfigError("names must list at least one Candide-3 animation unit")
+    arr = np.asarray(params, dtype=float)
+    if arr.ndim == 1 and len(names) == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != len(names):
+        raise ConfigError(
+            f"expected parameters of shape (n_frames, {len(names)}) for units "
+            f"{', '.join(names)}, got shape {arr.shape}"
+        )
+    if arr.shape[0] == 0:
+        raise ConfigError("the parameter sequence has no frames")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
+        raise ConfigError(f"parameters must be finite; frame {bad} holds NaN or infinity")
+    if candide is not None:
+        for n in names:
+            candide.unit_index(n)
+    return arr
+
+
+def read_params_csv(path, *, candide=None) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Read a parameter table: ``(times (n,), values (n, k), unit names)``.
+
+    The CSV has a header; one column is the time in seconds (``time`` as ``avhead track``
+    writes, or ``time_s`` as ``avhead invert`` writes), the columns named after Candide-3
+    animation units (``AUV0``, ``AUV11``...) are the values, other columns (pose, residual,
+    lost) are ignored. Times must increase.
+    """
+    import csv
+    from pathlib import Path
+
+    from avhead.candide import load_candide
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read parameter file {path}: {exc}") from exc
+    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
+    if len(rows) < 2:
+        raise ConfigError(f"{path}: expected a header row and at least one row of values")
+    header = [h.strip() for h in rows[0]]
+    time_cols = [i for i, h in enumerate(header) if h.lower() in TIME_COLUMNS]
+    if not time_cols:
+        raise ConfigError(
+            f"{path}: no time column (expected one of {', '.join(TIME_COLUMNS)}; "
+            f"header is {', '.join(header)})"
+        )
+    candide = candide or load_candide()
+    unit_cols = [i for i, h in enumerate(header) if h in candide.animation_names]
+    if not unit_cols:
+        raise ConfigError(
+            f"{path}: no column is a Candide-3 animation unit (expected e.g. "
+            f"{', '.join(MOUTH_UNITS)}; header is {', '.join(header)})"
+        )
+    values = []
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ConfigError(
+                f"{path}, line {line}: expected {len(header)} fields, found {len(row)}"
+            )
+        try:
+            values.append([float(row[i]) for i in [time_cols[0], *unit_cols]])
+        except ValueError:
+            raise ConfigError(f"{path}, line {line}: expected numbers, found {row}") from None
+    arr = np.asarray(values)
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{path}: values must be finite numbers")
+    times = arr[:, 0]
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        line = int(np.nonzero(np.diff(times) <= 0)[0][0]) + 3
+        raise ConfigError(f"{path}, line {line}: times must increase")
+    return times, arr[:, 1:], tuple(header[i] for i in unit_cols)
+
+
+def _check_size(size) -> tuple[int, int]:
+    try:
+        width, height = (int(size[0]), int(size[1]))
+    except (TypeError, ValueError, IndexError):
+        raise ConfigError(f"size must be (width, height), got {size!r}") from None
+    if width < 16 or height < 16:
+        raise ConfigError(f"size must be at least 16x16 pixels, got {width}x{height}")
+    return width, height
+
+
+def get_rig(head, *, calibration=None, candide=None):
+    """A :class:`avhead.retarget.Rig` for ``head``.
+
+    Parameters
+    ----------
+    head : Rig, str or Path
+        A rig (returned as is), a reference-head name, a head file, or a rig file (``.npz``).
+    calibration : Calibration, str or Path, optional
+        A calibration (object or JSON file) or a rig file; default: an automatic calibration.
+
+    Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
+    head file's and the calibration's hashes, and in memory for the process.
+    """
+    from avhead.calibration import Calibration, auto_calibrate, load_calibration
+    from avhead.head import load_head
+    from avhead.retarget import Rig, build_rig, load_rig
+
+    if isinstance(head, Rig):
+        return head
+    if str(head).endswith(".npz") and calibration is None:
+        return load_rig(head, candide=candide)
+    if calibration is not None and not isinstance(calibration, Calibration):
+        if str(calibration).endswith(".npz"):
+            return load_rig(calibration, head=load_head(head), candide=candide)
+        calibration = load_calibration(calibration)
+    head_obj = load_head(head)
+    cal_key = calibration.to_json() if calibration is not None else "auto"
+    key = (head_obj.source, head_obj.sha256, hashlib.sha256(cal_key.encode()).hexdigest())
+    if key in _MEMORY:
+        return _MEMORY[key]
+    folder = cache_dir() / "rigs"
+    from avhead import __version__
+
+    name = hashlib.sha256(repr((*key, __version__)).encode()).hexdigest()[:24]
+    cached = folder / f"{name}.npz"
+    rig = None
+    if cached.is_file():
+        try:
+            rig = load_rig(cached, head=head_obj, candide=candide)
+        except CalibrationError as exc:
+            _log.info("ignoring stale cached rig %s: %s", cached, exc)
+    if rig is None:
+        if calibration is None:
+            _log.info("calibrating Candide-3 on %s automatically", head_obj.source)
+            calibration = auto_calibrate(head_obj, candide=candide)
+        rig = build_rig(head_obj, calibration, candide=candide)
+        try:
+            rig.save(cached)
+        except OSError as exc:
+            _log.info("cannot cache the rig in %s: %s", cached, exc)
+    _MEMORY[key] = rig
+    return rig
+
+
+class TalkingHead:
+    """A rig with a renderer framing its face, reusable across clips.
+
+    >>> with TalkingHead(rig, size=(640, 480)) as th:
+    ...     still = th.still()
+    ...     frames = list(th.frames(params))
+    """
+
+    def __init__(self, rig, *, size=DEFAULT_SIZE, antialias: int = 0, camera=None):
+        from avhead.render import HeadRenderer, face_camera
+        from avhead.shading import mouth_shading
+
+        self.rig = get_rig(rig)
+        self.size = _check_size(size)
+        width, height = self.size
+        cam = camera or face_camera(
+            self.rig.calibration, self.rig.candide, aspect=width / height, fill=0.72
+        )
+        self.renderer = HeadRenderer(
+            self.rig.head,
+            size=self.size,
+            camera=cam,
+            antialias=antialias,
+            vertex_colors=mouth_shading(self.rig),
+            skin_color=SKIN_TONE,
+        )
+
+    def still(self) -> np.ndarray:
+        """The neutral face, ``(height, width, 3)`` uint8."""
+        return self.renderer.render(self.rig.rest)
+
+    def frames(self, params, *, names: Sequence[str] = MOUTH_UNITS) -> Iterator[np.ndarray]:
+        """One RGB frame per row of ``params``."""
+        arr = check_params(params, names, self.rig.candide)
+        basis = self.rig.unit_basis(list(names))
+        for row in arr:
+            yield self.renderer.render(self.rig.rest + self.rig.operator @ (basis @ row))
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> TalkingHead:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def animate_params(
+    params,
+    *,
+    names: Sequence[str] = MOUTH_UNITS,
+    rig,
+    fps: float = 25.0,
+    size=DEFAULT_SIZE,
+) -> Iterator[np.ndarray]:
+    """Rendered RGB frames ``(height, width, 3)`` uint8, one per row of ``params``.
+
+    Parameters
+    ----------
+    params : ndarray, shape (n_frames, len(names))
+        Candide-3 animation-unit values per frame.
+    names : sequence of str
+        The units (default the four mouth units).
+    rig : Rig, str or Path
+        See :func:`get_rig` (a head name such as ``"lee-perry-smith"`` works).
+    fps : float
+        Frame rate (frames are rendered independently of it; it is checked and kept for the
+        video writer's sake).
+    size : (width, height)
+    """
+    if not (np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"fps must be a positive number, got {fps!r}")
+    arr = check_params(params, names)
+    talking = TalkingHead(rig, size=size)
+    try:
+        yield from talking.frames(arr, names=names)
+    finally:
+        talking.close()
+
+
+def write_talking_head(
+    path,
+    params,
+    *,
+    names: Sequence[str] = MOUTH_UNITS,
+    rig,
+    fps: float = 25.0,
+    size=DEFAULT_SIZE,
+    audio: np.ndarray | None = None,
+    sample_rate: int | None = None,
+) -> Path:
+    """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
+
+    The file appears atomically: on any error nothing is left at ``path``. Returns the path.
+    """
+    from avhead.video import VideoWriter
+
+    if not (np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"fps must be a positive number, got {fps!r}")
+    size = _check_size(size)
+    if size[0] % 2 or size[1] % 2:
+        raise ConfigError(f"video size must be even (yuv420p), got {size[0]}x{size[1]}")
+    arr = check_params(params, names)
+    if audio is not None and sample_rate is None:
+        raise ConfigError("sample_rate must be given with audio")
+    path = Path(path)
+    with (
+        TalkingHead(rig, size=size) as talking,
+        VideoWriter(path, fps=fps, size=size, audio=audio, sample_rate=sample_rate) as writer,
+    ):
+        for frame in talking.frames(arr, names=names):
+            writer.write(frame)
+    return path
+
+
+def render_still(rig, *, size=DEFAULT_SIZE) -> np.ndarray:
+    """The head's neutral frame, ``(height, width, 3)`` uint8 (mouth closed, as framed in
+    :func:`write_talking_head`)."""
+    with TalkingHead(rig, size=size) as talking:
+        return talking.still()

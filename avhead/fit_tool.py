@@ -1,0 +1,379 @@
+"""``avhead fit HEAD``: the interactive calibration tool (the paper's Fig. 3), in PySide6.
+
+The window shows the head rendered offscreen (pyrender, into a ``QLabel``) with Candide-3
+overlaid as a wireframe and its projected control points (each Candide-3 vertex's assigned head
+vertex, by the optimal unique assignment of :mod:`avhead.retarget.projection`) as red dots. Sliders
+move and adapt Candide-3: rotation (degrees) and translation (in Candide-3 face heights) around
+the pose the window was opened or loaded with, scale (x 0.5 to x 2 of it) and the 14 shape units
+(-2 to 2). Every change redraws the overlay at once; the head image is re-rendered only when the
+view (front / side angle) changes.
+
+Save writes the calibration JSON; Load reads one back (the calibration's own numbers, not the
+sliders' rounded positions, so saving again gives the same file). "Auto fit" runs
+:func:`avhead.calibration.auto_calibrate`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from avhead.calibration import Calibration, candide_vertices, load_calibration, save_calibration
+from avhead.candide import Candide, Pose, load_candide
+
+__all__ = ["window_class", "fast_projection", "run_fit_tool"]  # FitWindow: window_class()
+
+_SLIDER_STEPS = 1000
+# name, label, range (min, max) of the offset or value
+_POSE_SLIDERS = (
+    ("rx", "pitch (deg)", (-45.0, 45.0)),
+    ("ry", "yaw (deg)", (-45.0, 45.0)),
+    ("rz", "roll (deg)", (-45.0, 45.0)),
+    ("scale", "scale (log2)", (-1.0, 1.0)),
+    ("tx", "x (face heights)", (-0.5, 0.5)),
+    ("ty", "y (face heights)", (-0.5, 0.5)),
+    ("tz", "z (face heights)", (-0.5, 0.5)),
+)
+_SHAPE_RANGE = (-2.0, 2.0)
+
+
+def fast_projection(head, points: np.ndarray, used: np.ndarray, *, candidates: int = 8):
+    """Optimal unique nearest-vertex assignment of ``points[used]`` to skin vertices (no
+    geodesic repair: fast enough to redraw on every slider move). Returns positions ``(k, 3)``."""
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial import cKDTree
+
+    skin = np.unique(head.welded_faces[head.role_mask("skin")[head.faces].all(1)])
+    pos = head.welded_vertices[skin]
+    k = min(candidates, len(skin))
+    dist, idx = cKDTree(pos).query(points[used], k=k)
+    dist = dist.reshape(len(used), k)
+    idx = idx.reshape(len(used), k)
+    cols, inverse = np.unique(idx, return_inverse=True)
+    cost = np.full((len(used), len(cols)), 1e9)
+    cost[np.repeat(np.arange(len(used)), k), inverse.ravel()] = dist.ravel()
+    r, c = linear_sum_assignment(cost)
+    out = np.empty((len(used), 3))
+    out[r] = pos[cols[c]]
+    return out
+
+
+class _Model:
+    """The calibration being edited: an anchor pose plus slider offsets, and shape units."""
+
+    def __init__(self, calibration: Calibration, candide: Candide):
+        self.candide = candide
+        self.set_calibration(calibration)
+
+    def set_calibration(self, calibration: Calibration) -> None:
+        self.calibration = calibration
+        self.loaded = calibration
+        self.anchor = calibration.pose
+        self.offsets = {name: 0.0 for name, _l, _r in _POSE_SLIDERS}
+
+    @property
+    def face_height(self) -> float:
+        return self.anchor.scale * float(np.ptp(self.candide.vertices[:, 1]))
+
+    def pose(self) -> Pose:
+        o = self.offsets
+        if not any(o.values()):
+            return self.anchor
+        rot = np.radians([o["rx"], o["ry"], o["rz"]])
+        rotation = tuple(float(a + b) for a, b in zip(self.anchor.rotation, rot, strict=True))
+        h = self.face_height
+        translation = tuple(
+            float(t + h * o[k])
+            for t, k in zip(self.anchor.translation, ("tx", "ty", "tz"), strict=True)
+        )
+        return Pose(
+            rotation=rotation, scale=self.anchor.scale * 2.0 ** o["scale"], translation=translation
+        )
+
+    def current(self) -> Calibration:
+        """The edited calibration (the loaded one, untouched, if nothing was changed)."""
+        if not any(self.offsets.values()) and self.calibration is self.loaded:
+            return self.loaded
+        fit = {k: v for k, v in self.calibration.fit.items() if k == "landmarks"}
+        fit["method"] = "manual"
+        return replace(self.calibration, pose=self.pose(), fit=fit)
+
+
+def run_fit_tool(
+    head,
+    calibration: Calibration,
+    *,
+    output: Path,
+    candide: Candide | None = None,
+    screenshot: Path | None = None,
+) -> int:
+    """Open the tool (or, with ``screenshot``, render the window to a PNG and return)."""
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance() or QApplication([])
+    window = window_class()(head, calibration, candide=candide or load_candide(), output=output)
+    window.show()
+    if screenshot is not None:
+        app.processEvents()
+        window.grab().save(str(screenshot))
+        window.close()
+        return 0
+    return int(app.exec())
+
+
+def _build_window_class():
+    from PySide6.QtCore import Qt
+    from PySide6.QtGui import QImage, QPixmap
+    from PySide6.QtWidgets import (
+        QFileDialog,
+        QFormLayout,
+        QHBoxLayout,
+        QLabel,
+        QMainWindow,
+        QMessageBox,
+        QPushButton,
+        QScrollArea,
+        QSlider,
+        QVBoxLayout,
+        QWidget,
+    )
+
+    class FitWindow(QMainWindow):
+        """The calibration window; ``sliders`` maps slider names to ``QSlider`` widgets."""
+
+        def __init__(
+            self, head, calibration: Calibration, *, candide: Candide, output: Path, size=(640, 480)
+        ):
+            super().__init__()
+            from avhead.render import HeadRenderer, face_camera
+
+            self.head = head
+            self.output = Path(output)
+            self.model = _Model(calibration, candide)
+            self.size_px = size
+            self._used = np.unique(candide.faces)
+            self._edges = _edges(candide.faces)
+            self._base_camera = face_camera(
+                calibration, candide, aspect=size[0] / size[1], fill=0.8
+            )
+            self._renderer = HeadRenderer(head, size=size, camera=self._base_camera, antialias=4)
+            self._view = 0.0
+            self._background = self._renderer.render()
+            self.setWindowTitle(f"avhead fit - {head.source}")
+            self.image = QLabel()
+            self.image.setFixedSize(*size)
+            self.status = QLabel()
+            self.sliders: dict[str, QSlider] = {}
+            form = QFormLayout()
+            for name, label, rng in _POSE_SLIDERS:
+                self.sliders[name] = self._slider(name, rng)
+                form.addRow(label, self.sliders[name])
+            for unit in candide.shape_names:
+                self.sliders[unit] = self._slider(unit, _SHAPE_RANGE)
+                form.addRow(unit, self.sliders[unit])
+            self.sliders["view"] = self._slider("view", (-90.0, 90.0))
+            form.addRow("view angle (deg)", self.sliders["view"])
+            panel = QWidget()
+            panel.setLayout(form)
+            scroll = QScrollArea()
+            scroll.setWidget(panel)
+            scroll.setWidgetResizable(True)
+            scroll.setMinimumWidth(380)
+            buttons = QHBoxLayout()
+            for text, slot in (
+                ("Auto fit", self.auto_fit),
+                ("Reset", self.reset),
+                ("Load...", self._load_dialog),
+                ("Save", self._save_clicked),
+            ):
+                b = QPushButton(text)
+                b.clicked.connect(slot)
+                buttons.addWidget(b)
+            left = QVBoxLayout()
+            left.addWidget(self.image)
+            left.addWidget(self.status)
+            left.addLayout(buttons)
+            layout = QHBoxLayout()
+            layout.addLayout(left)
+            layout.addWidget(scroll)
+            central = QWidget()
+            central.setLayout(layout)
+            self.setCentralWidget(central)
+            self._sync_sliders()
+            self.redraw()
+
+        # ---------------------------------------------------------------- sliders
+        def _slider(self, name, rng):
+            s = QSlider(Qt.Horizontal)
+            s.setRange(0, _SLIDER_STEPS)
+            s.setProperty("range", rng)
+            s.valueChanged.connect(lambda _v, n=name: self._changed(n))
+            return s
+
+        @staticmethod
+        def _to_value(slider) -> float:
+            lo, hi = slider.property("range")
+            return lo + (hi - lo) * slider.value() / _SLIDER_STEPS
+
+        @staticmethod
+        def _to_position(slider, value: float) -> int:
+            lo, hi = slider.property("range")
+            return round((min(max(value, lo), hi) - lo) / (hi - lo) * _SLIDER_STEPS)
+
+        def _sync_sliders(self) -> None:
+            """Put every slider where the model is, without emitting changes."""
+            cal = self.model.calibration
+            values = dict(self.model.offsets)
+            values.update({u: cal.shape_units.get(u, 0.0) for u in self.model.candide.shape_names})
+            values["view"] = self._view
+            for name, slider in self.sliders.items():
+                slider.blockSignals(True)
+                slider.setValue(self._to_position(slider, values[name]))
+                slider.blockSignals(False)
+
+        def _changed(self, name: str) -> None:
+            value = self._to_value(self.sliders[name])
+            if name == "view":
+                self.set_view(value)
+                return
+            if name in self.model.offsets:
+                self.model.offsets[name] = value
+            else:
+                units = dict(self.model.calibration.shape_units)
+                units[name] = round(value, 6)
+                self.model.calibration = replace(self.model.calibration, shape_units=units)
+            self.redraw()
+
+        # ---------------------------------------------------------------- drawing
+        def set_view(self, degrees: float) -> None:
+            from avhead.render import Camera
+
+            self._view = float(degrees)
+            cam = self._base_camera
+            target = np.asarray(cam.target)
+            up = np.asarray(cam.up) / np.linalg.norm(cam.up)
+            offset = np.asarray(cam.eye) - target
+            a = math.radians(self._view)
+            # Rodrigues rotation of the eye about the up axis through the target
+            rotated = (
+                offset * math.cos(a)
+                + np.cross(up, offset) * math.sin(a)
+                + up * (up @ offset) * (1 - math.cos(a))
+            )
+            self._renderer.set_camera(
+                Camera(eye=tuple(target + rotated), target=cam.target, up=cam.up, yfov=cam.yfov)
+            )
+            self._background = self._renderer.render()
+            self.redraw()
+
+        def overlay(self) -> np.ndarray:
+            """The current picture: head, Candide-3 wireframe and red control points."""
+            from avhead.render import draw_wireframe
+
+            cal = self.model.current()
+            points = candide_vertices(cal, self.model.candide)
+            dots = fast_projection(self.head, points, self._used)
+            return draw_wireframe(
+                self._background,
+                points,
+                self._edges,
+                self._renderer.camera,
+                dots=dots,
+                dot_radius=2,
+            )
+
+        def redraw(self) -> None:
+            frame = np.ascontiguousarray(self.overlay())
+            h, w, _ = frame.shape
+            image = QImage(frame.data, w, h, 3 * w, QImage.Format_RGB888).copy()
+            self.image.setPixmap(QPixmap.fromImage(image))
+            pose = self.model.pose()
+            rx, ry, rz = np.degrees(pose.rotation)
+            tx, ty, tz = pose.translation
+            self.status.setText(
+                f"rotation {rx:.1f} {ry:.1f} {rz:.1f} deg   scale {pose.scale:.4g}   "
+                f"translation {tx:.4g} {ty:.4g} {tz:.4g}"
+            )
+
+        # ---------------------------------------------------------------- actions
+        def calibration(self) -> Calibration:
+            return self.model.current()
+
+        def save(self, path: Path | None = None) -> Path:
+            path = Path(path or self.output)
+            save_calibration(self.model.current(), path)
+            self.status.setText(f"saved {path}")
+            return path
+
+        def load(self, path: Path) -> None:
+            self.model.set_calibration(load_calibration(path))
+            self._sync_sliders()
+            self.redraw()
+            self.status.setText(f"loaded {path}")
+
+        def reset(self) -> None:
+            self.model.offsets = dict.fromkeys(self.model.offsets, 0.0)
+            self._sync_sliders()
+            self.redraw()
+
+        def auto_fit(self) -> None:
+            from PySide6.QtWidgets import QApplication
+
+            from avhead.calibration import auto_calibrate
+
+            QApplication.setOverrideCursor(Qt.WaitCursor)
+            try:
+                cal = auto_calibrate(
+                    self.head, candide=self.model.candide, options=self.model.calibration.options
+                )
+            finally:
+                QApplication.restoreOverrideCursor()
+            self.model.set_calibration(cal)
+            self._sync_sliders()
+            self.redraw()
+
+        def _save_clicked(self) -> None:
+            self.save()
+
+        def _load_dialog(self) -> None:
+            from avhead.errors import AvheadError
+
+            name, _ = QFileDialog.getOpenFileName(
+                self, "Load calibration", str(self.output.parent), "Calibration (*.json)"
+            )
+            if name:
+                try:
+                    self.load(Path(name))
+                except AvheadError as exc:
+                    QMessageBox.warning(self, "avhead fit", str(exc))
+
+        def closeEvent(self, event) -> None:
+            self._renderer.close()
+            super().closeEvent(event)
+
+    return FitWindow
+
+
+def _edges(faces: np.ndarray) -> np.ndarray:
+    from avhead.render import triangle_edges
+
+    return triangle_edges(faces)
+
+
+_WINDOW_CLASS: list = []
+
+
+def window_class():
+    """The ``FitWindow`` class (built on first use, so importing this module does not import Qt)."""
+    if not _WINDOW_CLASS:
+        _WINDOW_CLASS.append(_build_window_class())
+    return _WINDOW_CLASS[0]
+
+
+def __getattr__(name: str):
+    if name == "FitWindow":
+        return window_class()
+    raise AttributeError(name)

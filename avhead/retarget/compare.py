@@ -1,0 +1,94 @@
+"""Measurements of a rig: rigid-motion invariance, and agreement with an artist's blendshape.
+
+* :func:`rigid_motion_error` moves Candide-3 rigidly and measures how far the retargeted head is
+  from the rigidly moved head (the paper claims its rule "takes into account rigid rotations
+  and translations");
+* :func:`jaw_open_fit` compares the retargeted Candide-3 jaw drop with ICT-FaceKit's artist-made
+  ``jawOpen`` blendshape: the best scalar multiple ``s`` of the retargeted displacement, and the
+  residual ``|s R - J| / |J|`` over the face's vertices (OBJ vertices 0-9408), 0 for a perfect
+  match up to scale and 1 for no motion at all.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from avhead.candide import rotation_matrix
+from avhead.errors import DataError
+
+__all__ = ["rigid_motion_error", "jaw_open_fit", "ICT_FACE_VERTICES"]
+
+#: ICT-FaceKit's "Face" geometry: OBJ vertices 0-9408 (its README).
+ICT_FACE_VERTICES = range(0, 9409)
+
+
+def rigid_motion_error(
+    rig, *, rotation=(0.0, 0.0, 0.0), translation=(0.0, 0.0, 0.0), roles=("skin",)
+) -> dict:
+    """Distance between ``rig.deform(moved Candide-3)`` and the rigidly moved head.
+
+    The rotation (radians, about Candide-3's centroid) and translation (head units) move
+    Candide-3; errors are in Candide-3 face heights, over the vertices of parts with ``roles``.
+    """
+    center = rig.candide_rest.mean(0)
+    rot = rotation_matrix(*rotation)
+
+    def move(p):
+        return (p - center) @ rot.T + center + np.asarray(translation, dtype=float)
+
+    got = rig.deform(move(rig.candide_rest))
+    want = move(rig.rest)
+    mask = rig.head.role_mask(*roles)
+    err = np.linalg.norm(got - want, axis=1)[mask]
+    face = float(np.ptp(rig.candide_rest[:, 1]))
+    return {"max": float(err.max()) / face, "rms": float(np.sqrt(np.mean(err**2))) / face}
+
+
+def jaw_open_fit(
+    rig,
+    deltas_path: str | Path,
+    *,
+    unit: str = "AUV11",
+    value: float = 1.0,
+    face_vertices=ICT_FACE_VERTICES,
+    blendshape: str = "jawOpen",
+) -> dict:
+    """Best scalar fit of the retargeted ``unit`` displacement to an ICT-FaceKit blendshape.
+
+    Returns ``{"scale", "relative_error", "correlation", "n_vertices"}``; the head must be
+    ICT-FaceKit's neutral mesh (vertices are matched to the deltas' ``neutral`` by position).
+    """
+    from scipy.spatial import cKDTree
+
+    path = Path(deltas_path)
+    try:
+        with np.load(path) as data:
+            neutral = np.asarray(data["neutral"], dtype=float)
+            names = [str(n) for n in data["expression_names"]]
+            if blendshape not in names:
+                raise DataError(f"{path}: no blendshape {blendshape!r} (has {', '.join(names)})")
+            target = np.asarray(data["expression_deltas"][names.index(blendshape)], dtype=float)
+    except (OSError, KeyError, ValueError) as exc:
+        raise DataError(f"cannot read blendshape deltas {path}: {exc}") from exc
+    dist, welded = cKDTree(rig.head.welded_vertices).query(neutral)
+    extent = float(np.ptp(neutral, axis=0).max())
+    if np.max(dist) > 1e-4 * extent:
+        raise DataError(
+            f"{path}: the rig's head is not this model's neutral mesh (a vertex is "
+            f"{np.max(dist):.3g} away from the nearest head vertex)"
+        )
+    values = np.zeros(1)
+    values[0] = value
+    d = rig.displacement(values, [unit])
+    first = np.zeros(rig.head.n_welded, dtype=int)
+    first[rig.head.weld[::-1]] = np.arange(rig.head.n_vertices)[::-1]
+    idx = np.asarray(list(face_vertices))
+    r = d[first[welded[idx]]].ravel()
+    j = target[idx].ravel()
+    denom = float(r @ r)
+    scale = float(r @ j) / denom if denom > 0 else 0.0
+    error = float(np.linalg.norm(scale * r - j) / np.linalg.norm(j))
+    corr = float(np.corrcoef(r, j)[0, 1]) if denom > 0 else 0.0
+    return {"scale": scale, "relative_error": error, "correlation": corr, "n_vertices": len(idx)}
