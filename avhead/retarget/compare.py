@@ -21,7 +21,7 @@ from avhead.errors import DataError
 __all__ = ["rigid_motion_error", "jaw_open_fit", "ICT_FACE_VERTICES"]
 
 #: ICT-FaceKit's "Face" geometry: OBJ vertices 0-9408 (its README).
-ICT_FACE_VERTICES = range(0, 9409)
+ICT_FACE_VERTICES = range(9409)
 
 
 def rigid_motion_error(

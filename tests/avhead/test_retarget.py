@@ -325,6 +325,6 @@ def test_jaw_drop_against_ict_jaw_open(candide, data_dir):
     head = load_head("ict-facekit")
     rig = build_rig(head, auto_calibrate(head, candide=candide), candide=candide)
     result = jaw_open_fit(rig, data_dir / "heads/ict-facekit/ict_blendshape_deltas.npz")
-    assert 0 < result["scale"]
+    assert result["scale"] > 0
     assert result["relative_error"] < 0.9  # no displacement at all would be 1.0
     assert MOUTH_UNITS[1] == "AUV11"
