@@ -64,8 +64,30 @@ def _import_pyrender():
             return original(target, _MSAA["samples"], internal_format, width, height)
 
         pyrender.renderer.glRenderbufferStorageMultisample = storage
+        _patch_egl_delete()
         _MSAA["patched"] = True
     return pyrender
+
+
+def _patch_egl_delete() -> None:
+    """pyrender's EGL platform calls ``eglTerminate`` when a renderer is deleted; the EGL
+    display is shared by every renderer of the process, so that kills the other renderers'
+    contexts (EGL_BAD_DISPLAY). Destroy only the renderer's own context instead."""
+    try:
+        from pyrender.platforms import egl
+    except Exception:  # another platform (OSMesa, pyglet): nothing to patch
+        return
+
+    def delete_context(self):
+        from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+
+        if self._egl_display is not None and self._egl_context is not None:
+            eglMakeCurrent(self._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+            eglDestroyContext(self._egl_display, self._egl_context)
+        self._egl_context = None
+        self._egl_display = None
+
+    egl.EGLPlatform.delete_context = delete_context
 
 
 @dataclass(frozen=True)
@@ -215,6 +237,9 @@ class HeadRenderer:
         width, height = (int(size[0]), int(size[1]))
         if width <= 0 or height <= 0:
             raise RenderError(f"render size must be positive, got {width}x{height}")
+        if antialias not in (0, 2, 4, 8):
+            raise RenderError(f"antialias must be 0, 2, 4 or 8 samples, got {antialias!r}")
+        self.antialias = int(antialias)
         pyrender = _import_pyrender()
         self.head = head
         self.size = (width, height)
@@ -262,9 +287,6 @@ class HeadRenderer:
                 f"cannot create a {width}x{height} offscreen OpenGL context (EGL): {exc}"
             ) from exc
         self._uploaded = False
-        if antialias not in (0, 2, 4, 8):
-            raise RenderError(f"antialias must be 0, 2, 4 or 8 samples, got {antialias!r}")
-        self.antialias = int(antialias)
 
     @staticmethod
     def _material(pyrender, part, skin_color=None, double_sided=False):
