@@ -212,7 +212,15 @@ class TalkingHead:
     ...     frames = list(th.frames(params))
     """
 
-    def __init__(self, rig, *, size=DEFAULT_SIZE, antialias: int = 0, camera=None):
+    def __init__(
+        self,
+        rig,
+        *,
+        size=DEFAULT_SIZE,
+        antialias: int = 0,
+        camera=None,
+        names: Sequence[str] = MOUTH_UNITS,
+    ):
         from avhead.render import HeadRenderer, face_camera
         from avhead.shading import mouth_shading
 
@@ -222,6 +230,11 @@ class TalkingHead:
         cam = camera or face_camera(
             self.rig.calibration, self.rig.candide, aspect=width / height, fill=0.72
         )
+        # the vertices the animated units can move (normals are recomputed near them only)
+        basis = self.rig.unit_basis(list(names)).reshape(self.rig.candide.n_vertices, -1)
+        moving_candide = np.abs(basis).sum(1) > 0
+        dynamic = np.asarray(abs(self.rig.operator[:, moving_candide]).sum(1)).ravel() > 0
+        self.names = tuple(names)
         self.renderer = HeadRenderer(
             self.rig.head,
             size=self.size,
@@ -229,6 +242,7 @@ class TalkingHead:
             antialias=antialias,
             vertex_colors=mouth_shading(self.rig),
             skin_color=SKIN_TONE,
+            dynamic=dynamic,
         )
 
     def still(self) -> np.ndarray:
@@ -236,8 +250,15 @@ class TalkingHead:
         return self.renderer.render(self.rig.rest)
 
     def frames(self, params, *, names: Sequence[str] = MOUTH_UNITS) -> Iterator[np.ndarray]:
-        """One RGB frame per row of ``params``."""
+        """One RGB frame per row of ``params`` (``names``: the units this head was opened for,
+        or a subset)."""
         arr = check_params(params, names, self.rig.candide)
+        extra = set(names) - set(self.names)
+        if extra:
+            raise ConfigError(
+                f"this talking head animates {', '.join(self.names)}; "
+                f"{', '.join(sorted(extra))} would move vertices it does not update"
+            )
         basis = self.rig.unit_basis(list(names))
         for row in arr:
             yield self.renderer.render(self.rig.rest + self.rig.operator @ (basis @ row))
@@ -278,7 +299,7 @@ def animate_params(
     if not (np.isfinite(fps) and fps > 0):
         raise ConfigError(f"fps must be a positive number, got {fps!r}")
     arr = check_params(params, names)
-    talking = TalkingHead(rig, size=size)
+    talking = TalkingHead(rig, size=size, names=names)
     try:
         yield from talking.frames(arr, names=names)
     finally:

@@ -24,8 +24,9 @@ Vertices that are one point of the surface but were split by the file format (UV
 vertex list per glTF primitive) share a *weld id* (:attr:`Head.weld`): the retargeting gives
 them one displacement, so UV seams never tear. For OBJ files the weld ids are the file's own
 vertex numbers; for other formats coincident vertices are welded unless their normals differ by
-more than 60 degrees or welding them would make an edge non-manifold (the touching lips of a
-closed mouth face opposite ways and stay apart).
+more than 60 degrees (the touching lips of a closed mouth face opposite ways), or they are of
+one part with one UV (no reason to split them but being two points: a slit's edges, closed
+eyelids), or welding them would make an edge non-manifold.
 
 Texture convention: ``Part.texture`` is an image array whose row 0 is the top of the image; a
 vertex with texture coordinate ``(u, v)`` samples column ``u * W`` and row ``(1 - v) * H``
@@ -265,19 +266,35 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / length[:, None]
 
 
+def _same_uv(a: int, b: int, uv: np.ndarray | None, part: np.ndarray | None) -> bool:
+    """Two vertices of one part with the same texture coordinate (a file has no reason to
+    split such a vertex: they are two points of the surface, such as the edges of a slit)."""
+    if uv is None or part is None or part[a] != part[b]:
+        return False
+    ua, ub = uv[a], uv[b]
+    if np.isnan(ua).any() or np.isnan(ub).any():
+        return False
+    return bool(np.allclose(ua, ub, atol=1e-9))
+
+
 def _weld_by_position(
     vertices: np.ndarray,
     faces: np.ndarray,
     *,
     tol: float,
     normals: np.ndarray | None = None,
+    uv: np.ndarray | None = None,
+    part: np.ndarray | None = None,
     max_angle: float = 60.0,
 ) -> np.ndarray:
     """Weld ids for coincident vertices.
 
     Coincident vertices are one surface point split by a UV seam or a part boundary, unless
     their ``normals`` differ by more than ``max_angle`` degrees (the two lips of a closed mouth
-    touch with opposite normals) or welding them would make an edge non-manifold.
+    touch with opposite normals), or they are of the same ``part`` with the same ``uv`` (NaN
+    where none; a file splits a vertex where its UV differs: two vertices with one UV are two
+    points of the surface, such as the edges of a slit or of closed eyelids), or welding them
+    would make an edge non-manifold.
     """
     if len(vertices) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -296,7 +313,13 @@ def _weld_by_position(
                 leaders: list[int] = []
                 for member in group:
                     match = next(
-                        (g for g in leaders if normals[g] @ normals[member] >= cos_max), None
+                        (
+                            g
+                            for g in leaders
+                            if normals[g] @ normals[member] >= cos_max
+                            and not _same_uv(g, member, uv, part)
+                        ),
+                        None,
                     )
                     if match is None:
                         if leaders:
@@ -551,7 +574,13 @@ def _assign_welds(parts: list[Part], path: Path) -> list[Part]:
         faces = np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=False)])
         extent = float(np.linalg.norm(vertices.max(0) - vertices.min(0))) or 1.0
         normals = np.concatenate([p.normals for p in parts])
-        ids = _weld_by_position(vertices, faces, tol=1e-7 * extent, normals=normals)
+        uv = np.concatenate(
+            [p.uv if p.uv is not None else np.full((p.n_vertices, 2), np.nan) for p in parts]
+        )
+        part = np.repeat(np.arange(len(parts)), [p.n_vertices for p in parts])
+        ids = _weld_by_position(
+            vertices, faces, tol=1e-7 * extent, normals=normals, uv=uv, part=part
+        )
     return [
         replace(p, weld=ids[a:b]) for p, a, b in zip(parts, offsets[:-1], offsets[1:], strict=False)
     ]

@@ -48,8 +48,15 @@ CAVITY_COLOR = (0.23, 0.05, 0.06, 1.0)
 CAVITY_NAME = "mouth cavity (generated)"
 
 
-def surface_graph(head: Head, *, roles=("skin",), weights: np.ndarray | None = None):
-    """Sparse symmetric graph over weld ids with edge lengths, from faces of parts with ``roles``.
+def surface_graph(
+    head: Head,
+    *,
+    roles=("skin",),
+    weights: np.ndarray | None = None,
+    face_mask: np.ndarray | None = None,
+):
+    """Sparse symmetric graph over weld ids with edge lengths, from faces of parts with ``roles``
+    (and in ``face_mask``, a boolean over the stacked faces, if given).
 
     ``weights`` (n_welded,) optionally multiplies each edge's length by the mean of its two
     ends' weights.
@@ -57,7 +64,10 @@ def surface_graph(head: Head, *, roles=("skin",), weights: np.ndarray | None = N
     import scipy.sparse as sp
 
     mask = head.role_mask(*roles)
-    faces = head.welded_faces[mask[head.faces].all(1)]
+    keep = mask[head.faces].all(1)
+    if face_mask is not None:
+        keep &= face_mask
+    faces = head.welded_faces[keep]
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     pos = head.welded_vertices
     length = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)

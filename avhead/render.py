@@ -171,28 +171,61 @@ def head_camera(head: Head, *, aspect: float = 4 / 3, yfov: float = math.radians
 
 
 class _Normals:
-    """Per-frame vertex normals on the welded surface through one sparse product."""
+    """Per-frame vertex normals on the welded surface through one sparse product.
 
-    def __init__(self, head: Head):
+    With ``dynamic`` (stacked vertices that may move), only the triangles touching them are
+    recomputed; the other triangles' contribution is kept from the rest pose.
+    """
+
+    def __init__(self, head: Head, dynamic: np.ndarray | None = None):
         import scipy.sparse as sp
 
         faces = head.welded_faces
-        n_faces = len(faces)
-        rows = faces.ravel()
-        cols = np.repeat(np.arange(n_faces), 3)
-        self.incidence = sp.csr_matrix(
-            (np.ones(len(rows)), (rows, cols)), shape=(head.n_welded, n_faces)
-        )
         self.faces = head.faces
         self.weld = head.weld
+        self.rest = head.vertices
+        self._all = self._build(sp, faces, np.arange(len(faces)), head.n_welded)
+        self._partial = None
+        if dynamic is not None:
+            moving_w = np.zeros(head.n_welded, dtype=bool)
+            moving_w[head.weld[np.asarray(dynamic, dtype=bool)]] = True
+            touched = np.nonzero(moving_w[faces].any(1))[0]
+            affected_w = np.zeros(head.n_welded, dtype=bool)
+            affected_w[faces[touched].ravel()] = True
+            stacked = np.nonzero(affected_w[head.weld])[0]
+            rest_face_n = self._face_normals(self.rest, self.faces)
+            static = np.setdiff1d(np.arange(len(faces)), touched)
+            base = self._build(sp, faces, static, head.n_welded) @ rest_face_n[static]
+            inc = self._build(sp, faces, touched, head.n_welded)
+            self._partial = (touched, stacked, base, inc)
+        self._rest_normals = self._normalise(
+            (self._all @ self._face_normals(self.rest, self.faces))[self.weld]
+        )
+
+    @staticmethod
+    def _build(sp, faces, which, n_welded):
+        rows = faces[which].ravel()
+        cols = np.repeat(np.arange(len(which)), 3)
+        return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_welded, len(which)))
+
+    @staticmethod
+    def _face_normals(vertices, faces):
+        tri = vertices[faces]
+        return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+    @staticmethod
+    def _normalise(n):
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
 
     def __call__(self, vertices: np.ndarray) -> np.ndarray:
-        tri = vertices[self.faces]
-        face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        welded = self.incidence @ face_n
-        normals = welded[self.weld]
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        return normals / np.maximum(length, 1e-20)
+        if self._partial is None:
+            welded = self._all @ self._face_normals(vertices, self.faces)
+            return self._normalise(welded[self.weld])
+        touched, stacked, base, inc = self._partial
+        welded = base + inc @ self._face_normals(vertices, self.faces[touched])
+        out = self._rest_normals.copy()
+        out[stacked] = self._normalise(welded[self.weld[stacked]])
+        return out
 
 
 class HeadRenderer:
@@ -219,6 +252,9 @@ class HeadRenderer:
         (:func:`avhead.shading.mouth_shading`).
     skin_color : (3,) or (4,) float, optional
         Base colour for skin parts that have no texture (default: the file's material colour).
+    dynamic : ndarray of bool, shape (n_vertices,), optional
+        The vertices that may move; normals are then recomputed near them only (the rest keep
+        their rest-pose normals), which saves most of the per-frame normal cost for mouth units.
     """
 
     def __init__(
@@ -233,6 +269,7 @@ class HeadRenderer:
         antialias: int = 0,
         vertex_colors: np.ndarray | None = None,
         skin_color: Sequence[float] | None = None,
+        dynamic: np.ndarray | None = None,
     ):
         width, height = (int(size[0]), int(size[1]))
         if width <= 0 or height <= 0:
@@ -244,7 +281,11 @@ class HeadRenderer:
         self.head = head
         self.size = (width, height)
         self.camera = camera or head_camera(head, aspect=width / height)
-        self._normals = _Normals(head)
+        if dynamic is not None and np.shape(dynamic) != (head.n_vertices,):
+            raise RenderError(
+                f"dynamic must be a mask of shape {(head.n_vertices,)}, got {np.shape(dynamic)}"
+            )
+        self._normals = _Normals(head, dynamic)
         self._hidden = re.compile(hidden, re.IGNORECASE) if hidden else None
         self.scene = pyrender.Scene(bg_color=[*background[:3], 1.0], ambient_light=[ambient] * 3)
         self._parts = []  # (part index, primitive, slice, texcoords, colours)

@@ -140,8 +140,12 @@ def _main_island(head: Head, uv: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rows_to_coo(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
-    return rows.ravel(), cols.ravel(), vals.ravel()
+def _front_faces(head: Head, uv: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Stacked faces with a parameter at every corner whose normal has a positive component
+    along ``forward``."""
+    tri = head.vertices[head.faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return np.isfinite(uv[head.faces, 0]).all(1) & (normal @ np.asarray(forward) > 0)
 
 
 def build_operator(head: Head, calibration: Calibration, candide: Candide):
@@ -160,11 +164,16 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     face_height = calibration.pose.scale * float(np.ptp(candide.vertices[:, 1]))
     uv, uv_source = parameterisation(head, calibration, candide)
     graph = surface_graph(head)
+    # Geodesics that check the projection run over the face's front: triangles of the UV island
+    # that face Candide-3's forward direction. A mouth socket or inner mouth (other island, or
+    # facing inwards) would otherwise join the lips behind the mouth.
+    front = _front_faces(head, uv, calibration.pose.matrix[:, 2])
+    face_graph = surface_graph(head, face_mask=front)
     projection = project_candide(
         head,
         points,
         faces,
-        graph,
+        face_graph,
         candidates=int(opts["candidates"]),
         geodesic_ratio=float(opts["geodesic_ratio"]),
         allowed=np.isfinite(uv[:, 0]),
@@ -181,14 +190,14 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     limit = 1.6 * float(longest.max())
     row_of = np.full(n_c, -1, dtype=np.int64)
     row_of[active] = np.arange(len(active))
-    geo = dijkstra(graph, indices=control[active], limit=limit)
+    geo = dijkstra(face_graph, indices=control[active], limit=limit)
     tri_uv, tri_ok = triangle_uvs(head, control, faces, uv, candide.vertices[:, :2])
     candidates = _driven_mask(head) & np.isfinite(uv[:, 0])
     from avhead.retarget.projection import fan_vectors, welded_normals
 
     up = calibration.pose.matrix[:, 1]
-    skin_faces = head.welded_faces[head.role_mask("skin")[head.faces].all(1)]
-    fan_up = fan_vectors(pos, skin_faces) @ up
+    param_faces = head.role_mask("skin")[head.faces].all(1) & np.isfinite(uv[head.faces, 0]).all(1)
+    fan_up = fan_vectors(pos, head.welded_faces[param_faces]) @ up
     side = np.where(np.abs(fan_up) > 0.1, np.sign(fan_up), 0.0)
     face_of, bary, _dist3 = locate(
         head,

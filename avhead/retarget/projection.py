@@ -205,7 +205,12 @@ def project_candide(
     # Coincident vertices on the two sides of a slit (Candide-3's inner lips, 81/83 ...) differ
     # only in which side their triangles lie: both fans must point the same way.
     c_fan = fan_vectors(points, faces)
-    h_fan = fan_vectors(pos, head.welded_faces[head.role_mask("skin")[head.faces].all(1)])
+    # fans over the triangles that may hold control points (the face's UV island): a lip's
+    # edge is a boundary there even where a mouth socket continues it inwards
+    pool_faces = head.role_mask("skin")[head.faces].all(1)
+    if allowed is not None:
+        pool_faces &= allowed[head.faces].all(1)
+    h_fan = fan_vectors(pos, head.welded_faces[pool_faces])
     # The face's slits (mouth, eyes) are horizontal: compare the fans' vertical components.
     vertical = np.asarray(up if up is not None else (0.0, 1.0, 0.0), dtype=float)
     fa = (c_fan[active] @ vertical)[:, None]

@@ -155,7 +155,9 @@ def test_reference_heads(data_dir):
     path, options = resolve_head("lee-perry-smith")
     assert path.name == "LeePerrySmith.glb" and options["flip_texture_v"]
     lps = load_head("lee-perry-smith")
-    assert lps.n_vertices == 9279 and lps.n_welded == 8844
+    # 8,844 points when every coincident vertex is welded; 56 vertices of the closed eyelids and an
+    # ear fold that share their UV with their twin stay apart
+    assert lps.n_vertices == 9279 and lps.n_welded == 8900
     assert lps.parts[0].texture.shape == (1024, 1024, 3)
     ict = load_head("ict-facekit")
     assert ict.n_welded == 26719  # the OBJ's own vertex count: lips and seams kept apart

@@ -108,3 +108,19 @@ def test_closing_one_renderer_keeps_the_others_working(head):
     a.close()  # pyrender alone would eglTerminate the display shared with b
     assert np.array_equal(b.render(head.vertices), first)
     b.close()
+
+
+def test_partial_normals_match_full_normals(head, rng):
+    from avhead.render import _Normals
+
+    dynamic = np.zeros(head.n_vertices, dtype=bool)
+    dynamic[rng.choice(head.n_vertices, 200, replace=False)] = True
+    # welded members move together
+    dynamic = np.isin(head.weld, head.weld[dynamic])
+    moved = head.vertices.copy()
+    moved[dynamic] += rng.normal(0, 0.02 * head.scale, (dynamic.sum(), 3))
+    full, partial = _Normals(head), _Normals(head, dynamic)
+    assert np.allclose(partial(moved), full(moved), atol=1e-9)
+    assert np.allclose(partial(head.vertices), full(head.vertices), atol=1e-9)
+    with pytest.raises(RenderError, match="dynamic must be a mask"):
+        HeadRenderer(head, size=(32, 32), dynamic=np.ones(3, bool))
