@@ -86,7 +86,10 @@ def _hidden_from_front(head, calibration, mask: np.ndarray, *, tolerance: float)
     iy = np.clip(np.round(py).astype(int), 0, size - 1)
     # vertex distance from the camera plane vs the nearest surface seen in that pixel
     vdepth = float(local[:, 2].max()) + 1.0 - local[sel, 2]
-    seen = depth[iy, ix]
+    # the farthest surface seen in the 3x3 pixels around: a sloping surface is not "hidden"
+    from scipy.ndimage import maximum_filter
+
+    seen = maximum_filter(np.where(depth > 0, depth, 0.0), size=3)[iy, ix]
     out[sel] = (seen > 0) & (vdepth > seen + tolerance)
     return out
 
@@ -133,7 +136,7 @@ def mouth_shading(
         & (depth < 2.0 * width)
     )
     candidates = skin & near & (rig.region != REGION_FACE)
-    hidden = _hidden_from_front(head, cal, candidates, tolerance=0.01 * width * cal.pose.scale)
+    hidden = _hidden_from_front(head, cal, candidates, tolerance=0.03 * width * cal.pose.scale)
     t = np.clip((depth - 0.02 * width) / (0.12 * width), 0.0, 1.0)
     factor = 1.0 - (1.0 - interior) * t * t * (3 - 2 * t)
     dark = hidden

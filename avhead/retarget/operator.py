@@ -193,12 +193,11 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     geo = dijkstra(face_graph, indices=control[active], limit=limit)
     tri_uv, tri_ok = triangle_uvs(head, control, faces, uv, candide.vertices[:, :2])
     candidates = _driven_mask(head) & np.isfinite(uv[:, 0])
-    from avhead.retarget.projection import fan_vectors, welded_normals
+    from avhead.retarget.projection import slit_side, welded_normals
 
     up = calibration.pose.matrix[:, 1]
     param_faces = head.role_mask("skin")[head.faces].all(1) & np.isfinite(uv[head.faces, 0]).all(1)
-    fan_up = fan_vectors(pos, head.welded_faces[param_faces]) @ up
-    side = np.where(np.abs(fan_up) > 0.1, np.sign(fan_up), 0.0)
+    side = slit_side(pos, head.welded_faces[param_faces], up)
     face_of, bary, _dist3 = locate(
         head,
         uv,

@@ -37,6 +37,8 @@ __all__ = [
     "candide_edges",
     "control_candidates",
     "candide_normals",
+    "fan_vectors",
+    "slit_side",
 ]
 
 _log = logging.getLogger(__name__)
@@ -112,6 +114,23 @@ def fan_vectors(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
         np.add.at(length, v, e)
     mean_len = np.where(count > 0, length / np.maximum(count, 1), 1.0)
     return acc / np.maximum(count, 1)[:, None] / np.maximum(mean_len, 1e-20)[:, None]
+
+
+def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
+    """Boolean mask of the vertices on a boundary edge (an edge of one triangle only)."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+    uniq, counts = np.unique(e, axis=0, return_counts=True)
+    out = np.zeros(n, dtype=bool)
+    out[uniq[counts == 1].ravel()] = True
+    return out
+
+
+def slit_side(points: np.ndarray, faces: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Per vertex: +1 on the edge of a horizontal slit with its triangles above it, -1 with its
+    triangles below, 0 elsewhere (inside the surface, or on an edge that is not horizontal)."""
+    fan = fan_vectors(points, faces) @ np.asarray(up, dtype=float)
+    edge = boundary_vertices(faces, len(points))
+    return np.where(edge & (np.abs(fan) > 0.1), np.sign(fan), 0.0)
 
 
 def welded_normals(head: Head) -> np.ndarray:
@@ -204,18 +223,15 @@ def project_candide(
     facing = np.einsum("kc,kjc->kj", c_normals[active], h_normals[cand])
     # Coincident vertices on the two sides of a slit (Candide-3's inner lips, 81/83 ...) differ
     # only in which side their triangles lie: both fans must point the same way.
-    c_fan = fan_vectors(points, faces)
-    # fans over the triangles that may hold control points (the face's UV island): a lip's
+    # sides over the triangles that may hold control points (the face's UV island): a lip's
     # edge is a boundary there even where a mouth socket continues it inwards
     pool_faces = head.role_mask("skin")[head.faces].all(1)
     if allowed is not None:
         pool_faces &= allowed[head.faces].all(1)
-    h_fan = fan_vectors(pos, head.welded_faces[pool_faces])
-    # The face's slits (mouth, eyes) are horizontal: compare the fans' vertical components.
     vertical = np.asarray(up if up is not None else (0.0, 1.0, 0.0), dtype=float)
-    fa = (c_fan[active] @ vertical)[:, None]
-    fh = h_fan[cand] @ vertical
-    opposite = (np.abs(fa) > 0.1) & (np.abs(fh) > 0.1) & (fa * fh < 0)
+    c_side = slit_side(points, faces, vertical)[active][:, None]
+    h_side = slit_side(pos, head.welded_faces[pool_faces], vertical)[cand]
+    opposite = c_side * h_side < 0
     penalty = 4.0 * float(dist.max())
     cost_vals = dist + 0.25 * edge_len * seam[cand] + penalty * (facing < 0.3) + penalty * opposite
     cols, inverse = np.unique(cand, return_inverse=True)

@@ -132,6 +132,7 @@ def _fingerprint(head: Head) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(np.round(head.vertices, 9)).tobytes())
     h.update(np.ascontiguousarray(head.faces).tobytes())
+    h.update(np.ascontiguousarray(head.weld).tobytes())
     return h.hexdigest()[:32]
 
 
@@ -235,6 +236,13 @@ def load_rig(path: str | Path, *, head: Head | None = None, candide: Candide | N
         raise CalibrationError(
             f"{path}: operator shape {shape} does not match the head "
             f"({prepared.n_vertices} vertices) and Candide-3 ({candide.n_vertices} vertices)"
+        )
+    if arrays["region"].shape != (prepared.n_welded,) or arrays["control"].shape != (
+        candide.n_vertices,
+    ):
+        raise CalibrationError(
+            f"{path}: the rig's vertex tables do not match the head ({prepared.n_welded} "
+            "welded vertices): rebuild the rig"
         )
     operator = sp.csr_matrix((arrays["data"], arrays["indices"], arrays["indptr"]), shape=shape)
     return Rig(
