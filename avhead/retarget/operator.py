@@ -56,6 +56,18 @@ def still_vertices(candide: Candide) -> np.ndarray:
     return np.nonzero(used & ~moved)[0]
 
 
+def hinge_factor(x: np.ndarray, points: np.ndarray, jaw: np.ndarray, calibration) -> np.ndarray:
+    """How much of the jaw's motion a point behind the lips takes: 1 from the jaw vertices'
+    mean depth forwards, falling linearly to 0 at the depth of the jaw's angle (Candide-3's
+    outline vertices 30 and 63, about where the jaw turns up towards its hinge)."""
+    forward = calibration.pose.matrix[:, 2]
+    front = float(np.mean(points[jaw] @ forward))
+    back = float(np.mean(points[[30, 63]] @ forward))
+    if front - back <= 0:
+        return np.ones(len(x))
+    return np.clip((x @ forward - back) / (front - back), 0.0, 1.0)
+
+
 def jaw_vertices(candide: Candide, unit: str = "AUV11") -> np.ndarray:
     """Candide-3 vertices moved by the jaw-drop unit."""
     u = candide.animation_units[candide.unit_index(unit)]
@@ -319,7 +331,7 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
             cols = np.tile(frame, (len(ids), 1))
             block = sp.csr_matrix((vals.ravel(), (ids.repeat(4), cols.ravel())), shape=(n_w, n_c))
         elif role in ("lower_teeth", "tongue"):
-            w = idw_rows(x, points[jaw], h)
+            w = idw_rows(x, points[jaw], h) * hinge_factor(x, points, jaw, calibration)[:, None]
             corr = affine_rows(x, points, frame) - w @ alpha_c[jaw]
             rows = np.concatenate([ids.repeat(len(jaw)), ids.repeat(4)])
             cols = np.concatenate([np.tile(jaw, len(ids)), np.tile(frame, len(ids))])

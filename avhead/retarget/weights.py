@@ -33,9 +33,11 @@ reaches uses the nearest reached vertex in 3D and the 3D distance.
 **Other parts** (all interpolation rules):
 
 * ``eyes``, ``upper_teeth``: rigid with the skull, ``d(x) = A(x)``;
-* ``lower_teeth``, ``tongue``: follow the jaw, ``d(x) = A(x) + Σ w_j (d_j - A(c_j))`` over the
-  Candide-3 vertices the jaw unit (AUV11) moves, ``w_j ∝ 1 / (|x - c_j|² + h²)``,
-  ``h`` = 0.1 face heights (the jaw's translation near the vertex);
+* ``lower_teeth``, ``tongue``: follow the jaw, ``d(x) = A(x) + f(x) Σ w_j (d_j - A(c_j))`` over
+  the Candide-3 vertices the jaw unit (AUV11) moves, ``w_j ∝ 1 / (|x - c_j|² + h²)`` normalised,
+  ``h`` = 0.1 face heights (the jaw's translation near the vertex); ``f`` is 1 in front (the
+  incisors) and falls linearly to 0 at the depth of the jaw's angle (Candide-3 vertices 30 and
+  63), as a jaw turning about its hinge moves the molars less;
 * ``other``: the row of the nearest skin vertex (eyelashes follow the lids, a beard the jaw).
 """
 
