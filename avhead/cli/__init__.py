@@ -29,6 +29,9 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
     ("track", "avhead.cli.track"),
+    ("train", "avhead.cli.train"),
+    ("invert", "avhead.cli.invert"),
+    ("evaluate", "analysis.cli.evaluate"),
     ("fit", "avhead.cli.fit"),
     ("animate", "avhead.cli.animate"),
 )
