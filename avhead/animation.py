@@ -249,9 +249,12 @@ class TalkingHead:
         """The neutral face, ``(height, width, 3)`` uint8."""
         return self.renderer.render(self.rig.rest)
 
-    def frames(self, params, *, names: Sequence[str] = MOUTH_UNITS) -> Iterator[np.ndarray]:
+    def frames(
+        self, params, *, names: Sequence[str] = MOUTH_UNITS, wireframe: bool = False
+    ) -> Iterator[np.ndarray]:
         """One RGB frame per row of ``params`` (``names``: the units this head was opened for,
-        or a subset)."""
+        or a subset); with ``wireframe``, the animated Candide-3 is drawn over each frame
+        (diagnostics)."""
         arr = check_params(params, names, self.rig.candide)
         extra = set(names) - set(self.names)
         if extra:
@@ -260,8 +263,18 @@ class TalkingHead:
                 f"{', '.join(sorted(extra))} would move vertices it does not update"
             )
         basis = self.rig.unit_basis(list(names))
+        if wireframe:
+            from avhead.render import draw_wireframe, triangle_edges
+
+            edges = triangle_edges(self.rig.candide.faces)
         for row in arr:
-            yield self.renderer.render(self.rig.rest + self.rig.operator @ (basis @ row))
+            d = basis @ row
+            frame = self.renderer.render(self.rig.rest + self.rig.operator @ d)
+            if wireframe:
+                frame = draw_wireframe(
+                    frame, self.rig.candide_rest + d, edges, self.renderer.camera
+                )
+            yield frame
 
     def close(self) -> None:
         self.renderer.close()
@@ -316,10 +329,12 @@ def write_talking_head(
     size=DEFAULT_SIZE,
     audio: np.ndarray | None = None,
     sample_rate: int | None = None,
+    wireframe: bool = False,
 ) -> Path:
     """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
 
     The file appears atomically: on any error nothing is left at ``path``. Returns the path.
+    ``wireframe`` draws the animated Candide-3 over the head (diagnostics).
     """
     from avhead.video import VideoWriter
 
@@ -336,7 +351,7 @@ def write_talking_head(
         TalkingHead(rig, size=size) as talking,
         VideoWriter(path, fps=fps, size=size, audio=audio, sample_rate=sample_rate) as writer,
     ):
-        for frame in talking.frames(arr, names=names):
+        for frame in talking.frames(arr, names=names, wireframe=wireframe):
             writer.write(frame)
     return path
 

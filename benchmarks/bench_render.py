@@ -13,7 +13,11 @@ Measured for both reference heads (Lee Perry-Smith, ICT-FaceKit), from a calibra
   per-frame times over 60 frames, after 5 warm-up frames);
 * params -> mp4: ``write_talking_head`` for 3 s (75 frames at 25 fps, 640x480) with a 3 s
   waveform, with a cached rig: what ``avhead animate --params`` costs besides reading the CSV;
-  and, if ``--model`` is given, ``avhead animate SPEECH --model M`` end to end (HMMI included).
+* speech -> mp4: ``avhead animate SPEECH --model M --head lee-perry-smith`` in-process, end to
+  end (audio loading, features, HMMI, rig from the cache, rendering, encoding) for GRID s1
+  ``pbai4n`` (a 3 s sentence) with ``--model``, or else with a model trained here on the
+  synthetic talker (N = 28, M = 5, 15 EM iterations: the model's size is what HMMI's cost
+  depends on, not what it was trained on).
 
 Timings are best (set-up) or median (per frame) of ``--repeats`` runs; the machine is shared
 (2 cores, several other jobs): the load average is recorded with the results.
@@ -113,27 +117,27 @@ def bench_video(rig, repeats: int) -> float:
     return best
 
 
-def bench_model(model: Path, speech: Path, head: str) -> float:
+def bench_model(model: Path | None, speech: Path, head: str, repeats: int) -> float:
     from avhead.cli import main as cli
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        code = cli(
-            [
-                "animate",
-                str(speech),
-                "--model",
-                str(model),
-                "--head",
-                head,
-                "-q",
-                "-o",
-                str(Path(tmp) / "talk.mp4"),
-            ]
-        )
-        if code:
-            raise SystemExit(f"avhead animate failed with exit code {code}")
-        return time.perf_counter() - t0
+        if model is None:
+            from avhead.synthetic import make_synthetic_corpus
+            from avhead.training import train_model
+
+            corpus = make_synthetic_corpus(Path(tmp) / "corpus", n_utterances=24)
+            model = Path(tmp) / "synthetic.avhmm"
+            train_model(corpus, n_states=28, n_mixtures=5, n_iter=15).save(model)
+        argv = ["animate", str(speech), "--model", str(model), "--head", head, "-q", "-o"]
+        cli([*argv, str(Path(tmp) / "warm.mp4")])  # fills the rig cache
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            code = cli([*argv, str(Path(tmp) / "talk.mp4")])
+            if code:
+                raise SystemExit(f"avhead animate failed with exit code {code}")
+            best = min(best, time.perf_counter() - t0)
+        return best
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", type=Path, default=OUT, help=f"output JSON (default {OUT})")
     parser.add_argument("--model", type=Path, help="speech-to-visual model for the end-to-end run")
-    parser.add_argument("--speech", type=Path, help="a ~3 s sentence for the end-to-end run")
+    parser.add_argument("--speech", type=Path, help="a ~3 s sentence (default GRID s1 pbai4n.mpg)")
     args = parser.parse_args(argv)
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from avhead.candide import load_candide
@@ -152,9 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         bench_head(name, args.repeats, candide) for name in ("lee-perry-smith", "ict-facekit")
     ]
     video = {r["head"]: bench_video(r.pop("rig"), args.repeats) for r in results}
-    end_to_end = None
-    if args.model and args.speech:
-        end_to_end = bench_model(args.model, args.speech, "lee-perry-smith")
+    from avhead.data import data_path
+
+    speech = args.speech or data_path("grid/s1/video/pbai4n.mpg")
+    end_to_end = bench_model(args.model, speech, "lee-perry-smith", args.repeats)
     print(
         f"{'head':16} {'vertices':>8} {'auto cal s':>10} {'rig s':>6} {'deform ms':>9} "
         f"{'fps 320x240':>11} {'fps 640x480':>11} {'3 s mp4 s':>9}"
@@ -167,8 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{video[r['head']]:9.2f}"
         )
         r["params_to_mp4_3s_640x480_s"] = video[r["head"]]
-    if end_to_end is not None:
-        print(f"avhead animate SPEECH --model (3 s sentence, lee-perry-smith): {end_to_end:.2f} s")
+    print(f"avhead animate SPEECH --model (3 s sentence, lee-perry-smith): {end_to_end:.2f} s")
     out = {
         "benchmark": "bench_render",
         "repeats": args.repeats,
@@ -177,6 +181,10 @@ def main(argv: list[str] | None = None) -> int:
         "cpu_count": os.cpu_count(),
         "results": results,
         "animate_with_model_s": end_to_end,
+        "animate_with_model": {
+            "speech": str(speech),
+            "model": str(args.model) if args.model else "synthetic talker, N=28, M=5",
+        },
         "targets": {
             "rig_setup_s_ict": 5.0,
             "deformation_ms": 1.0,

@@ -66,6 +66,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="frame rate (default: the model's, or the parameter file's time step)",
     )
+    parser.add_argument(
+        "--wireframe",
+        action="store_true",
+        help="draw the animated Candide-3 over the head (diagnostics)",
+    )
     parser.set_defaults(func=run)
     return parser
 
@@ -121,7 +126,15 @@ def run(args) -> int:
         names = tuple(model.visual_names)
     rig = get_rig(args.head, calibration=args.calibration)
     write_talking_head(
-        out, params, names=names, rig=rig, fps=fps, size=size, audio=audio, sample_rate=rate
+        out,
+        params,
+        names=names,
+        rig=rig,
+        fps=fps,
+        size=size,
+        audio=audio,
+        sample_rate=rate,
+        wireframe=args.wireframe,
     )
     seconds = len(params) / fps
     log.info("animated %d frames in %.1f s", len(params), time.perf_counter() - t0)

@@ -43,6 +43,11 @@ def test_animate_params_frames_open_the_mouth(rig):
     still = render_still(rig, size=(80, 60))
     assert np.array_equal(frames[0], still)  # the sequence starts closed
     assert not np.array_equal(frames[2], still)  # jaw drop shows
+    from avhead.animation import TalkingHead
+
+    with TalkingHead(rig, size=(80, 60)) as th:
+        wired = next(th.frames(_jaw(1), wireframe=True))
+    assert not np.array_equal(wired, frames[0])  # the Candide-3 overlay is drawn
 
 
 def test_write_talking_head_with_speech(rig, tmp_path):

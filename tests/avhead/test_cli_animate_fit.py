@@ -175,3 +175,59 @@ def test_fit_screenshot(files, tmp_path):
         ]
     )
     assert code == 0 and shot.stat().st_size > 1000 and not out.exists()
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    from avhead.synthetic import make_synthetic_corpus
+    from avhead.training import train_model
+
+    folder = tmp_path_factory.mktemp("model")
+    corpus = make_synthetic_corpus(folder / "corpus", n_utterances=4, duration_s=(1.0, 1.5))
+    path = folder / "tiny.avhmm"
+    train_model(corpus, n_states=3, n_mixtures=1, n_iter=3, covariance="diag").save(path)
+    return path
+
+
+def test_animate_from_speech_with_a_model(files, tiny_model, tmp_path, capsys):
+    from avhead.video import probe
+
+    out = tmp_path / "model.mp4"
+    code = main(
+        [
+            "animate",
+            str(files["speech"]),
+            "--model",
+            str(tiny_model),
+            "--head",
+            str(files["head"]),
+            "--calibration",
+            str(files["cal"]),
+            "--size",
+            "64x48",
+            "-o",
+            str(out),
+        ]
+    )
+    assert code == 0
+    info = probe(out)
+    assert info.has_audio and info.n_frames == 12  # 0.5 s of speech at the model's 25 fps
+    assert "AUV0, AUV11, AUV2, AUV14" in capsys.readouterr().out
+    bad = tmp_path / "bad.avhmm"
+    bad.write_bytes(b"not a model")
+    assert (
+        main(
+            [
+                "animate",
+                str(files["speech"]),
+                "--model",
+                str(bad),
+                "--head",
+                str(files["head"]),
+                "-o",
+                str(tmp_path / "b.mp4"),
+            ]
+        )
+        == 2
+    )
+    assert not (tmp_path / "b.mp4").exists()
