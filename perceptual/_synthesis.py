@@ -61,9 +61,8 @@ def model_training_set(model_path):
     """
     from pathlib import Path
 
-    from avhead.model import load_model
-
     from avhead.errors import AvheadError
+    from avhead.model import load_model
     from perceptual.tokens import TrainingSet
 
     try:
@@ -179,9 +178,8 @@ def tracked_parameters(ctx):
     names = visual_names(ctx)
     found = _corpus_track(ctx, names)
     if found is None:
-        from avhead.tracking import track_video
-
         from avhead.errors import TrackingError
+        from avhead.tracking import track_video
 
         try:
             result = track_video(ctx.plan.token.video)
@@ -209,16 +207,15 @@ def head_fingerprint(protocol, head_name: str) -> str:
     """SHA-256 over the head file (and texture) and the calibration file, if any."""
     import hashlib
 
-    from avhead.head import resolve_head
-
     from avhead.errors import AvheadError
+    from avhead.head import resolve_head
     from perceptual.stimulus_set import sha256_file
 
     try:
         path, options = resolve_head(head_name)
     except AvheadError as exc:
         raise StimulusError(f"protocol {protocol.name}: head {head_name!r}: {exc}") from exc
-    parts = [sha256_file(path)]
+    parts = [sha256_file(path), f"fill={protocol.head.fill}"]
     if options.get("texture"):
         parts.append(sha256_file(options["texture"]))
     if protocol.head.calibration:
@@ -232,15 +229,18 @@ def head_fingerprint(protocol, head_name: str) -> str:
 def talking_head(ctx):
     """The head renderer for this protocol's head and size, made once per process."""
     from avhead.animation import TalkingHead, get_rig
-
     from avhead.errors import AvheadError
+    from avhead.render import face_camera
 
     cal = ctx.protocol.head.calibration
-    key = (ctx.head, cal, ctx.size)
+    fill = ctx.protocol.head.fill
+    key = (ctx.head, cal, ctx.size, fill)
     if key not in _HEADS:
         try:
             rig = get_rig(ctx.head, calibration=ctx.protocol.resolve_path(cal) if cal else None)
-            _HEADS[key] = TalkingHead(rig, size=ctx.size)
+            w, h = ctx.size
+            camera = face_camera(rig.calibration, rig.candide, aspect=w / h, fill=fill)
+            _HEADS[key] = TalkingHead(rig, size=ctx.size, camera=camera)
         except AvheadError as exc:
             raise StimulusError(f"cannot set up the head {ctx.head!r}: {exc}") from exc
     return _HEADS[key]

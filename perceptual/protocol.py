@@ -129,6 +129,7 @@ class HeadSpec:
 
     name: str = ""
     calibration: str = ""
+    fill: float = 0.9  # fraction of the image height the Candide-3 face spans
 
     @property
     def given(self) -> bool:
