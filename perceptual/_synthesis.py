@@ -141,9 +141,15 @@ def _corpus_track(ctx, names):
     from avhead.errors import CorpusError
 
     spec = ctx.protocol.tokens
-    if spec is None or not spec.corpus:
+    if spec is not None and spec.corpus:
+        root = ctx.protocol.resolve_path(spec.corpus)
+    elif ctx.model_path is not None and _model(ctx.model_path).metadata.get("corpus"):
+        # the corpus the model was trained on holds the same tracking for held-out clips too
+        root = Path(_model(ctx.model_path).metadata["corpus"])
+        if not (root / "corpus.json").is_file():
+            return None
+    else:
         return None
-    root = ctx.protocol.resolve_path(spec.corpus)
     key = str(root)
     if key not in _CORPORA:
         try:
@@ -169,9 +175,11 @@ def _corpus_track(ctx, names):
 def tracked_parameters(ctx):
     """The mouth parameters tracked on the original video: shape (token_frames, n_visual).
 
-    Taken from the protocol's corpus (``[tokens] corpus``) when it holds the token's clip (the
-    same tracking the model was trained on), else by tracking the source clip with
-    :func:`avhead.tracking.track_video`. The rows follow the frames the natural condition shows.
+    Taken from the protocol's corpus (``[tokens] corpus``), else from the corpus the model
+    records it was trained on, when that corpus holds the token's clip (the same tracking, with
+    the same neutral, as the model's training data); else by tracking the source clip with
+    :func:`avhead.tracking.track_video` (its neutral is then the clip's first frame). The rows
+    follow the frames the natural condition shows.
     """
     import numpy as np
 

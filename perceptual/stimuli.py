@@ -179,6 +179,14 @@ def _training_set(protocol: Protocol, model_path: Path | None) -> TrainingSet | 
     )
 
 
+def _corpus_digest(protocol: Protocol) -> str:
+    spec = protocol.tokens
+    if spec is None or not spec.corpus:
+        return ""
+    manifest = protocol.resolve_path(spec.corpus) / "corpus.json"
+    return sha256_file(manifest) if manifest.is_file() else ""
+
+
 def _pick_practice(protocol: Protocol, spare: list[Token], main: list[Token]) -> list[Token]:
     """Practice tokens: spare (unused) tokens first, distinct labels first, seeded."""
     n = protocol.practice_trials
@@ -295,7 +303,8 @@ def plan_build(
         "audio_only": head_sha if protocol.audio_only_show == "still_head" else "",
         "natural": f"crop{out.face_margin}",
         "synthetic_audio": f"{model_sha}|{head_sha}",
-        "synthetic_true": head_sha,
+        # the tracked parameters come from [tokens] corpus or the model's corpus
+        "synthetic_true": f"{head_sha}|{model_sha}|{_corpus_digest(protocol)}",
     }
     base = _digest("avhead-stimuli-v1", protocol.sha256, out.width, out.height, out.fps)
     mixes = []  # (role, token, snr, seed, MixResult)

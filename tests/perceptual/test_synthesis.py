@@ -129,3 +129,11 @@ def test_tracked_parameters_by_tracking(data_dir, tmp_path):
     assert params.shape == (media.n_frames, 4) and np.all(np.isfinite(params))
     # the letter word /bi/: the jaw (AUV11) opens after the closure
     assert params[:, 1].max() - params[:, 1].min() > 0.05
+
+
+def test_tracked_parameters_from_the_models_corpus(tiny_model, tmp_path):
+    from avhead.corpus.format import Corpus
+
+    ctx = _context(tmp_path, model=tiny_model)  # no [tokens] corpus: the model records one
+    track = Corpus.open(tiny_model.parent / "corpus")["ba_02"].load_visual().visual
+    np.testing.assert_array_equal(_synthesis.tracked_parameters(ctx), track[2:13])
