@@ -121,16 +121,31 @@ def visual_names(ctx) -> tuple[str, ...]:
 
 
 def audio_parameters(ctx):
-    """HMM inversion of the token's clean audio: shape (token_frames, n_visual)."""
+    """HMM inversion of the clean source audio: shape (token_frames, n_visual).
+
+    The inversion runs over the whole source utterance (the GRID sentence, the recording), at
+    the source frame rate, and the rows of the frames the natural condition shows are kept: the
+    three visual conditions then show the same stretch of the same utterance, with the same
+    coarticulation, and the HMM's state inference is not cut short at the token's edges.
+    """
+    from avhead.errors import AvheadError
+    from avhead.video import probe, read_audio
+
     model = _model(ctx.model_path)
-    media = ctx.media
-    return model.visual_from_audio(
-        media.audio,
-        sample_rate=media.sample_rate,
-        fps=media.fps,
-        n_frames=ctx.plan.token_frames,
+    token = ctx.plan.token
+    try:
+        audio, rate = read_audio(token.video)
+        n_src = probe(token.video).n_frames
+    except AvheadError as exc:
+        raise StimulusError(f"token {token.id}: {exc}") from exc
+    estimate = model.visual_from_audio(
+        audio.mean(axis=1),
+        sample_rate=rate,
+        fps=ctx.media.source_fps,
+        n_frames=max(n_src, int(ctx.media.source_frames.max()) + 1),
         method="hmmi",
     )
+    return estimate[ctx.media.source_frames]
 
 
 def _corpus_track(ctx, names):

@@ -306,7 +306,12 @@ def plan_build(
         # the tracked parameters come from [tokens] corpus or the model's corpus
         "synthetic_true": f"{head_sha}|{model_sha}|{_corpus_digest(protocol)}",
     }
-    base = _digest("avhead-stimuli-v1", protocol.sha256, out.width, out.height, out.fps)
+    from avhead import __version__
+
+    # the avhead version is an input too: another version may render other pixels
+    base = _digest(
+        "avhead-stimuli-v1", __version__, protocol.sha256, out.width, out.height, out.fps
+    )
     mixes = []  # (role, token, snr, seed, MixResult)
     for tok in main:
         for snr in protocol.snrs_db:

@@ -107,9 +107,12 @@ def test_four_conditions(project, monkeypatch):
 
     sa = by["synthetic_audio"]
     media = load_token_media(_token(project, "ba_02"), fps=FPS, sample_rate=16000)
+    from avhead.video import read_audio
+
+    source_audio, rate = read_audio(project / "rec" / "ba_02.mp4")
     est = load_model(project / "tiny.avhmm").visual_from_audio(
-        media.audio, sample_rate=16000, fps=FPS, n_frames=media.n_frames
-    )[:, 1]
+        source_audio.mean(axis=1), sample_rate=rate, fps=FPS
+    )[media.source_frames, 1]
     lead = sa.extra["lead_frames"]
     opening_sa = mouth_opening(frames["synthetic_audio"], still=still)[lead : lead + media.n_frames]
     assert np.corrcoef(est, opening_sa)[0, 1] > 0.8
