@@ -479,6 +479,25 @@ class _TokenJob:
     head: str
 
 
+def _worker_init() -> None:
+    """Worker set-up: one OpenCV thread per worker, and die with the parent (Linux).
+
+    Without the parent-death signal, workers of a build killed with SIGKILL would go on
+    rendering the tasks already queued to them.
+    """
+    import signal
+    import sys
+
+    import cv2
+
+    cv2.setNumThreads(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
     from avhead.video import VideoWriter
     from perceptual.protocol import parse_protocol
@@ -645,7 +664,9 @@ def build_stimuli(
             import multiprocessing
 
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(
+                max_workers=jobs, mp_context=ctx, initializer=_worker_init
+            ) as pool:
                 futures = {pool.submit(_render_token, job): job for job in job_list}
                 for fut in as_completed(futures):
                     notes.update(fut.result())
