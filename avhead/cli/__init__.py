@@ -28,6 +28,7 @@ __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
+    ("corpus", "avhead.cli.corpus"),
 )
 
 _log = logging.getLogger("avhead")

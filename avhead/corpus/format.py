@@ -12,7 +12,10 @@ Candide-3 mouth units AUV0, AUV11, AUV2, AUV14), free-form ``source`` and ``spli
 and ``utterances``: a list of ``{"id", "split", "n_frames", "audio", "visual", "words",
 "source"}`` where ``audio``/``visual`` are paths relative to the corpus folder, ``split`` is
 ``"train"`` or ``"test"`` (any name is allowed, these two are what the tools use), ``words`` is a
-list of ``[start_s, end_s, word]`` (may be empty) and ``source`` is the clip it came from.
+list of ``[start_s, end_s, word]`` (may be empty) and ``source`` is the clip it came from. An entry
+may also hold ``info``, a free-form object (e.g. the builders' transcript text and lost-frame
+fraction), and the manifest may hold further top-level fields (e.g. the builders' ``failed``
+list), which readers ignore and :class:`CorpusWriter` keeps when it continues a corpus.
 
 Each ``visual/<id>.npz`` holds ``visual`` (float, shape ``(n_frames, len(visual_names))``) and,
 optionally, ``pose`` (``(n_frames, 6)``: rx, ry, rz in radians, scale, tx, ty in pixels),
@@ -95,6 +98,7 @@ class Utterance:
     fps: float
     words: tuple[Word, ...] = ()
     source: str | None = None
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -255,6 +259,9 @@ def _parse_entry(entry: Any, index: int, root: Path, fps: float, manifest: Path)
         if not (isinstance(w, list | tuple) and len(w) == 3):
             raise CorpusError(f"{where}: each word must be [start_s, end_s, word], found {w!r}")
         words.append(Word(float(w[0]), float(w[1]), str(w[2])))
+    info = entry.get("info", {})
+    if not isinstance(info, dict):
+        raise CorpusError(f"{where}: field 'info' must be an object, found {info!r}")
     return Utterance(
         id=entry["id"],
         split=entry["split"],
@@ -264,7 +271,11 @@ def _parse_entry(entry: Any, index: int, root: Path, fps: float, manifest: Path)
         fps=fps,
         words=tuple(words),
         source=entry.get("source"),
+        info=info,
     )
+
+
+_RESERVED = frozenset({"format", "version", "fps", "visual_names", "utterances"})
 
 
 class CorpusWriter:
@@ -306,10 +317,9 @@ class CorpusWriter:
                 )
             for entry in existing.meta["utterances"]:
                 self._entries[entry["id"]] = entry
-            self._meta = {
-                "source": source if source is not None else existing.meta.get("source", {}),
-                "split": split if split is not None else existing.meta.get("split", {}),
-            }
+            self._meta = {k: v for k, v in existing.meta.items() if k not in _RESERVED}
+            self._meta["source"] = source if source is not None else existing.meta.get("source", {})
+            self._meta["split"] = split if split is not None else existing.meta.get("split", {})
 
     def __contains__(self, utt_id: str) -> bool:
         return utt_id in self._entries
@@ -317,6 +327,34 @@ class CorpusWriter:
     @property
     def ids(self) -> list[str]:
         return list(self._entries)
+
+    def entry(self, utt_id: str) -> dict[str, Any]:
+        """A copy of the manifest entry of ``utt_id``."""
+        if utt_id not in self._entries:
+            raise CorpusError(f"{self.root}: no utterance {utt_id!r}")
+        return json.loads(json.dumps(self._entries[utt_id]))
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """A copy of the manifest's descriptive fields (``source``, ``split`` and any others)."""
+        return json.loads(json.dumps(self._meta))
+
+    def update_meta(self, **fields: Any) -> None:
+        """Set top-level manifest fields (JSON values) and rewrite the manifest.
+
+        ``source`` and ``split`` replace the descriptions given at construction; other names
+        add fields (e.g. ``failed``). The fields of the format itself cannot be set.
+        """
+        reserved = sorted(set(fields) & _RESERVED)
+        if reserved:
+            raise CorpusError(
+                f"manifest fields {reserved} belong to the corpus format and cannot be set"
+            )
+        try:
+            self._meta.update(json.loads(json.dumps(fields, allow_nan=False)))
+        except (TypeError, ValueError) as exc:
+            raise CorpusError(f"manifest fields must hold finite JSON values only ({exc})") from exc
+        self.flush()
 
     def add(
         self,
@@ -333,12 +371,22 @@ class CorpusWriter:
         unit_names: Sequence[str] = (),
         lost: np.ndarray | None = None,
         residual: np.ndarray | None = None,
+        info: dict[str, Any] | None = None,
     ) -> None:
-        """Write one utterance's files and record it in the manifest (replacing a same id)."""
+        """Write one utterance's files and record it in the manifest (replacing a same id).
+
+        ``info`` is stored as the entry's free-form ``info`` object (JSON values).
+        """
         import soundfile as sf
 
         if not utt_id or "/" in utt_id or utt_id.startswith("."):
             raise CorpusError(f"utterance id must be a plain file name, got {utt_id!r}")
+        try:
+            info_json = json.loads(json.dumps(info or {}, allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise CorpusError(
+                f"utterance {utt_id!r}: info must hold finite JSON values only ({exc})"
+            ) from exc
         visual = np.asarray(visual, dtype=np.float64)
         if visual.ndim != 2 or visual.shape[1] != len(self.visual_names):
             raise CorpusError(
@@ -392,6 +440,8 @@ class CorpusWriter:
             ],
             "source": source,
         }
+        if info_json:
+            self._entries[utt_id]["info"] = info_json
         self.flush()
 
     def set_splits(self, splits: dict[str, str]) -> None:

@@ -91,3 +91,52 @@ def test_visual_shape_checked_on_write(tmp_path):
     with pytest.raises(CorpusError, match=r"expected visual of shape \(n_frames, 4\)"):
         writer.add("x", audio=np.zeros(10, np.float32), sample_rate=8000, visual=np.zeros((3, 2)))
     assert not (tmp_path / "corpus.json").exists()
+
+
+def test_info_and_extra_meta_round_trip(tmp_path, rng):
+    writer = CorpusWriter(tmp_path, fps=25.0, source={"kind": "test"})
+    writer.add(
+        "a",
+        audio=np.zeros(10, np.float32),
+        sample_rate=8000,
+        visual=np.zeros((1, 4)),
+        info={"text": "bin blue", "lost_fraction": 0.0},
+    )
+    writer.update_meta(failed=[{"id": "b", "error": "bad"}])
+    assert writer.entry("a")["info"]["text"] == "bin blue"
+    corpus = Corpus.open(tmp_path)
+    assert corpus["a"].info == {"text": "bin blue", "lost_fraction": 0.0}
+    assert corpus.meta["failed"] == [{"id": "b", "error": "bad"}]
+    resumed = CorpusWriter(tmp_path, fps=25.0)  # keeps the extra fields
+    resumed.add("c", audio=np.zeros(10, np.float32), sample_rate=8000, visual=np.zeros((1, 4)))
+    reopened = Corpus.open(tmp_path)
+    assert reopened.meta["failed"] == [{"id": "b", "error": "bad"}]
+    assert reopened.meta["source"] == {"kind": "test"} and reopened["c"].info == {}
+
+
+def test_bad_info_and_meta(tmp_path):
+    writer = CorpusWriter(tmp_path, fps=25.0)
+    with pytest.raises(CorpusError, match=r"utterance 'a': info must hold finite JSON values"):
+        writer.add(
+            "a",
+            audio=np.zeros(10, np.float32),
+            sample_rate=8000,
+            visual=np.zeros((1, 4)),
+            info={"x": float("nan")},
+        )
+    assert not (tmp_path / "audio").exists()
+    with pytest.raises(CorpusError, match=r"manifest fields \['fps'\] belong to the corpus format"):
+        writer.update_meta(fps=30)
+    with pytest.raises(CorpusError, match="manifest fields must hold finite JSON values only"):
+        writer.update_meta(extra={1, 2})
+    with pytest.raises(CorpusError, match="no utterance 'zz'"):
+        writer.entry("zz")
+
+
+def test_info_must_be_an_object(tmp_path, rng):
+    _write(tmp_path, rng)
+    manifest = json.loads((tmp_path / "corpus.json").read_text())
+    manifest["utterances"][0]["info"] = [1]
+    (tmp_path / "corpus.json").write_text(json.dumps(manifest))
+    with pytest.raises(CorpusError, match=r"utterances\[0\]: field 'info' must be an object"):
+        Corpus.open(tmp_path)
