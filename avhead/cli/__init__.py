@@ -29,6 +29,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
     ("corpus", "avhead.cli.corpus"),
+    ("sweep", "analysis.cli.sweep"),
 )
 
 _log = logging.getLogger("avhead")

@@ -1,0 +1,651 @@
+"""Hyper-parameter sweeps of the AV-HMM, run on a Dask cluster, resumable.
+
+Every combination (a :class:`SweepPoint`: N states, M mixtures, context t_c, covariance type)
+is one Dask task that trains a :class:`~avhead.model.SpeechModel` on the corpus's ``train``
+split (:func:`avhead.training.train_model`) and evaluates it on the ``test`` split with each
+conversion method (:func:`analysis.model_eval.evaluate_model`). The output folder::
+
+    SWEEP/
+      sweep.json             what was asked: corpus (path + manifest hash), settings, points
+      points/<key>.json      one finished combination (written atomically when it finishes)
+      points/<key>.failed.json   a combination that failed (retried by the next run)
+      results.csv            one row per combination (rewritten after each one finishes)
+      heatmap.png            ACC and AMSE per method over the grid
+      models/<key>.avhmm     the trained models (with ``save_models``)
+
+Running the same sweep again (after ^C, a crash or a lost cluster) skips the combinations in
+``points/`` and runs the others; extending the grid reuses the combinations already done.
+Workers read the corpus (and write models) at the paths the client gives, so a remote
+cluster needs a shared filesystem and the same avhead installation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from avhead._atomic import atomic_path, atomic_write_text
+from avhead.errors import AnalysisError, AvheadError, ConfigError
+
+__all__ = [
+    "SWEEP_FORMAT",
+    "SWEEP_VERSION",
+    "SweepPoint",
+    "SweepSettings",
+    "SweepReport",
+    "sweep_grid",
+    "run_point",
+    "run_sweep",
+    "load_results",
+    "results_table",
+    "plot_heatmap",
+    "local_cluster",
+]
+
+_log = logging.getLogger(__name__)
+SWEEP_FORMAT = "avhead-sweep"
+SWEEP_VERSION = 1
+COVARIANCES = ("full", "diag")
+_N_MFCC_DEFAULT = 11
+
+
+@dataclass(frozen=True, order=True)
+class SweepPoint:
+    """One combination of hyper-parameters."""
+
+    n_states: int
+    n_mixtures: int
+    context: int
+    covariance: str = "full"
+
+    @property
+    def key(self) -> str:
+        """File-name-safe id, e.g. ``N28_M5_tc3_full``."""
+        return f"N{self.n_states}_M{self.n_mixtures}_tc{self.context}_{self.covariance}"
+
+    def cost(self, n_mfcc: int = _N_MFCC_DEFAULT, n_visual: int = 4) -> float:
+        """Relative training cost (N·M·D² per frame and iteration), to schedule big ones first."""
+        d = n_mfcc * (2 * self.context + 1) + n_visual
+        return self.n_states * self.n_mixtures * (d * d if self.covariance == "full" else d)
+
+
+def _positive_ints(name: str, values: Iterable[Any], *, minimum: int) -> list[int]:
+    out = []
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+            raise ConfigError(f"{name} must be integers >= {minimum}, got {v!r}")
+        out.append(int(v))
+    if not out:
+        raise ConfigError(f"{name}: give at least one value")
+    return sorted(set(out))
+
+
+def sweep_grid(
+    states: Iterable[int],
+    mixtures: Iterable[int],
+    contexts: Iterable[int],
+    covariances: Iterable[str] = ("full",),
+) -> list[SweepPoint]:
+    """Every combination of the given values (duplicates removed), sorted."""
+    states = _positive_ints("states", states, minimum=1)
+    mixtures = _positive_ints("mixtures", mixtures, minimum=1)
+    contexts = _positive_ints("context", contexts, minimum=0)
+    covariances = sorted(set(covariances))
+    bad = [c for c in covariances if c not in COVARIANCES]
+    if bad or not covariances:
+        raise ConfigError(f"covariance must be among {COVARIANCES}, got {bad or covariances}")
+    return sorted(
+        SweepPoint(n, m, c, cov)
+        for n in states
+        for m in mixtures
+        for c in contexts
+        for cov in covariances
+    )
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """What every combination shares: methods evaluated, EM settings, seeds, splits."""
+
+    methods: tuple[str, ...] = ("hmmi", "mmse", "viterbi")
+    init: str = "conditional"
+    n_iter: int = 30
+    tol: float = 1e-4
+    covariance_floor: float = 1e-3
+    random_state: int = 0
+    train_split: str = "train"
+    test_split: str = "test"
+
+    def __post_init__(self) -> None:
+        from avhead.inversion import INIT_METHODS
+        from avhead.model import METHODS
+
+        object.__setattr__(self, "methods", tuple(self.methods))
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ConfigError(f"methods must be among {METHODS}, got {bad or list(self.methods)}")
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"methods has duplicates: {list(self.methods)}")
+        if self.init not in INIT_METHODS:
+            raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
+        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
+            raise ConfigError(f"n_iter must be a positive integer, got {self.n_iter!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["methods"] = list(self.methods)
+        return out
+
+
+# -- one combination (runs on a worker) ----------------------------------------------------
+
+
+def _held_out_log_likelihood(model, corpus, split: str) -> tuple[float, int]:
+    """log P(O | λ) per frame of ``split`` under the model (standardised [audio; visual])."""
+    import numpy as np
+
+    from avhead.hmm import AVHMM
+    from avhead.training import corpus_features, visual_columns
+
+    columns = visual_columns(corpus, model.visual_names)
+    feats = corpus_features(corpus, split=split, config=model.feature_config)
+    audio = np.concatenate([f.audio for f in feats])
+    visual = np.concatenate([f.visual[:, columns] for f in feats])
+    X = np.hstack(
+        [model.audio_standardization.apply(audio), model.visual_standardization.apply(visual)]
+    )
+    lengths = np.array([len(f.audio) for f in feats])
+    total = AVHMM.from_params(model.hmm).score(X, lengths)
+    return total / len(X), len(X)
+
+
+def run_point(
+    corpus_path: str,
+    point: SweepPoint,
+    settings: SweepSettings,
+    model_path: str | None = None,
+) -> dict[str, Any]:
+    """Train and evaluate one combination; the record stored in ``points/<key>.json``.
+
+    An :class:`~avhead.errors.AvheadError` (e.g. too few frames for N·M Gaussians) gives a
+    record with ``status = "failed"`` and the message instead of raising.
+    """
+    import platform
+
+    from analysis.model_eval import evaluate_model
+    from avhead.corpus.format import Corpus
+    from avhead.features import FeatureConfig
+    from avhead.training import train_model
+
+    tic = time.perf_counter()
+    record: dict[str, Any] = {"point": asdict(point), "key": point.key}
+    record["host"] = platform.node()
+    try:
+        corpus = Corpus.open(corpus_path)
+        model = train_model(
+            corpus,
+            n_states=point.n_states,
+            n_mixtures=point.n_mixtures,
+            config=FeatureConfig(context=point.context),
+            covariance=point.covariance,
+            n_iter=settings.n_iter,
+            tol=settings.tol,
+            covariance_floor=settings.covariance_floor,
+            split=settings.train_split,
+            random_state=settings.random_state,
+        )
+        em = model.metadata.get("em", {})
+        record["train"] = {
+            "seconds": model.metadata.get("seconds"),
+            "n_utterances": len(model.metadata.get("utterances", [])),
+            "n_frames": model.metadata.get("n_frames"),
+            "em_iterations": len(em.get("history", [])),
+            "converged": em.get("converged"),
+            "log_likelihood_per_frame": model.metadata.get("train_log_likelihood_per_frame"),
+        }
+        if model_path is not None:
+            record["model"] = str(model.save(model_path))
+        ll, n_frames = _held_out_log_likelihood(model, corpus, settings.test_split)
+        record["test"] = {"log_likelihood_per_frame": ll, "n_frames": n_frames}
+        record["methods"] = {}
+        for method in settings.methods:
+            t0 = time.perf_counter()
+            ev = evaluate_model(
+                model,
+                corpus,
+                split=settings.test_split,
+                method=method,
+                init=settings.init,
+                random_state=settings.random_state,
+            )
+            pooled = ev.pooled()
+            record["methods"][method] = {
+                "amse": ev.amse,
+                "acc": ev.acc,
+                "amse_pooled": float(pooled["amse"]),
+                "acc_pooled": float(pooled["acc"]),
+                "n_utterances": len(ev.utterance_ids),
+                "seconds": time.perf_counter() - t0,
+            }
+        record["status"] = "ok"
+    except AvheadError as exc:
+        record["status"] = "failed"
+        record["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    record["seconds"] = time.perf_counter() - tic
+    return _finite(record)
+
+
+def _finite(value: Any) -> Any:
+    """NaN/inf become None so that every record is strict JSON."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):  # numpy scalar
+        return _finite(value.item())
+    return value
+
+
+# -- the sweep (client side) ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SweepReport:
+    """What a :func:`run_sweep` call did."""
+
+    output: Path
+    n_points: int
+    n_new: int
+    n_skipped: int
+    failed: dict[str, str]
+    elapsed_s: float
+    table: Path
+    heatmap: Path | None
+    scheduler: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        text = (
+            f"{self.output}: {self.n_points} combinations ({self.n_new} run now in "
+            f"{self.elapsed_s:.1f} s on {self.scheduler}, {self.n_skipped} already done); "
+            f"table {self.table}"
+        )
+        if self.heatmap is not None:
+            text += f", heatmap {self.heatmap}"
+        if self.failed:
+            text += f"; {len(self.failed)} failed: {', '.join(sorted(self.failed))}"
+        return text
+
+
+def _manifest_sha256(corpus_root: Path) -> str:
+    from avhead.corpus.format import MANIFEST_NAME
+
+    return hashlib.sha256((corpus_root / MANIFEST_NAME).read_bytes()).hexdigest()
+
+
+def _check_output(
+    output: Path, corpus_root: Path, settings: SweepSettings, points: Sequence[SweepPoint]
+) -> dict[str, Any]:
+    """The sweep description to write; refuses a folder holding another sweep or other files."""
+    spec_path = output / "sweep.json"
+    spec = {
+        "format": SWEEP_FORMAT,
+        "version": SWEEP_VERSION,
+        "corpus": str(corpus_root),
+        "corpus_manifest_sha256": _manifest_sha256(corpus_root),
+        "settings": settings.to_dict(),
+        "points": [p.key for p in points],
+    }
+    if output.exists() and not output.is_dir():
+        raise AnalysisError(f"sweep output {output} exists and is not a folder")
+    if spec_path.is_file():
+        try:
+            old = json.loads(spec_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise AnalysisError(f"{spec_path}: not a readable sweep description ({exc})") from exc
+        if old.get("format") != SWEEP_FORMAT or old.get("version") != SWEEP_VERSION:
+            raise AnalysisError(
+                f"{spec_path}: expected format {SWEEP_FORMAT!r} version {SWEEP_VERSION}, found "
+                f"{old.get('format')!r} version {old.get('version')!r}"
+            )
+        for key in ("corpus", "corpus_manifest_sha256", "settings"):
+            if old.get(key) != spec[key]:
+                raise AnalysisError(
+                    f"{output} holds a sweep with another {key.replace('_', ' ')} "
+                    f"({old.get(key)!r}, now {spec[key]!r}): its results cannot be mixed with "
+                    "this one; use a new output folder"
+                )
+        spec["points"] = sorted(set(old.get("points", [])) | set(spec["points"]))
+    elif output.is_dir() and any(output.iterdir()):
+        raise AnalysisError(
+            f"sweep output {output} is not empty and holds no sweep.json: choose a new or "
+            "empty folder"
+        )
+    return spec
+
+
+def load_results(output: str | Path) -> list[dict[str, Any]]:
+    """Every finished and failed combination recorded in ``output/points/``."""
+    folder = Path(output) / "points"
+    records = []
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        try:
+            records.append(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise AnalysisError(f"{path}: not a readable sweep result ({exc})") from exc
+    return records
+
+
+def results_table(records: Sequence[dict[str, Any]], methods: Sequence[str]):
+    """One row per combination (a pandas DataFrame), sorted by covariance, N, M, t_c."""
+    import pandas as pd
+
+    rows = []
+    for r in records:
+        row: dict[str, Any] = dict(r["point"])
+        row["status"] = r.get("status")
+        train, test = r.get("train", {}), r.get("test", {})
+        row["train_seconds"] = train.get("seconds")
+        row["em_iterations"] = train.get("em_iterations")
+        row["converged"] = train.get("converged")
+        row["train_log_likelihood_per_frame"] = train.get("log_likelihood_per_frame")
+        row["test_log_likelihood_per_frame"] = test.get("log_likelihood_per_frame")
+        for m in methods:
+            scores = r.get("methods", {}).get(m, {})
+            for metric in ("amse", "acc", "amse_pooled", "acc_pooled", "seconds"):
+                row[f"{m}_{metric}"] = scores.get(metric)
+        row["n_train_frames"] = train.get("n_frames")
+        row["n_test_frames"] = test.get("n_frames")
+        row["total_seconds"] = r.get("seconds")
+        row["error"] = r.get("error", "")
+        rows.append(row)
+    columns = ["n_states", "n_mixtures", "context", "covariance"]
+    table = pd.DataFrame(rows)
+    if table.empty:
+        return table
+    return table.sort_values(["covariance", "n_states", "n_mixtures", "context"]).reset_index(
+        drop=True
+    )[[*columns, *(c for c in table.columns if c not in columns)]]
+
+
+def plot_heatmap(table, path: str | Path, *, methods: Sequence[str], title: str = "") -> Path:
+    """ACC (top row) and AMSE (bottom row) per method: N down, (covariance, M, t_c) across."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ok = table[table["status"] == "ok"] if not table.empty else table
+    states = sorted(table["n_states"].unique())
+    cov, mix, ctx = table["covariance"], table["n_mixtures"], table["context"]
+    combos = sorted({(c, m, t) for c, m, t in zip(cov, mix, ctx, strict=True)})
+    several = len(set(table["covariance"])) > 1
+    labels = [f"M={m}\ntc={t}" + (f"\n{c}" if several else "") for c, m, t in combos]
+    width = max(4.0, 0.55 * len(combos) + 1.6) * len(methods)
+    fig, axes = plt.subplots(
+        2,
+        len(methods),
+        figsize=(width, 2.4 + len(states)),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    metrics = (("acc", "viridis", np.nanargmax), ("amse", "viridis_r", np.nanargmin))
+    grids = {}
+    for method in methods:
+        for metric, _, _ in metrics:
+            grid = np.full((len(states), len(combos)), np.nan)
+            for _, r in ok.iterrows():
+                value = r.get(f"{method}_{metric}")
+                if value is None or (isinstance(value, float) and math.isnan(value)):
+                    continue
+                i = states.index(r["n_states"])
+                j = combos.index((r["covariance"], r["n_mixtures"], r["context"]))
+                grid[i, j] = value
+            grids[method, metric] = grid
+    for row, (metric, cmap, better) in enumerate(metrics):
+        stacked = np.stack([grids[m, metric] for m in methods])
+        finite_all = np.isfinite(stacked)
+        lo = float(np.nanmin(stacked)) if finite_all.any() else 0.0
+        hi = float(np.nanmax(stacked)) if finite_all.any() else 1.0
+        for col, method in enumerate(methods):
+            ax = axes[row][col]
+            grid = grids[method, metric]
+            image = ax.imshow(grid, cmap=cmap, aspect="auto", vmin=lo, vmax=hi)
+            fig.colorbar(image, ax=ax, shrink=0.85)
+            finite = np.isfinite(grid)
+            for i in range(grid.shape[0]):
+                for j in range(grid.shape[1]):
+                    if not finite[i, j]:
+                        ax.text(j, i, "–", ha="center", va="center", fontsize=8, color="0.5")
+                        continue
+                    shade = (grid[i, j] - lo) / (hi - lo) if hi > lo else 0.5
+                    dark = shade < 0.55 if metric == "acc" else shade > 0.45
+                    ax.text(
+                        j,
+                        i,
+                        f"{grid[i, j]:.2f}",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if dark else "black",
+                    )
+            if finite.any():
+                best = np.unravel_index(better(grid), grid.shape)
+                ax.add_patch(
+                    plt.Rectangle(
+                        (best[1] - 0.5, best[0] - 0.5), 1, 1, fill=False, edgecolor="red", lw=2
+                    )
+                )
+            ax.set_xticks(range(len(combos)), labels, fontsize=7)
+            ax.set_yticks(range(len(states)), [str(s) for s in states], fontsize=8)
+            ax.set_ylabel("N (states)", fontsize=8)
+            if row == 1:
+                ax.set_xlabel("M (mixtures), tc (context)", fontsize=8)
+            direction = "higher" if metric == "acc" else "lower"
+            ax.set_title(f"{method} {metric.upper()} ({direction} is better)", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def local_cluster(n_workers: int | None = None):
+    """A :class:`distributed.LocalCluster` on 127.0.0.1: one single-threaded process per core."""
+    from distributed import LocalCluster
+
+    from avhead.corpus.build import default_jobs
+
+    n = default_jobs() if n_workers is None else n_workers
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"workers must be a positive integer, got {n!r}")
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        scheduler_port=0,
+        dashboard_address=None,
+    )
+
+
+def _connect(scheduler: str | None, n_workers: int | None, timeout: float):
+    from distributed import Client
+
+    if scheduler is None:
+        cluster = local_cluster(n_workers)
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout=timeout), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise AnalysisError(
+            f"cannot connect to the Dask scheduler at {scheduler} within {timeout:g} s: {exc}"
+        ) from exc
+
+
+def run_sweep(
+    corpus: str | Path,
+    points: Sequence[SweepPoint],
+    output: str | Path,
+    *,
+    settings: SweepSettings | None = None,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    save_models: bool = False,
+    connect_timeout: float = 10.0,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> SweepReport:
+    """Train and evaluate every point on a Dask cluster; resumes an interrupted sweep.
+
+    Parameters
+    ----------
+    corpus : path
+        The corpus folder (must hold ``train`` and ``test`` splits).
+    points : sequence of SweepPoint
+        See :func:`sweep_grid`.
+    output : path
+        The sweep folder (see the module docstring).
+    settings : SweepSettings, optional
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``); default: a
+        :func:`local_cluster` of ``n_workers`` processes started for this sweep.
+    save_models : bool
+        Keep every trained model in ``output/models/``.
+    on_record : callable, optional
+        Called with each finished record (after it is stored).
+    """
+    from distributed import as_completed
+
+    from avhead._progress import progress
+    from avhead.corpus.format import Corpus
+
+    tic = time.perf_counter()
+    settings = settings if settings is not None else SweepSettings()
+    if not points:
+        raise ConfigError("the sweep has no combination to run")
+    opened = Corpus.open(corpus)
+    for split in (settings.train_split, settings.test_split):
+        opened.split(split)  # raises CorpusError naming the missing split
+    corpus_root = opened.root.resolve()
+    output = Path(output).resolve()
+    spec = _check_output(output, corpus_root, settings, points)
+    done = {r["key"] for r in load_results(output) if r.get("status") == "ok"}
+    todo = sorted((p for p in points if p.key not in done), key=lambda p: -p.cost())
+    failed: dict[str, str] = {}
+    table_path, heatmap_path = output / "results.csv", output / "heatmap.png"
+
+    def write_table():
+        table = results_table(load_results(output), settings.methods)
+        with atomic_path(table_path) as tmp:
+            table.to_csv(tmp, index=False)
+        return table
+
+    scheduler_name = scheduler or "a local cluster"
+    if todo:
+        client, cluster = _connect(scheduler, n_workers, connect_timeout)
+    # written once the cluster is there: a failed connection leaves nothing behind
+    atomic_write_text(output / "sweep.json", json.dumps(spec, indent=1) + "\n")
+    if todo:
+        try:
+            n_cores = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+            scheduler_name = f"{client.scheduler.address} ({n_cores} worker threads)"
+            _log.info(
+                "sweep: %d combinations to run, %d already done, on %s",
+                len(todo),
+                len(done),
+                scheduler_name,
+            )
+            token = hashlib.sha256(str(output).encode()).hexdigest()[:8]
+            futures = {}
+            for point in todo:
+                model_path = str(output / "models" / f"{point.key}.avhmm") if save_models else None
+                future = client.submit(
+                    run_point,
+                    str(corpus_root),
+                    point,
+                    settings,
+                    model_path,
+                    key=f"avhead-sweep-{token}-{point.key}",
+                    pure=False,
+                )
+                futures[future] = point
+            bar = progress(total=len(todo), desc="sweep", unit="model")
+            try:
+                for future in as_completed(list(futures)):
+                    point = futures[future]
+                    error = future.exception()
+                    if error is not None:
+                        record = {
+                            "point": asdict(point),
+                            "key": point.key,
+                            "status": "failed",
+                            "error": f"{type(error).__name__}: {error}",
+                        }
+                        _log.warning("sweep %s failed on the cluster: %r", point.key, error)
+                    else:
+                        record = future.result()
+                    _store_record(output, record)
+                    if record["status"] != "ok":
+                        failed[point.key] = record.get("error", "")
+                    else:
+                        _log.info(
+                            "sweep %s: %s",
+                            point.key,
+                            ", ".join(
+                                f"{m} ACC {v['acc']:.3f} AMSE {v['amse']:.3f}"
+                                for m, v in record["methods"].items()
+                                if v.get("acc") is not None and v.get("amse") is not None
+                            ),
+                        )
+                    write_table()
+                    if on_record is not None:
+                        on_record(record)
+                    bar.update(1)
+            finally:
+                bar.close()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    table = write_table()
+    heatmap = None
+    if not table.empty and (table["status"] == "ok").any():
+        heatmap = plot_heatmap(
+            table,
+            heatmap_path,
+            methods=settings.methods,
+            title=f"AV-HMM sweep on {corpus_root.name} (test split, mean over utterances)",
+        )
+    return SweepReport(
+        output=output,
+        n_points=len(points),
+        n_new=len(todo),
+        n_skipped=len(points) - len(todo),
+        failed=failed,
+        elapsed_s=time.perf_counter() - tic,
+        table=table_path,
+        heatmap=heatmap,
+        scheduler=scheduler_name,
+    )
+
+
+def _store_record(output: Path, record: dict[str, Any]) -> None:
+    folder = output / "points"
+    ok_path, failed_path = folder / f"{record['key']}.json", folder / f"{record['key']}.failed.json"
+    if record.get("status") == "ok":
+        atomic_write_text(ok_path, json.dumps(_finite(record), indent=1) + "\n")
+        failed_path.unlink(missing_ok=True)
+    else:
+        atomic_write_text(failed_path, json.dumps(_finite(record), indent=1) + "\n")
