@@ -58,6 +58,21 @@ def _build_options(parser: argparse.ArgumentParser) -> None:
         help="face-tracker settings: a JSON file or inline JSON object of TrackerConfig fields",
     )
     parser.add_argument(
+        "--person",
+        default="auto",
+        metavar="auto|none|FILE",
+        help="one person model (Candide-3 shape + neutral texture) for every clip: 'auto' "
+        "(default) derives it from the reference clip, FILE is one saved by 'avhead track "
+        "--save-person', 'none' tracks every clip on its own (several speakers)",
+    )
+    parser.add_argument(
+        "--person-clip",
+        metavar="ID",
+        default=None,
+        help="reference clip of --person auto, with a neutral first frame (default: the first "
+        "id that tracks)",
+    )
+    parser.add_argument(
         "--strict",
         action="store_true",
         help="exit with code 1 when any clip failed (the others are still built)",
@@ -210,10 +225,20 @@ def run_build(args) -> int:
             suffixes=tuple(args.suffix) if args.suffix else VIDEO_SUFFIXES,
         )
         description = {"kind": "videos", "input": str(Path(args.folder).resolve())}
+    if args.person == "none":
+        person = None
+    elif args.person == "auto":
+        person = "auto"
+    else:
+        from avhead.tracking import PersonModel
+
+        person = PersonModel.load(args.person)
     report = build_corpus(
         sources,
         args.output,
         tracker_config=_tracker_config(args.tracker_config),
+        person=person,
+        person_clip=args.person_clip,
         jobs=args.jobs,
         split=split,
         max_lost=DEFAULT_MAX_LOST if args.max_lost is None else args.max_lost,

@@ -4,8 +4,15 @@
 folder (:mod:`avhead.corpus.format`):
 
 - every clip is tracked by the face tracker (:func:`avhead.tracking.track_video`, or any
-  function with its signature: ``track(path, *, config, progress) -> TrackResult``) in worker
-  processes, one per core by default;
+  function with its signature: ``track(path, *, config, progress[, person]) -> TrackResult``)
+  in worker processes, one per core by default;
+- one person model for all clips (``person="auto"``, the default): the reference clip (the
+  first id, or ``person_clip``) is tracked first and its ``TrackResult.person`` (the speaker's
+  Candide-3 shape and neutral texture) is passed to every clip, so that the unit values of all
+  utterances share one shape and one zero. It is saved as ``person.npz`` in the corpus (for
+  ``avhead track --person``) and re-derived, deterministically, when a build is continued.
+  ``person=None`` tracks every clip on its own (e.g. a folder of several speakers); a
+  ``PersonModel`` object uses that one;
 - its audio is read as mono (:func:`avhead.features.load_audio`: sample 0 is the start of video
   frame 0), optionally resampled, and trimmed or padded with silence to exactly
   ``n_frames / fps`` seconds, where ``n_frames`` is the number of decoded video frames;
@@ -38,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from avhead.candide import MOUTH_UNITS
+from avhead.corpus.clip import init_worker, interpolate_lost, longest_run, process_clip
 from avhead.corpus.format import MANIFEST_NAME, CorpusWriter
 from avhead.corpus.sources import ClipSource, check_sources
 from avhead.corpus.split import SplitSpec
@@ -46,10 +54,12 @@ from avhead.errors import AvheadError, ConfigError, CorpusError
 __all__ = [
     "DEFAULT_MAX_LOST",
     "EXCLUDED",
+    "PERSON_FILE",
     "BuildReport",
     "build_corpus",
     "interpolate_lost",
     "longest_run",
+    "process_clip",
     "default_jobs",
 ]
 
@@ -100,153 +110,6 @@ def default_jobs() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
-
-
-def interpolate_lost(values: np.ndarray, lost: np.ndarray) -> np.ndarray:
-    """Replace lost frames by linear interpolation between the nearest tracked frames.
-
-    Parameters
-    ----------
-    values : ndarray, shape (n_frames, n_params)
-    lost : ndarray of bool, shape (n_frames,)
-
-    Returns
-    -------
-    ndarray, shape (n_frames, n_params)
-        A copy; leading/trailing lost frames take the first/last tracked value. With every
-        frame lost the values are returned unchanged.
-    """
-    values = np.asarray(values, dtype=np.float64)
-    lost = np.asarray(lost, dtype=bool)
-    if values.ndim != 2 or lost.shape != (values.shape[0],):
-        raise ConfigError(
-            f"expected values (n_frames, n_params) and lost (n_frames,), got {values.shape} "
-            f"and {lost.shape}"
-        )
-    out = values.copy()
-    good = ~lost
-    if good.all() or not good.any():
-        return out
-    t = np.arange(values.shape[0])
-    for j in range(values.shape[1]):
-        out[lost, j] = np.interp(t[lost], t[good], values[good, j])
-    return out
-
-
-def longest_run(flags: np.ndarray) -> int:
-    """Length of the longest run of ``True`` in a boolean vector."""
-    flags = np.asarray(flags, dtype=bool)
-    if not flags.any():
-        return 0
-    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return int((edges[1::2] - edges[::2]).max())
-
-
-# -- worker side ---------------------------------------------------------------------------
-
-
-def _init_worker() -> None:
-    """Worker processes: ignore ^C (the parent handles it), one thread each (one per core)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        pass
-    try:
-        import cv2
-
-        cv2.setNumThreads(1)
-    except ImportError:  # pragma: no cover - a dependency
-        pass
-
-
-def _check_track(result: Any, path: Path, visual_names: Sequence[str]) -> dict[str, np.ndarray]:
-    try:
-        units = np.asarray(result.units, dtype=np.float64)
-        pose = np.asarray(result.pose, dtype=np.float64)
-        lost = np.asarray(result.lost, dtype=bool)
-        residual = np.asarray(result.residual, dtype=np.float64)
-        unit_names = tuple(str(n) for n in result.unit_names)
-        times = np.asarray(result.times, dtype=np.float64)
-    except AttributeError as exc:
-        raise CorpusError(f"{path}: the tracker returned no TrackResult ({exc})") from exc
-    n = times.shape[0]
-    if n < 1 or units.shape != (n, len(unit_names)) or lost.shape != (n,) or pose.shape[0] != n:
-        raise CorpusError(
-            f"{path}: inconsistent tracker output: {n} times, units {units.shape} for "
-            f"{len(unit_names)} names, lost {lost.shape}, pose {pose.shape}"
-        )
-    missing = [name for name in visual_names if name not in unit_names]
-    if missing:
-        raise CorpusError(
-            f"{path}: the tracker did not track the visual parameters {missing} "
-            f"(tracked: {', '.join(unit_names)})"
-        )
-    shape = {}
-    names = getattr(result, "shape_names", ())
-    params = getattr(result, "shape_params", None)
-    if params is not None and len(names) == len(params):
-        shape = {str(k): float(v) for k, v in zip(names, np.asarray(params), strict=True)}
-    return {
-        "units": units,
-        "pose": pose,
-        "lost": lost,
-        "residual": residual,
-        "unit_names": unit_names,
-        "n_frames": n,
-        "shape": shape,
-    }
-
-
-def process_clip(
-    source: ClipSource,
-    *,
-    tracker: Callable[..., Any],
-    tracker_config: Any,
-    fps: float,
-    sample_rate: int | None,
-    visual_names: Sequence[str],
-) -> dict[str, Any]:
-    """Track one clip and read its audio; an :class:`AvheadError` is returned, not raised.
-
-    Returns ``{"id", "ok": True, ...arrays...}`` or ``{"id", "ok": False, "error": message}``.
-    """
-    from avhead.features import load_audio
-
-    tic = time.perf_counter()
-    try:
-        track = _check_track(
-            tracker(source.path, config=tracker_config, progress=False),
-            source.path,
-            visual_names,
-        )
-        y, sr = load_audio(source.path, sample_rate=sample_rate)
-    except AvheadError as exc:
-        return {"id": source.id, "ok": False, "error": " ".join(str(exc).split())}
-    n_frames = track["n_frames"]
-    n_samples = round(n_frames * sr / fps)
-    adjust = n_samples - y.shape[0]
-    y = np.concatenate([y, np.zeros(adjust, dtype=y.dtype)]) if adjust > 0 else y[:n_samples]
-    idx = [track["unit_names"].index(name) for name in visual_names]
-    raw = track["units"][:, idx]
-    return {
-        "id": source.id,
-        "ok": True,
-        "audio": y.astype(np.float32, copy=False),
-        "sample_rate": int(sr),
-        "visual": interpolate_lost(raw, track["lost"]),
-        "audio_adjust_s": adjust / sr,
-        "seconds": time.perf_counter() - tic,
-        **track,
-    }
-
-
-# -- parent side ---------------------------------------------------------------------------
 
 
 def _tracker_name(tracker: Callable[..., Any]) -> str:
@@ -319,8 +182,13 @@ def _common_fps(rates: dict[str, float], existing: float | None) -> float | None
 
 
 def _check_resumable(root: Path, stored: dict[str, Any], wanted: dict[str, Any]) -> None:
-    for key in ("kind", "input", "tracker", "sample_rate"):
-        if key in stored and stored.get(key) != wanted.get(key):
+    def comparable(key: str, value: Any) -> Any:
+        if key == "person" and isinstance(value, dict):  # the reference clip found is a result
+            return {k: v for k, v in value.items() if k != "reference"}
+        return value
+
+    for key in ("kind", "input", "tracker", "person", "sample_rate"):
+        if key in stored and comparable(key, stored.get(key)) != comparable(key, wanted.get(key)):
             raise CorpusError(
                 f"{root} was built with {key} = {stored.get(key)!r}, this build asks for "
                 f"{wanted.get(key)!r}: continue it with the same settings or use a new folder"
@@ -377,6 +245,47 @@ def _store(writer: CorpusWriter, source: ClipSource, out: dict[str, Any], split,
     )
 
 
+PERSON_FILE = "person.npz"
+
+
+def _derive_person(
+    sources: Sequence[ClipSource],
+    person_clip: str | None,
+    tracker: Callable[..., Any],
+    tracker_config: Any,
+    *,
+    attempts: int = 10,
+) -> tuple[Any, str]:
+    """Track the reference clip alone: ``(its person model, its id)``.
+
+    Without ``person_clip`` the clips are tried in id order until one tracks (at most
+    ``attempts``), so the choice is deterministic.
+    """
+    ordered = sorted(sources, key=lambda s: s.id)
+    if person_clip is not None:
+        candidates = [s for s in ordered if s.id == person_clip]
+    else:
+        candidates = ordered[:attempts]
+    errors = []
+    for source in candidates:
+        try:
+            result = tracker(source.path, config=tracker_config, progress=False)
+        except AvheadError as exc:
+            errors.append(f"{source.id}: {' '.join(str(exc).split())}")
+            _log.warning("clip %s cannot give the person model: %s", source.id, exc)
+            continue
+        person = getattr(result, "person", None)
+        if person is None:
+            raise CorpusError(
+                f"the tracker {_tracker_name(tracker)} gives no person model; use person=None"
+            )
+        return person, source.id
+    raise CorpusError(
+        f"cannot make the person model: {'; '.join(errors)}; choose another reference clip "
+        "(person_clip / --person-clip) or track every clip on its own (person=None)"
+    )
+
+
 def build_corpus(
     sources: Sequence[ClipSource],
     root: str | Path,
@@ -389,6 +298,8 @@ def build_corpus(
     sample_rate: int | None = None,
     visual_names: Sequence[str] = MOUTH_UNITS,
     description: dict[str, Any] | None = None,
+    person: Any = "auto",
+    person_clip: str | None = None,
 ) -> BuildReport:
     """Track ``sources`` and write (or continue) the corpus in ``root``.
 
@@ -415,6 +326,11 @@ def build_corpus(
         The tracked units stored as ``visual``.
     description : dict, optional
         Provenance for the manifest's ``source`` field (``kind``, ``input``, ...).
+    person : "auto", None or a person model
+        One person model for every clip (see the module docstring); ``"auto"`` derives it
+        from ``person_clip`` (default: the first clip id).
+    person_clip : str, optional
+        The reference clip of ``person="auto"`` (its first frame should be neutral).
 
     Raises
     ------
@@ -451,9 +367,22 @@ def build_corpus(
         )
     if tracker is None:
         tracker, tracker_config = _default_tracker(visual_names, tracker_config)
+    if isinstance(person, str) and person != "auto":
+        raise ConfigError(f"person must be 'auto', None or a person model, got {person!r}")
+    if person_clip is not None and person != "auto":
+        raise ConfigError("person_clip names the reference clip of person='auto' only")
+    if person_clip is not None and person_clip not in {s.id for s in sources}:
+        raise CorpusError(f"person clip {person_clip!r} is not among the {len(sources)} clips")
+    if person is None:
+        person_record: dict[str, Any] | None = None
+    elif isinstance(person, str):
+        person_record = {"mode": "auto", "clip": person_clip}
+    else:
+        person_record = {"mode": "given", "source": str(getattr(person, "source", ""))}
     settings = {
         **(description or {}),
         "tracker": {"function": _tracker_name(tracker), "config": _config_record(tracker_config)},
+        "person": person_record,
         "sample_rate": sample_rate,
     }
     try:
@@ -485,6 +414,12 @@ def build_corpus(
             f"none of the {len(todo)} clips could be opened: "
             + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed.items())[:3])
         )
+    runnable = [s for s in todo if s.id in rates]
+    person_model = None if isinstance(person, str) else person
+    if person == "auto" and runnable:
+        person_model, reference = _derive_person(sources, person_clip, tracker, tracker_config)
+        settings["person"]["reference"] = reference
+        _log.info("person model from clip %s (saved as %s)", reference, PERSON_FILE)
     writer = CorpusWriter(
         root,
         fps=fps,
@@ -508,7 +443,8 @@ def build_corpus(
         writer.update_meta(failed=[{"id": k, **failed_record[k]} for k in sorted(failed_record)])
 
     record_failures()
-    runnable = [s for s in todo if s.id in rates]
+    if person_model is not None and hasattr(person_model, "save"):
+        person_model.save(root / PERSON_FILE)
     n_workers = min(jobs, max(1, len(runnable)))
     _log.info(
         "%s: %d clips to track (%d already done, %d unreadable) with %d job(s)",
@@ -524,6 +460,7 @@ def build_corpus(
         "fps": fps,
         "sample_rate": sample_rate,
         "visual_names": tuple(visual_names),
+        "person": person_model,
     }
     by_id = {s.id: s for s in runnable}
     n_new = n_new_frames = 0
@@ -562,6 +499,7 @@ def build_corpus(
     if not writer.ids:
         if not resuming:  # leave no empty corpus behind
             (root / MANIFEST_NAME).unlink(missing_ok=True)
+            (root / PERSON_FILE).unlink(missing_ok=True)
             if created and not any(root.iterdir()):
                 root.rmdir()
         raise CorpusError(
@@ -601,7 +539,7 @@ def _run_pool(
 
     # "spawn": clean workers whatever threads the parent runs (tqdm, logging), on every OS.
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context, initializer=_init_worker)
+    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context, initializer=init_worker)
     try:
         futures = [pool.submit(process_clip, source, **kwargs) for source in runnable]
         for future in as_completed(futures):

@@ -33,6 +33,17 @@ class FakeConfig:
 
 
 @dataclass(frozen=True)
+class FakePerson:
+    """The colour of a reference clip's first frame: subtracted from every unit value."""
+
+    offset: tuple[float, ...]
+    source: str = ""
+
+    def save(self, path) -> None:
+        np.savez(path, offset=np.array(self.offset))
+
+
+@dataclass(frozen=True)
 class FakeTrack:
     times: np.ndarray
     pose: np.ndarray
@@ -43,9 +54,10 @@ class FakeTrack:
     shape_params: np.ndarray
     shape_names: tuple[str, ...]
     fps: float
+    person: FakePerson | None = None
 
 
-def fake_track(path, *, config=None, progress=False) -> FakeTrack:
+def fake_track(path, *, config=None, progress=False, person=None) -> FakeTrack:
     from avhead.video import read_video
 
     config = config if config is not None else FakeConfig()
@@ -61,6 +73,10 @@ def fake_track(path, *, config=None, progress=False) -> FakeTrack:
             : len(config.units)
         ]
     )
+    if person is None:
+        person = FakePerson(offset=tuple(float(v) for v in units[0]), source=str(path))
+    else:
+        units = units - np.array(person.offset)
     n = frames.shape[0]
     pose = np.column_stack([np.zeros((n, 3)), np.ones(n), rgb[:, :2] * 10])
     return FakeTrack(
@@ -73,6 +89,7 @@ def fake_track(path, *, config=None, progress=False) -> FakeTrack:
         shape_params=np.array([0.1, -0.2]),
         shape_names=("SU0", "SU1"),
         fps=fps,
+        person=person,
     )
 
 
@@ -111,7 +128,7 @@ def make_clips(folder: Path, n: int = 6) -> list[str]:
     return ids
 
 
-def build(videos: str, output: str, jobs: int = 1, config: FakeConfig | None = None):
+def build(videos: str, output: str, jobs: int = 1, config: FakeConfig | None = None, person="auto"):
     """Build ``output`` from the videos folder with the fake tracker (used in a subprocess)."""
     from avhead.corpus.build import build_corpus
     from avhead.corpus.sources import video_sources
@@ -122,5 +139,6 @@ def build(videos: str, output: str, jobs: int = 1, config: FakeConfig | None = N
         tracker=fake_track,
         tracker_config=config or FakeConfig(),
         jobs=jobs,
+        person=person,
         description={"kind": "videos", "input": str(Path(videos).resolve())},
     )

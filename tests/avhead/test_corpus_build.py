@@ -73,9 +73,14 @@ def test_build_writes_the_corpus_format(videos, tmp_path):
     corpus = Corpus.open(tmp_path / "c")
     assert report.n_utterances == len(corpus) == 6 and report.n_new == 6 and not report.failed
     assert corpus.fps == FPS and corpus.visual_names == ("AUV0", "AUV11", "AUV2", "AUV14")
+    # one person model, from the first clip, for every clip
+    person = fake_track(videos / "clip0.mp4", config=FakeConfig()).person
+    assert corpus.meta["source"]["person"] == {"mode": "auto", "clip": None, "reference": "clip0"}
+    with np.load(tmp_path / "c" / "person.npz") as npz:
+        np.testing.assert_allclose(npz["offset"], person.offset)
     for utt in corpus.utterances:
         track = utt.load_visual()
-        raw = fake_track(videos / f"{utt.id}.mp4", config=FakeConfig())
+        raw = fake_track(videos / f"{utt.id}.mp4", config=FakeConfig(), person=person)
         assert utt.n_frames == raw.times.size
         audio, rate = utt.load_audio()
         # exactly n_frames / fps of mono audio, whatever the clip's own audio length
@@ -94,6 +99,29 @@ def test_build_writes_the_corpus_format(videos, tmp_path):
     manifest = json.loads((tmp_path / "c" / "corpus.json").read_text())
     assert manifest["split"]["method"] == "hash" and manifest["split"]["max_lost"] == 0.2
     assert sum(manifest["split"]["counts"].values()) == 6
+
+
+def test_person_model_choices(videos, tmp_path):
+    sources = video_sources(videos)
+    common = {"tracker": fake_track, "tracker_config": FakeConfig(), "jobs": 1}
+    build_corpus(sources[:3], tmp_path / "own", person=None, **common)
+    own = Corpus.open(tmp_path / "own")
+    assert own.meta["source"]["person"] is None and not (tmp_path / "own" / "person.npz").exists()
+    raw = fake_track(videos / "clip1.mp4", config=FakeConfig())  # tracked on its own
+    np.testing.assert_allclose(own["clip1"].load_visual().units, raw.units)
+    build_corpus(sources[:3], tmp_path / "ref2", person_clip="clip2", **common)
+    ref2 = Corpus.open(tmp_path / "ref2")
+    assert ref2.meta["source"]["person"] == {"mode": "auto", "clip": "clip2", "reference": "clip2"}
+    np.testing.assert_allclose(ref2["clip2"].load_visual().units[0], 0.0, atol=1e-12)
+    with pytest.raises(CorpusError, match="person clip 'nope' is not among the 3 clips"):
+        build_corpus(sources[:3], tmp_path / "x", person_clip="nope", **common)
+    with pytest.raises(ConfigError, match="person_clip names the reference clip of person='auto'"):
+        build_corpus(sources[:3], tmp_path / "x", person=None, person_clip="clip0", **common)
+    with pytest.raises(ConfigError, match="person must be 'auto', None or a person model"):
+        build_corpus(sources[:3], tmp_path / "x", person="first", **common)
+    with pytest.raises(CorpusError, match=r"was built with person = None"):
+        build_corpus(sources[:3], tmp_path / "own", **common)
+    assert not (tmp_path / "x").exists()
 
 
 def test_parallel_build_equals_serial(videos, tmp_path):
