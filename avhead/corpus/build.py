@@ -6,6 +6,14 @@ folder (:mod:`avhead.corpus.format`):
 - every clip is tracked by the face tracker (:func:`avhead.tracking.track_video`, or any
   function with its signature: ``track(path, *, config, progress[, person]) -> TrackResult``)
   in worker processes, one per core by default;
+- each clip's audio is read as mono (:func:`avhead.features.load_audio`: sample 0 is the start
+  of video frame 0), optionally resampled, and trimmed or padded with silence to exactly
+  ``n_frames / fps`` seconds, where ``n_frames`` is the number of decoded video frames;
+- lost frames: the tracker's raw values are stored as ``units``/``pose`` with the ``lost`` flags
+  and ``residual``; ``visual`` has the lost frames linearly interpolated between the nearest
+  tracked frames (held constant at the ends). An utterance whose lost-frame fraction exceeds
+  ``max_lost`` is kept on disk but put in the split ``"excluded"``, so that the ``train`` and
+  ``test`` splits the tools use never see it;
 - one person model for all clips (``person="auto"``, the default): the reference clip (the
   first id, or ``person_clip``) is tracked first and its ``TrackResult.person`` (the speaker's
   Candide-3 shape and neutral texture) is passed to every clip, so that the unit values of all
@@ -13,14 +21,6 @@ folder (:mod:`avhead.corpus.format`):
   ``avhead track --person``) and re-derived, deterministically, when a build is continued.
   ``person=None`` tracks every clip on its own (e.g. a folder of several speakers); a
   ``PersonModel`` object uses that one;
-- its audio is read as mono (:func:`avhead.features.load_audio`: sample 0 is the start of video
-  frame 0), optionally resampled, and trimmed or padded with silence to exactly
-  ``n_frames / fps`` seconds, where ``n_frames`` is the number of decoded video frames;
-- lost frames: the tracker's raw values are stored as ``units``/``pose`` with the ``lost`` flags
-  and ``residual``; ``visual`` has the lost frames linearly interpolated between the nearest
-  tracked frames (held constant at the ends). An utterance whose lost-frame fraction exceeds
-  ``max_lost`` is kept on disk but put in the split ``"excluded"``, so that the ``train`` and
-  ``test`` splits the tools use never see it;
 - the manifest is rewritten atomically after every utterance; a build that is run again on the
   same folder (after a crash or ^C) skips the utterances already there and retries the clips
   that failed;
@@ -38,7 +38,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -85,7 +85,6 @@ class BuildReport:
     n_new_frames: int
     lost_fraction: float
     jobs: int
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> str:
         splits = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
