@@ -25,7 +25,7 @@ def _build_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.2,
         metavar="F",
-        help="expected share of test utterances, chosen by hashing each id (default 0.2)",
+        help="share of test utterances, chosen by hashing each id (default 0.2)",
     )
     group.add_argument(
         "--test-list",
@@ -35,6 +35,13 @@ def _build_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the id hash of the split (default 0)"
+    )
+    parser.add_argument(
+        "--split-method",
+        choices=("rank", "hash"),
+        default="rank",
+        help="rank (default): exactly round(F x clips) test utterances, those of smallest id "
+        "hash; hash: each id whose hash is below F (about F, never moved by adding clips)",
     )
     parser.add_argument(
         "--max-lost",
@@ -203,7 +210,7 @@ def run_build(args) -> int:
             seed=args.seed, test_ids=read_id_list(args.test_list), test_list=str(args.test_list)
         )
     else:
-        split = SplitSpec(test_fraction=args.test_fraction, seed=args.seed)
+        split = SplitSpec(test_fraction=args.test_fraction, seed=args.seed, rule=args.split_method)
     if args.build_kind == "grid":
         if args.grid_root is None:
             from avhead.data import data_path

@@ -26,7 +26,8 @@ folder (:mod:`avhead.corpus.format`):
   that failed;
 - a clip that cannot be read or tracked (an :class:`~avhead.errors.AvheadError`) is reported,
   recorded in the manifest's ``failed`` list and skipped;
-- the split (:class:`~avhead.corpus.split.SplitSpec`) depends only on each utterance's id, and is
+- the split (:class:`~avhead.corpus.split.SplitSpec`) is computed over the ids of all input
+  clips (and utterances already in the corpus), independent of the processing order, and is
   re-applied to the whole corpus at the end of every run, so it may be changed on a re-run.
 """
 
@@ -194,15 +195,17 @@ def _check_resumable(root: Path, stored: dict[str, Any], wanted: dict[str, Any])
             )
 
 
-def _final_split(split: SplitSpec, utt_id: str, lost_fraction: float, max_lost: float) -> str:
-    return EXCLUDED if lost_fraction > max_lost else split.assign(utt_id)
+def _final_split(assigned: str, lost_fraction: float, max_lost: float) -> str:
+    return EXCLUDED if lost_fraction > max_lost else assigned
 
 
-def _apply_splits(writer: CorpusWriter, split: SplitSpec, max_lost: float) -> dict[str, int]:
+def _apply_splits(
+    writer: CorpusWriter, assigned: dict[str, str], max_lost: float
+) -> dict[str, int]:
     assignment = {}
     for utt_id in writer.ids:
         lost = writer.entry(utt_id).get("info", {}).get("lost_fraction", 0.0)
-        assignment[utt_id] = _final_split(split, utt_id, float(lost), max_lost)
+        assignment[utt_id] = _final_split(assigned[utt_id], float(lost), max_lost)
     if assignment:
         writer.set_splits(assignment)
     counts: dict[str, int] = {}
@@ -211,7 +214,9 @@ def _apply_splits(writer: CorpusWriter, split: SplitSpec, max_lost: float) -> di
     return counts
 
 
-def _store(writer: CorpusWriter, source: ClipSource, out: dict[str, Any], split, max_lost) -> None:
+def _store(
+    writer: CorpusWriter, source: ClipSource, out: dict[str, Any], assigned: str, max_lost: float
+) -> None:
     lost = out["lost"]
     lost_fraction = float(lost.mean())
     info: dict[str, Any] = {
@@ -232,7 +237,7 @@ def _store(writer: CorpusWriter, source: ClipSource, out: dict[str, Any], split,
         audio=out["audio"],
         sample_rate=out["sample_rate"],
         visual=out["visual"],
-        split=_final_split(split, source.id, lost_fraction, max_lost),
+        split=_final_split(assigned, lost_fraction, max_lost),
         words=source.words,
         source=str(source.path),
         pose=out["pose"],
@@ -263,6 +268,10 @@ def _derive_person(
     ordered = sorted(sources, key=lambda s: s.id)
     if person_clip is not None:
         candidates = [s for s in ordered if s.id == person_clip]
+        if not candidates:
+            raise CorpusError(
+                f"the person model's clip {person_clip!r} is not among the {len(ordered)} clips"
+            )
     else:
         candidates = ordered[:attempts]
     errors = []
@@ -390,6 +399,7 @@ def build_corpus(
         raise ConfigError(f"the corpus description must hold JSON values only ({exc})") from exc
 
     existing_fps = None
+    stored_person: dict[str, Any] = {}
     done: set[str] = set()
     previous_failed: dict[str, dict[str, str]] = {}
     if resuming:
@@ -397,6 +407,7 @@ def build_corpus(
 
         corpus = Corpus.open(root)
         _check_resumable(root, corpus.meta.get("source", {}), settings)
+        stored_person = corpus.meta.get("source", {}).get("person") or {}
         existing_fps = corpus.fps
         done = {u.id for u in corpus.utterances}
         previous_failed = {
@@ -416,9 +427,13 @@ def build_corpus(
     runnable = [s for s in todo if s.id in rates]
     person_model = None if isinstance(person, str) else person
     if person == "auto" and runnable:
-        person_model, reference = _derive_person(sources, person_clip, tracker, tracker_config)
+        # a continued build re-makes the person model of the clip it was first made from
+        clip = person_clip or stored_person.get("reference")
+        person_model, reference = _derive_person(sources, clip, tracker, tracker_config)
         settings["person"]["reference"] = reference
         _log.info("person model from clip %s (saved as %s)", reference, PERSON_FILE)
+    elif "reference" in stored_person:
+        settings["person"]["reference"] = stored_person["reference"]
     writer = CorpusWriter(
         root,
         fps=fps,
@@ -427,6 +442,8 @@ def build_corpus(
         split={**split.describe(), "max_lost": max_lost},
     )
     known = {s.id for s in sources}
+    # over every input clip (built or not) and every utterance already in the corpus
+    assigned = split.assign_all(known | done)
     stale = sorted(done - known)
     if stale:
         _log.warning(
@@ -469,7 +486,7 @@ def build_corpus(
         nonlocal n_new, n_new_frames
         source = by_id[out["id"]]
         if out["ok"]:
-            _store(writer, source, out, split, max_lost)
+            _store(writer, source, out, assigned[source.id], max_lost)
             failed_record.pop(source.id, None)
             n_new += 1
             n_new_frames += out["n_frames"]
@@ -506,7 +523,7 @@ def build_corpus(
             + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed_record.items())[:3])
             + ")"
         )
-    counts = _apply_splits(writer, split, max_lost)
+    counts = _apply_splits(writer, assigned, max_lost)
     writer.update_meta(split={**split.describe(), "max_lost": max_lost, "counts": counts})
     n_lost = n_total = 0
     for utt_id in writer.ids:

@@ -84,9 +84,10 @@ def format_info(info: dict[str, Any]) -> str:
     if source.get("kind"):
         lines.append(f"  built from {source.get('kind')} {source.get('input', '')}".rstrip())
     split = info.get("split") or {}
-    if split.get("method") == "hash":
+    if split.get("method") in ("hash", "rank"):
+        how = "smallest id hashes" if split["method"] == "rank" else "id hash below the fraction"
         lines.append(
-            f"  split: hash of the id, seed {split.get('seed')}, test fraction "
+            f"  split: {how}, seed {split.get('seed')}, test fraction "
             f"{split.get('test_fraction')}; lost-frame fraction > {split.get('max_lost')} "
             "-> excluded"
         )

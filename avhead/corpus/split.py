@@ -1,17 +1,20 @@
 """Deterministic train/test splits by utterance.
 
-Two methods, both independent of the order in which utterances are processed:
+Every utterance id gets a number ``u = int(sha256(f"{seed}:{id}")[:8 bytes]) / 2**64`` in
+[0, 1) that depends only on the id and the seed. Three methods, all independent of the order
+in which utterances are processed (and so of the number of jobs and of resumed builds):
 
-- ``"hash"`` (default): utterance ``id`` goes to ``test`` when
-  ``u = int(sha256(f"{seed}:{id}")[:8 bytes]) / 2**64 < test_fraction``. Each utterance's split
-  depends only on its id and the seed, so re-running a build, resuming it, or adding clips never
-  moves an existing utterance; the test share is *about* ``test_fraction`` (binomial: 50 ± 6 of
-  250 clips at 0.2).
+- ``"rank"`` (default): the ``round(test_fraction * n)`` ids with the smallest ``u`` among the
+  ``n`` clips of the build are the test set: exactly the asked share (at least one test and one
+  train utterance when ``n >= 2`` and the fraction is not 0). Adding clips may move an
+  utterance near the boundary.
+- ``"hash"``: an id is in the test set when ``u < test_fraction``: each utterance's split
+  depends on its id alone, so adding clips never moves one, but the share is only *about* the
+  fraction (binomial: 50 ± 6 of 250 clips at 0.2).
 - ``"list"``: the ids named in a text file (one per line, ``#`` comments) are the test set.
 
->>> spec = SplitSpec(test_fraction=0.2, seed=0)
->>> spec.assign("bbaf2n") in ("train", "test")
-True
+>>> SplitSpec(test_fraction=0.5, seed=0).assign_all(["a", "b", "c", "d"])
+{'a': 'test', 'b': 'train', 'c': 'train', 'd': 'test'}
 """
 
 from __future__ import annotations
@@ -25,9 +28,11 @@ from typing import Any
 
 from avhead.errors import ConfigError, CorpusError
 
-__all__ = ["SplitSpec", "hash_unit", "read_id_list", "TRAIN", "TEST"]
+__all__ = ["SplitSpec", "SPLIT_METHODS", "hash_unit", "read_id_list", "TRAIN", "TEST"]
 
 TRAIN, TEST = "train", "test"
+#: Methods chosen by ``SplitSpec.method`` (a test list implies ``"list"``).
+SPLIT_METHODS = ("rank", "hash")
 
 
 def hash_unit(utt_id: str, *, seed: int) -> float:
@@ -43,19 +48,22 @@ class SplitSpec:
     Parameters
     ----------
     test_fraction : float
-        Expected share of test utterances with the hash method, in [0, 1).
+        Share of test utterances, in [0, 1) (exact with ``"rank"``, expected with ``"hash"``).
     seed : int
         Seed of the hash (another seed gives another, equally deterministic split).
     test_ids : frozenset of str, optional
         Explicit test set (the ``"list"`` method); ``test_fraction`` is then unused.
     test_list : str, optional
         Where ``test_ids`` came from (recorded in the manifest).
+    rule : {"rank", "hash"}
+        The method without a test list (see the module docstring).
     """
 
     test_fraction: float = 0.2
     seed: int = 0
     test_ids: frozenset[str] | None = None
     test_list: str | None = None
+    rule: str = "rank"
 
     def __post_init__(self) -> None:
         f = self.test_fraction
@@ -65,18 +73,28 @@ class SplitSpec:
             raise ConfigError(f"test_fraction must be in [0, 1), got {f!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ConfigError(f"split seed must be an integer, got {self.seed!r}")
+        if self.rule not in SPLIT_METHODS:
+            raise ConfigError(f"split method must be one of {SPLIT_METHODS}, got {self.rule!r}")
         if self.test_ids is not None:
             object.__setattr__(self, "test_ids", frozenset(str(i) for i in self.test_ids))
 
     @property
     def method(self) -> str:
-        return "list" if self.test_ids is not None else "hash"
+        return "list" if self.test_ids is not None else self.rule
 
-    def assign(self, utt_id: str) -> str:
-        """``"train"`` or ``"test"`` for one utterance."""
+    def assign_all(self, ids: Iterable[str]) -> dict[str, str]:
+        """``{id: "train" | "test"}`` for every id (the rank method ranks them together)."""
+        ids = sorted(set(ids))
         if self.test_ids is not None:
-            return TEST if utt_id in self.test_ids else TRAIN
-        return TEST if hash_unit(utt_id, seed=self.seed) < self.test_fraction else TRAIN
+            return {i: TEST if i in self.test_ids else TRAIN for i in ids}
+        units = {i: hash_unit(i, seed=self.seed) for i in ids}
+        if self.rule == "hash":
+            return {i: TEST if units[i] < self.test_fraction else TRAIN for i in ids}
+        n_test = round(self.test_fraction * len(ids))
+        if self.test_fraction > 0 and len(ids) >= 2:
+            n_test = min(max(n_test, 1), len(ids) - 1)
+        test = set(sorted(ids, key=lambda i: (units[i], i))[:n_test])
+        return {i: TEST if i in test else TRAIN for i in ids}
 
     def describe(self) -> dict[str, Any]:
         """The method and its parameters, for the manifest's ``split`` field."""
@@ -86,9 +104,13 @@ class SplitSpec:
                 "test_list": self.test_list,
                 "test_ids": sorted(self.test_ids),
             }
+        rule = {
+            "rank": "the round(test_fraction * n) ids with the smallest u -> test",
+            "hash": "u < test_fraction -> test",
+        }[self.rule]
         return {
-            "method": "hash",
-            "hash": "sha256(f'{seed}:{id}'), first 8 bytes / 2**64 < test_fraction -> test",
+            "method": self.rule,
+            "rule": f"u = sha256(f'{{seed}}:{{id}}'), first 8 bytes / 2**64; {rule}",
             "seed": self.seed,
             "test_fraction": self.test_fraction,
         }

@@ -35,6 +35,7 @@ def test_build_videos_and_info(videos, tmp_path, fake_tracker, capsys):
     assert f"{out}: 4 utterances" in captured.out
     corpus = Corpus.open(out)
     assert corpus.meta["split"]["seed"] == 3 and corpus.meta["source"]["kind"] == "videos"
+    assert corpus.meta["split"]["method"] == "rank" and len(corpus.split("test")) == 1
     assert corpus["clip0"].info["text"] == "hello world"
     assert main(["corpus", "info", str(out)]) == 0
     text = capsys.readouterr().out
@@ -57,6 +58,14 @@ def test_build_with_a_test_list(videos, tmp_path, fake_tracker, capsys):
         "clip2": "excluded",  # 9 of 14 frames lost > 0.5
         "clip3": "test",
     }
+
+
+def test_hash_split_method(videos, tmp_path, fake_tracker, capsys):
+    out = tmp_path / "corpus"
+    args = ["corpus", "build", "videos", str(videos), "-o", str(out), "-j", "1"]
+    assert main([*args, "--split-method", "hash", "--test-fraction", "0.5"]) == 0
+    split = Corpus.open(out).meta["split"]
+    assert split["method"] == "hash" and split["test_fraction"] == 0.5
 
 
 def test_strict_exit_code_with_a_failed_clip(videos, tmp_path, fake_tracker, capsys):

@@ -97,7 +97,7 @@ def test_build_writes_the_corpus_format(videos, tmp_path):
     assert corpus["clip1"].split != EXCLUDED and corpus["clip2"].split == EXCLUDED
     assert corpus["clip2"].info["longest_lost_run"] == 9
     manifest = json.loads((tmp_path / "c" / "corpus.json").read_text())
-    assert manifest["split"]["method"] == "hash" and manifest["split"]["max_lost"] == 0.2
+    assert manifest["split"]["method"] == "rank" and manifest["split"]["max_lost"] == 0.2
     assert sum(manifest["split"]["counts"].values()) == 6
 
 
@@ -189,6 +189,7 @@ def test_rerun_skips_finished_and_reapplies_split(videos, tmp_path):
     assert [u.id for u in after.split("test")] == ["clip0"]  # clip2 stays excluded
     assert after["clip2"].split == EXCLUDED
     assert after.meta["split"]["method"] == "list"
+    assert after.meta["source"]["person"]["reference"] == "clip0"  # kept, not re-derived
     assert [u.n_frames for u in after.utterances] == [u.n_frames for u in before.utterances]
 
 

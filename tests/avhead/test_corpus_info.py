@@ -21,7 +21,10 @@ def _corpus(tmp_path, rng):
             lost=np.array(lost[utt_id], bool),
             info={"text": "hello"} if utt_id == "c" else None,
         )
-    writer.update_meta(failed=[{"id": "d", "source": "d.mp4", "error": "bad"}])
+    writer.update_meta(
+        failed=[{"id": "d", "source": "d.mp4", "error": "bad"}],
+        split={"method": "rank", "seed": 4, "test_fraction": 0.2, "max_lost": 0.2},
+    )
     return Corpus.open(tmp_path), visual
 
 
@@ -47,4 +50,5 @@ def test_corpus_info(tmp_path, rng):
     text = format_info(info)
     assert "excluded        1        4     0.00   75.00" in text
     assert "failed clips (skipped): 1: d" in text
+    assert "split: smallest id hashes, seed 4, test fraction 0.2" in text
     assert "AUV11" in text.splitlines()[-3]
