@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.sweep_report import plot_heatmap, results_table
 from avhead._atomic import atomic_path, atomic_write_text
 from avhead.errors import AnalysisError, AvheadError, ConfigError
 
@@ -343,123 +344,6 @@ def load_results(output: str | Path) -> list[dict[str, Any]]:
         except (OSError, json.JSONDecodeError) as exc:
             raise AnalysisError(f"{path}: not a readable sweep result ({exc})") from exc
     return records
-
-
-def results_table(records: Sequence[dict[str, Any]], methods: Sequence[str]):
-    """One row per combination (a pandas DataFrame), sorted by covariance, N, M, t_c."""
-    import pandas as pd
-
-    rows = []
-    for r in records:
-        row: dict[str, Any] = dict(r["point"])
-        row["status"] = r.get("status")
-        train, test = r.get("train", {}), r.get("test", {})
-        row["train_seconds"] = train.get("seconds")
-        row["em_iterations"] = train.get("em_iterations")
-        row["converged"] = train.get("converged")
-        row["train_log_likelihood_per_frame"] = train.get("log_likelihood_per_frame")
-        row["test_log_likelihood_per_frame"] = test.get("log_likelihood_per_frame")
-        for m in methods:
-            scores = r.get("methods", {}).get(m, {})
-            for metric in ("amse", "acc", "amse_pooled", "acc_pooled", "seconds"):
-                row[f"{m}_{metric}"] = scores.get(metric)
-        row["n_train_frames"] = train.get("n_frames")
-        row["n_test_frames"] = test.get("n_frames")
-        row["total_seconds"] = r.get("seconds")
-        row["error"] = r.get("error", "")
-        rows.append(row)
-    columns = ["n_states", "n_mixtures", "context", "covariance"]
-    table = pd.DataFrame(rows)
-    if table.empty:
-        return table
-    return table.sort_values(["covariance", "n_states", "n_mixtures", "context"]).reset_index(
-        drop=True
-    )[[*columns, *(c for c in table.columns if c not in columns)]]
-
-
-def plot_heatmap(table, path: str | Path, *, methods: Sequence[str], title: str = "") -> Path:
-    """ACC (top row) and AMSE (bottom row) per method: N down, (covariance, M, t_c) across."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    ok = table[table["status"] == "ok"] if not table.empty else table
-    states = sorted(table["n_states"].unique())
-    cov, mix, ctx = table["covariance"], table["n_mixtures"], table["context"]
-    combos = sorted({(c, m, t) for c, m, t in zip(cov, mix, ctx, strict=True)})
-    several = len(set(table["covariance"])) > 1
-    labels = [f"M={m}\ntc={t}" + (f"\n{c}" if several else "") for c, m, t in combos]
-    width = max(4.0, 0.55 * len(combos) + 1.6) * len(methods)
-    fig, axes = plt.subplots(
-        2,
-        len(methods),
-        figsize=(width, 2.4 + len(states)),
-        squeeze=False,
-        constrained_layout=True,
-    )
-    metrics = (("acc", "viridis", np.nanargmax), ("amse", "viridis_r", np.nanargmin))
-    grids = {}
-    for method in methods:
-        for metric, _, _ in metrics:
-            grid = np.full((len(states), len(combos)), np.nan)
-            for _, r in ok.iterrows():
-                value = r.get(f"{method}_{metric}")
-                if value is None or (isinstance(value, float) and math.isnan(value)):
-                    continue
-                i = states.index(r["n_states"])
-                j = combos.index((r["covariance"], r["n_mixtures"], r["context"]))
-                grid[i, j] = value
-            grids[method, metric] = grid
-    for row, (metric, cmap, better) in enumerate(metrics):
-        stacked = np.stack([grids[m, metric] for m in methods])
-        finite_all = np.isfinite(stacked)
-        lo = float(np.nanmin(stacked)) if finite_all.any() else 0.0
-        hi = float(np.nanmax(stacked)) if finite_all.any() else 1.0
-        for col, method in enumerate(methods):
-            ax = axes[row][col]
-            grid = grids[method, metric]
-            image = ax.imshow(grid, cmap=cmap, aspect="auto", vmin=lo, vmax=hi)
-            fig.colorbar(image, ax=ax, shrink=0.85)
-            finite = np.isfinite(grid)
-            for i in range(grid.shape[0]):
-                for j in range(grid.shape[1]):
-                    if not finite[i, j]:
-                        ax.text(j, i, "–", ha="center", va="center", fontsize=8, color="0.5")
-                        continue
-                    shade = (grid[i, j] - lo) / (hi - lo) if hi > lo else 0.5
-                    dark = shade < 0.55 if metric == "acc" else shade > 0.45
-                    ax.text(
-                        j,
-                        i,
-                        f"{grid[i, j]:.2f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="white" if dark else "black",
-                    )
-            if finite.any():
-                best = np.unravel_index(better(grid), grid.shape)
-                ax.add_patch(
-                    plt.Rectangle(
-                        (best[1] - 0.5, best[0] - 0.5), 1, 1, fill=False, edgecolor="red", lw=2
-                    )
-                )
-            ax.set_xticks(range(len(combos)), labels, fontsize=7)
-            ax.set_yticks(range(len(states)), [str(s) for s in states], fontsize=8)
-            ax.set_ylabel("N (states)", fontsize=8)
-            if row == 1:
-                ax.set_xlabel("M (mixtures), tc (context)", fontsize=8)
-            direction = "higher" if metric == "acc" else "lower"
-            ax.set_title(f"{method} {metric.upper()} ({direction} is better)", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def local_cluster(n_workers: int | None = None):

@@ -134,15 +134,17 @@ def test_resume_skips_finished_combinations(tiny_corpus, tmp_path, cluster):
 def test_failed_combination_recorded_and_retried(tiny_corpus, tmp_path, cluster):
     out = tmp_path / "sweep"
     # 60 x 5 Gaussians cannot be fitted to the few hundred training frames
-    points = [SweepPoint(2, 1, 0), SweepPoint(60, 5, 0)]
+    points = [SweepPoint(2, 1, 0), SweepPoint(2, 1, 0, "diag"), SweepPoint(60, 5, 0)]
     report = run_sweep(
         tiny_corpus, points, out, settings=SETTINGS, scheduler=cluster.scheduler_address
     )
     assert set(report.failed) == {"N60_M5_tc0_full"}
     assert "need at least 300 frames" in report.failed["N60_M5_tc0_full"]
     table = pd.read_csv(out / "results.csv")
-    assert table["status"].tolist() == ["ok", "failed"]
+    assert table["status"].tolist() == ["ok", "ok", "failed"]  # diag first, then full
+    assert table["covariance"].tolist() == ["diag", "full", "full"]
     assert (out / "points" / "N60_M5_tc0_full.failed.json").is_file()
+    assert report.heatmap is not None and report.heatmap.stat().st_size > 10_000
     again = run_sweep(
         tiny_corpus, points, out, settings=SETTINGS, scheduler=cluster.scheduler_address
     )
