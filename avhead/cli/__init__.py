@@ -34,6 +34,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("invert", "avhead.cli.invert"),
     ("evaluate", "analysis.cli.evaluate"),
     ("sweep", "analysis.cli.sweep"),
+    ("fit", "avhead.cli.fit"),
+    ("animate", "avhead.cli.animate"),
 )
 
 _log = logging.getLogger("avhead")
