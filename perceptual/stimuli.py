@@ -188,26 +188,25 @@ def _corpus_digest(protocol: Protocol) -> str:
 
 
 def _pick_practice(protocol: Protocol, spare: list[Token], main: list[Token]) -> list[Token]:
-    """Practice tokens: spare (unused) tokens first, distinct labels first, seeded."""
+    """Practice tokens, seeded: spare (unused) tokens before main ones, new labels first."""
     n = protocol.practice_trials
     if n == 0:
         return []
     rng = np.random.default_rng([protocol.seed, 11])
-    pool = [spare[i] for i in rng.permutation(len(spare))] + [
-        main[i] for i in rng.permutation(len(main))
-    ]
-    if not spare:
-        _log.info("no spare tokens: the practice clips reuse main tokens (with other noise)")
+    spare = [spare[i] for i in rng.permutation(len(spare))]
+    main = [main[i] for i in rng.permutation(len(main))]
     chosen: list[Token] = []
     while len(chosen) < n:
         used = {t.label for t in chosen}
-        fresh = [t for t in pool if t.label not in used and t not in chosen]
-        rest = [t for t in pool if t not in chosen]
-        if not rest:
-            rest = pool  # fewer tokens than practice trials: cycle
-            chosen.append(rest[len(chosen) % len(rest)])
-            continue
-        chosen.append((fresh or rest)[0])
+        for pool, new_label in ((spare, True), (spare, False), (main, True), (main, False)):
+            pick = [t for t in pool if t not in chosen and (not new_label or t.label not in used)]
+            if pick:
+                chosen.append(pick[0])
+                break
+        else:  # fewer tokens than practice trials: cycle
+            chosen.append((spare + main)[len(chosen) % len(spare + main)])
+    if any(t in main for t in chosen):
+        _log.info("not enough spare tokens: some practice clips reuse main tokens (other noise)")
     return chosen
 
 

@@ -277,3 +277,28 @@ def test_missing_pipeline_parts_are_named(project, monkeypatch):
         r"avhead.tracking \(the Candide-3 face tracker\), .*avhead.render",
     ):
         plan_build(path)
+
+
+def test_practice_prefers_spare_tokens():
+    from perceptual.protocol import parse_protocol
+    from perceptual.stimuli import _pick_practice
+    from perceptual.tokens import Token
+
+    text = PROTOCOL.replace("trials = 1", "trials = 4")
+    protocol = parse_protocol(text)
+
+    def tok(i, label):
+        return Token(f"t{i}", label, Path("x"), f"t{i}")
+
+    spare = [tok(0, "ba"), tok(1, "ba"), tok(2, "da")]
+    main = [tok(3, "ba"), tok(4, "da")]
+    picked = _pick_practice(protocol, spare, main)
+    assert len(picked) == 4
+    assert set(picked[:3]) == set(spare)  # every spare token before any main one
+    assert {t.label for t in picked[:2]} == {"ba", "da"}  # new labels first
+    assert picked[3] in main
+    assert _pick_practice(protocol, [], [tok(5, "ba")]) == [tok(5, "ba")] * 4  # cycles
+    assert (
+        _pick_practice(parse_protocol(PROTOCOL.replace("trials = 1", "trials = 0")), spare, main)
+        == []
+    )
