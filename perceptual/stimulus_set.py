@@ -79,7 +79,8 @@ CSV_COLUMNS = (
     "gain_db",
     "noise_seed",
 )
-_REQUIRED = ("id", "file", "sha256", "size_bytes", "role", "condition", "snr_db", "label", "token")
+# size_bytes is written by the generator; a hand-made manifest may omit it (no size check then)
+_REQUIRED = ("id", "file", "sha256", "role", "condition", "snr_db", "label", "token")
 
 
 def sha256_file(path: str | Path, *, chunk: int = 1 << 20) -> str:
@@ -99,7 +100,7 @@ class Clip:
     file: str
     path: Path
     sha256: str
-    size_bytes: int
+    size_bytes: int  # -1: not recorded (no size check)
     role: str
     condition: str
     snr_db: float
@@ -208,7 +209,8 @@ class StimulusSet:
         """Check counts, presence, sizes and (with ``hashes``) the sha256 of every file."""
         missing, altered = [], []
         files: list[tuple[str, Path, str, int | None]] = [
-            (c.file, c.path, c.sha256, c.size_bytes) for c in self.clips
+            (c.file, c.path, c.sha256, c.size_bytes if c.size_bytes >= 0 else None)
+            for c in self.clips
         ]
         if self.reference_noise is not None:
             rn = self.reference_noise
@@ -334,7 +336,7 @@ def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> Stimul
         wrong = [
             f"{c.file} ({c.path.stat().st_size} bytes, manifest says {c.size_bytes})"
             for c in clips
-            if c.path.is_file() and c.path.stat().st_size != c.size_bytes
+            if c.size_bytes >= 0 and c.path.is_file() and c.path.stat().st_size != c.size_bytes
         ]
         if missing or wrong:
             parts = []
@@ -375,7 +377,7 @@ def _parse_clip(entry: Any, index: int, root: Path, manifest: Path) -> Clip:
             file=file,
             path=root / file,
             sha256=str(known["sha256"]),
-            size_bytes=int(known["size_bytes"]),
+            size_bytes=int(known["size_bytes"]) if known.get("size_bytes") is not None else -1,
             role=role,
             condition=str(known["condition"]),
             snr_db=float(known["snr_db"]),

@@ -165,3 +165,16 @@ def test_writer_rejects_incomplete(tmp_path):
     with pytest.raises(StimulusError, match=r"lacks 'sha256'"):
         writer.write([{"id": "a", "file": "clips/a.mp4"}])
     assert not (tmp_path / "manifest.json").exists()
+
+
+def test_manifest_without_sizes(tmp_path):
+    rows = _make_set(tmp_path)
+    meta = json.loads((tmp_path / "manifest.json").read_text())
+    for clip in meta["clips"]:
+        del clip["size_bytes"]
+    (tmp_path / "manifest.json").write_text(json.dumps(meta))
+    with open(tmp_path / rows[1]["file"], "ab") as fh:
+        fh.write(b"x")
+    stim = load_stimulus_set(tmp_path)  # no sizes recorded: no size check on load
+    assert stim[rows[1]["id"]].size_bytes == -1
+    assert stim.verify().altered == (rows[1]["file"],)  # the hash still catches it
