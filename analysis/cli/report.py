@@ -1,0 +1,93 @@
+"""``avhead report``: the responses report (Table 1, Fig. 6, C_V, confusions, statistics).
+
+    avhead report RESPONSES -o REPORT/ [--manifest STIMULI/manifest.json] [--labels cv27]
+
+RESPONSES is the GUI's response store (SQLite) or a CSV (see docs/analysis.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from avhead.cli import common_options
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "report",
+        parents=[common_options()],
+        help="intelligibility report (Table 1, Fig. 6, C_V, confusions, statistics)",
+        description=(
+            "Build the responses report: Table 1 (C_A, C_N, C_S, C_V per SNR) as Markdown, "
+            "LaTeX, CSV and HTML, Fig. 6 (PNG, PDF), C_V with BCa intervals, confusion heatmaps, "
+            "information transmitted per phonetic feature, a logistic regression of correct ~ "
+            "condition x SNR, and one self-contained report.html. 'avhead report model ...' "
+            "builds the model-quality report instead."
+        ),
+    )
+    parser.add_argument(
+        "responses",
+        metavar="RESPONSES",
+        help="the response store (SQLite) or a CSV with participant, condition, snr_db, "
+        "stimulus_label, response",
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="REPORT", help="report folder")
+    parser.add_argument(
+        "--manifest",
+        metavar="M",
+        help="the stimulus set's manifest.json (or its folder): protocol, clip checks",
+    )
+    parser.add_argument(
+        "--labels",
+        metavar="SET",
+        help="response set: a packaged name (cv27, grid-letters) or comma-separated labels; "
+        "default: from the store or manifest, else the packaged set holding every stimulus label",
+    )
+    parser.add_argument(
+        "--confidence", type=float, default=0.95, help="bootstrap confidence level (0.95)"
+    )
+    parser.add_argument(
+        "--resamples", type=int, default=9999, help="bootstrap resamples per interval (9999)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (0)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+    import time
+    from pathlib import Path
+
+    from analysis.manifest import load_manifest
+    from analysis.report import analyse_responses, write_response_report
+    from analysis.responses import load_responses
+
+    log = logging.getLogger("avhead.report")
+    start = time.perf_counter()
+    manifest = load_manifest(args.manifest) if args.manifest else None
+    labels = args.labels
+    if labels is None and manifest is not None:
+        from analysis.manifest import manifest_labels
+
+        labels = manifest_labels(manifest)
+    responses = load_responses(args.responses, labels=labels)
+    analysis = analyse_responses(
+        responses,
+        manifest=manifest,
+        confidence=args.confidence,
+        n_resamples=args.resamples,
+        seed=args.seed,
+    )
+    out = write_response_report(analysis, args.output, input_path=args.responses)
+    table = analysis.scores["syllable"].table1()
+    print(f"Table 1 ({len(responses.participants)} participants, {len(responses.trials)} trials)")
+    print(f"{'SNR':>10} {'C_A':>7} {'C_N':>7} {'C_S':>7} {'C_V':>7}")
+    for snr, row in table.iterrows():
+        cells = " ".join(f"{row[c]:7.4f}" for c in ("C_A", "C_N", "C_S", "C_V"))
+        print(f"{snr:>7g} dB {cells}")
+    print(f"report written to {Path(out) / 'report.html'}")
+    log.info("report built in %.2f s", time.perf_counter() - start)
+    return 0

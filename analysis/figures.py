@@ -1,0 +1,284 @@
+"""Figures of the responses report: Fig. 6, C_V with intervals, confusion heatmaps, information
+transmitted per feature.
+
+Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot state, no
+display) and saved atomically with :func:`save_figure`.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.intelligibility import IntelligibilityScores
+from analysis.phonetics import phonetic_table
+from avhead._atomic import atomic_path
+
+__all__ = [
+    "CONDITION_STYLE",
+    "CONDITION_NAMES",
+    "new_figure",
+    "save_figure",
+    "figure_png_bytes",
+    "plot_scores",
+    "plot_cv",
+    "plot_confusions",
+    "plot_feature_transmission",
+]
+
+#: Line styles per condition: the paper's Fig. 6 (C_A grey dashed, C_N black dashed, C_S red
+#: solid) plus the synthetic-from-true-parameters condition as red dotted.
+CONDITION_STYLE: Mapping[str, Mapping[str, object]] = {
+    "audio_only": {
+        "color": "0.55",
+        "linestyle": "--",
+        "marker": "s",
+        "label": "$C_A$ audio only",
+    },
+    "natural": {"color": "black", "linestyle": "--", "marker": "o", "label": "$C_N$ natural"},
+    "synthetic_audio": {
+        "color": "red",
+        "linestyle": "-",
+        "marker": "^",
+        "label": "$C_S$ synthetic (from audio)",
+    },
+    "synthetic_true": {
+        "color": "firebrick",
+        "linestyle": ":",
+        "marker": "v",
+        "markerfacecolor": "white",
+        "label": "$C_S$ synthetic (true parameters)",
+    },
+}
+
+
+#: Plain condition names for legends that are not about the C_* scores.
+CONDITION_NAMES: Mapping[str, str] = {
+    "audio_only": "audio only",
+    "natural": "natural video",
+    "synthetic_audio": "synthetic (from audio)",
+    "synthetic_true": "synthetic (true parameters)",
+}
+
+
+def new_figure(width: float, height: float):
+    """A Figure on the Agg canvas (works without a display, independent of pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(
+    fig, stem: str | os.PathLike[str], *, formats: Sequence[str] = ("png",), dpi: int = 150
+) -> list[Path]:
+    """Save ``fig`` as ``stem.png`` (and ``stem.pdf``...) atomically; returns the paths."""
+    stem = Path(stem)
+    paths = []
+    for fmt in formats:
+        path = stem.with_suffix("." + fmt)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=dpi, metadata=_metadata(fmt))
+        paths.append(path)
+    return paths
+
+
+def _metadata(fmt: str) -> dict[str, object]:
+    # Reproducible files: no creation date in PDFs, fixed software tag.
+    if fmt == "pdf":
+        return {"CreationDate": None, "Creator": "avhead"}
+    if fmt == "png":
+        return {"Software": "avhead"}
+    return {}
+
+
+def figure_png_bytes(fig, *, dpi: int = 110) -> bytes:
+    """PNG bytes of ``fig`` (for embedding in HTML)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata=_metadata("png"))
+    return buf.getvalue()
+
+
+def _snr_ticks(ax, snrs: Sequence[float]) -> None:
+    finite = [s for s in snrs if np.isfinite(s)]
+    ax.set_xticks(finite)
+    ax.set_xticklabels([f"{s:g}" for s in finite])
+    if finite:
+        span = max(finite) - min(finite) or 5.0
+        ax.set_xlim(min(finite) - 0.12 * span, max(finite) + 0.12 * span)
+    ax.set_xlabel("SNR (dB)")
+
+
+def plot_scores(scores: IntelligibilityScores, *, title: str | None = None):
+    """Fig. 6: mean score ± sd over participants vs SNR, one line per condition."""
+    fig = new_figure(6.0, 4.2)
+    ax = fig.add_subplot()
+    summary = scores.summary
+    conditions = [c for c in CONDITION_STYLE if c in set(summary["condition"])]
+    snrs = sorted(summary["snr_db"].unique())
+    span = (max(snrs) - min(snrs)) if len(snrs) > 1 else 5.0
+    offsets = np.linspace(-0.025, 0.025, len(conditions)) * span if len(conditions) > 1 else [0.0]
+    for offset, condition in zip(offsets, conditions, strict=True):
+        cell = summary[summary["condition"] == condition].sort_values("snr_db")
+        style = dict(CONDITION_STYLE[condition])
+        ax.errorbar(
+            cell["snr_db"] + offset,
+            cell["mean"],
+            yerr=cell["sd"].fillna(0),
+            capsize=3,
+            linewidth=1.6,
+            markersize=6,
+            **style,
+        )
+    _snr_ticks(ax, snrs)
+    ax.set_ylabel("intelligibility score (proportion correct)")
+    ax.set_ylim(0, 1.05)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="lower right", fontsize=9, frameon=True)
+    n = int(summary["n_participants"].max()) if len(summary) else 0
+    ax.set_title(
+        title or f"Intelligibility, {scores.scoring} scoring (mean ± sd, {n} participants)",
+        fontsize=11,
+    )
+    return fig
+
+
+def plot_cv(scores: IntelligibilityScores, *, clip: tuple[float, float] = (-1.0, 1.5)):
+    """C_V (eq. 8 from the means) per SNR with its bootstrap interval; participants' C_V in grey."""
+    fig = new_figure(6.0, 4.2)
+    ax = fig.add_subplot()
+    cv = scores.cv
+    snrs = sorted(scores.summary["snr_db"].unique())
+    span = (max(snrs) - min(snrs)) if len(snrs) > 1 else 5.0
+    rng = np.random.default_rng(0)
+    synthetic = [c for c in ("synthetic_audio", "synthetic_true") if c in set(cv["synthetic"])]
+    clipped = 0
+    for k, condition in enumerate(synthetic):
+        offset = (k - (len(synthetic) - 1) / 2) * 0.06 * span
+        part = scores.cv_participants[scores.cv_participants["synthetic"] == condition]
+        values = part["cv"].to_numpy()
+        shown = np.clip(values, *clip)
+        clipped += int(np.sum((values < clip[0]) | (values > clip[1])))
+        ax.scatter(
+            part["snr_db"] + offset + rng.uniform(-0.012, 0.012, len(part)) * span,
+            shown,
+            s=10,
+            color="0.6",
+            alpha=0.7,
+            zorder=1,
+            label="per participant" if k == 0 else None,
+        )
+        cell = cv[cv["synthetic"] == condition].sort_values("snr_db")
+        style = CONDITION_STYLE[condition]
+        lower = (cell["cv"] - cell["ci_low"]).to_numpy()
+        upper = (cell["ci_high"] - cell["cv"]).to_numpy()
+        ax.errorbar(
+            cell["snr_db"] + offset,
+            cell["cv"],
+            yerr=np.vstack([np.nan_to_num(lower), np.nan_to_num(upper)]),
+            color=style["color"],
+            linestyle=style["linestyle"],
+            marker=style["marker"],
+            markerfacecolor=style.get("markerfacecolor", style["color"]),
+            capsize=4,
+            linewidth=1.6,
+            zorder=3,
+            label=f"$C_V$ {'from audio' if condition == 'synthetic_audio' else 'true parameters'}"
+            f" ({scores.confidence:.0%} BCa)",
+        )
+    ax.axhline(1.0, color="black", linewidth=0.8, alpha=0.5)
+    ax.axhline(0.0, color="black", linewidth=0.8, alpha=0.5)
+    _snr_ticks(ax, snrs)
+    ax.set_ylim(clip[0] - 0.05, clip[1] + 0.05)
+    ax.set_ylabel("relative visual contribution $C_V$")
+    note = f" ({clipped} participant values clipped to the axis)" if clipped else ""
+    ax.set_title(f"$C_V$, {scores.scoring} scoring{note}", fontsize=11)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    return fig
+
+
+def plot_confusions(matrices: Mapping[str, pd.DataFrame], *, title: str, ipa: bool = True):
+    """Row-normalised confusion heatmaps, one panel per condition (counts written in the cells)."""
+    table = phonetic_table()
+    names = list(matrices)
+    n = len(names)
+    ncols = n if n <= 2 else 2 if n == 4 else min(n, 3)
+    nrows = -(-n // ncols)
+    size = max(len(m) for m in matrices.values())
+    panel = 0.36 * size + 1.0
+    fig = new_figure(panel * ncols + 1.2, panel * nrows + 0.6)
+    grid = fig.subplots(nrows, ncols, squeeze=False)
+    axes = list(grid.ravel())
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    axes = axes[:n]
+    image = None
+    for k, (ax, name) in enumerate(zip(axes, names, strict=True)):
+        counts = matrices[name]
+        values = counts.to_numpy(dtype=float)
+        totals = values.sum(axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            prop = np.where(totals > 0, values / np.where(totals > 0, totals, 1), np.nan)
+        image = ax.imshow(prop, cmap="Blues", vmin=0, vmax=1, aspect="equal")
+        ticks = [
+            table.ipa(str(x)) if ipa and str(x) in table.consonants else str(x)
+            for x in counts.index
+        ]
+        ax.set_xticks(range(len(ticks)), ticks, fontsize=8, rotation=90 if size > 12 else 0)
+        ax.set_yticks(range(len(ticks)), ticks, fontsize=8)
+        if k // ncols == nrows - 1:
+            ax.set_xlabel("response", fontsize=9)
+        if k % ncols == 0:
+            ax.set_ylabel("stimulus", fontsize=9)
+        ax.set_title(name.replace("_", " "), fontsize=10)
+        if size <= 12:
+            for i in range(values.shape[0]):
+                for j in range(values.shape[1]):
+                    if values[i, j]:
+                        ax.text(
+                            j,
+                            i,
+                            f"{int(values[i, j])}",
+                            ha="center",
+                            va="center",
+                            fontsize=7,
+                            color="white" if prop[i, j] > 0.6 else "black",
+                        )
+    if image is not None:
+        bar = fig.colorbar(image, ax=list(axes), shrink=0.8, pad=0.01)
+        bar.set_label("proportion of the stimulus row", fontsize=8)
+        bar.ax.tick_params(labelsize=7)
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def plot_feature_transmission(features: pd.DataFrame, *, levels: Sequence[str] | None = None):
+    """Relative information transmitted (T / H) vs SNR, one panel per feature."""
+    levels = list(levels or [x for x in dict.fromkeys(features["level"]) if x != "vowel"])
+    fig = new_figure(2.6 * len(levels) + 0.6, 3.4)
+    axes = fig.subplots(1, len(levels), squeeze=False, sharey=True)[0]
+    snrs = sorted(features["snr_db"].unique())
+    for ax, level in zip(axes, levels, strict=True):
+        part = features[features["level"] == level]
+        for condition, style in CONDITION_STYLE.items():
+            cell = part[part["condition"] == condition].sort_values("snr_db")
+            if cell.empty:
+                continue
+            style = {**style, "label": CONDITION_NAMES[condition]}
+            ax.plot(cell["snr_db"], cell["relative"], linewidth=1.4, markersize=5, **style)
+        _snr_ticks(ax, snrs)
+        ax.set_title(level, fontsize=10)
+        ax.set_ylim(0, 1.05)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].set_ylabel("relative information transmitted $T/H$")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    return fig

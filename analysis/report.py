@@ -1,0 +1,575 @@
+"""The responses report: Table 1, Fig. 6, C_V with intervals, confusions, feature transmission,
+the regression, in one folder with a self-contained HTML page.
+
+:func:`analyse_responses` computes everything; :func:`write_response_report` writes the folder
+atomically (see :mod:`analysis._folder`). Files (``REPORT/``):
+
+==========================================  ==================================================
+``report.html``                             everything, images embedded (base64)
+``report.json``                             the numbers (Table 1, C_V intervals, settings)
+``table1.{md,tex,csv,html}``                Table 1: C_A C_N C_S C_V per SNR (C_S from audio)
+``table1_synthetic_true.{md,tex,csv,html}`` the same with C_S from the true parameters
+``table1_consonant.{md,tex,csv,html}``      Table 1 with consonant-only scoring
+``fig6.{png,pdf}``                          scores vs SNR, mean ± sd (the paper's Fig. 6)
+``cv.png``                                  C_V with BCa intervals and per-participant values
+``confusions_snr<S>.png``                   consonant confusion heatmaps per SNR
+``features.png``                            relative information transmitted per feature
+``scores.csv``, ``cv.csv``,                 the tables behind the figures
+``per_participant.csv``,
+``cv_participants.csv``,
+``features.csv``, ``confusions.csv``,
+``items.csv``, ``regression.csv``,
+``regression_terms.csv``, ``contrasts.csv``
+==========================================  ==================================================
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import hashlib
+import html
+import json
+import logging
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import tables
+from analysis._folder import atomic_folder
+from analysis.confusion import confusion_matrices, feature_scores
+from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
+from analysis.manifest import Manifest, check_responses
+from analysis.phonetics import phonetic_table
+from analysis.responses import CONDITIONS, Responses
+from analysis.stats import RegressionResult, cluster_logit, gee_logit
+from avhead import __version__
+from avhead._atomic import atomic_write_text
+from avhead.errors import AnalysisError
+
+__all__ = ["ResponseAnalysis", "analyse_responses", "write_response_report", "MARKER"]
+
+_log = logging.getLogger(__name__)
+
+MARKER = "report.json"
+REPORT_FORMAT = "avhead-response-report"
+REPORT_VERSION = 1
+
+_HEAD_MD = {"C_A": "C_A", "C_N": "C_N", "C_S": "C_S", "C_V": "C_V", "snr_db": "SNR"}
+_HEAD_TEX = {
+    "C_A": "$C_A$",
+    "C_N": "$C_N$",
+    "C_S": "$C_S$",
+    "C_V": "$C_V$",
+    "snr_db": "SNR",
+}
+_HEAD_HTML = {
+    "C_A": "C<sub>A</sub>",
+    "C_N": "C<sub>N</sub>",
+    "C_S": "C<sub>S</sub>",
+    "C_V": "C<sub>V</sub>",
+    "snr_db": "SNR",
+}
+
+
+def _snr_label(value: object) -> str:
+    v = float(value)  # type: ignore[arg-type]
+    return "no noise" if np.isinf(v) else f"{v:g} dB"
+
+
+@dataclass(frozen=True)
+class ResponseAnalysis:
+    """Everything the responses report shows."""
+
+    responses: Responses
+    scores: dict[str, IntelligibilityScores]
+    features: pd.DataFrame | None
+    confusions: dict[tuple[str, float], pd.DataFrame] | None
+    regressions: dict[str, RegressionResult | str]
+    items: pd.DataFrame
+    manifest: Manifest | None
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def _item_table(responses: Responses) -> pd.DataFrame:
+    trials = responses.trials
+    table = trials.pivot_table(
+        index="stimulus_label", columns="condition", values="correct", aggfunc="mean", observed=True
+    )
+    table = table.reindex(index=list(responses.labels.labels)).dropna(how="all")
+    table = table[[c for c in CONDITIONS if c in table.columns]]
+    table.index.name = "label"
+    table.columns = [str(c) for c in table.columns]
+    return table
+
+
+def analyse_responses(
+    responses: Responses,
+    *,
+    manifest: Manifest | None = None,
+    confidence: float = 0.95,
+    n_resamples: int = 9999,
+    seed: int = 0,
+) -> ResponseAnalysis:
+    """Compute every table of the report (scores, C_V, confusions, features, regressions)."""
+    start = time.perf_counter()
+    notes: list[str] = []
+    if responses.n_practice:
+        notes.append(f"{responses.n_practice} practice trials were left out")
+    if manifest is not None:
+        notes += check_responses(responses, manifest)
+    scorings = ["syllable"]
+    if responses.labels.splits and responses.labels.has_vowels:
+        scorings.append("consonant")
+    scores = {
+        s: intelligibility_scores(
+            responses, scoring=s, confidence=confidence, n_resamples=n_resamples, seed=seed
+        )
+        for s in scorings
+    }
+    for s, sc in scores.items():
+        undefined = sc.cv["n_undefined"].sum() if len(sc.cv) else 0
+        if undefined:
+            notes.append(
+                f"{s} scoring: {int(undefined)} participant x SNR cells have C_A = 1, where the "
+                "per-participant C_V is undefined (left out of its mean and median)"
+            )
+        missing = [c for c in ("audio_only", "natural") if c not in responses.conditions]
+        if missing:
+            notes.append(f"no {', '.join(missing)} trials: C_V cannot be computed")
+    features = confusions = None
+    if responses.labels.splits:
+        features = feature_scores(responses)
+        confusions = confusion_matrices(responses, level="consonant")
+    else:
+        notes.append(
+            "the response labels do not split into consonant + vowel: no consonant scoring, "
+            "confusions by feature or viseme accuracy"
+        )
+    regressions: dict[str, RegressionResult | str] = {}
+    for name, fit in (("cluster", cluster_logit), ("gee", gee_logit)):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                regressions[name] = fit(responses)
+        except AnalysisError as exc:
+            regressions[name] = str(exc)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+            regressions[name] = f"the fit failed: {exc}"
+    return ResponseAnalysis(
+        responses=responses,
+        scores=scores,
+        features=features,
+        confusions=confusions,
+        regressions=regressions,
+        items=_item_table(responses),
+        manifest=manifest,
+        notes=notes,
+        seconds=time.perf_counter() - start,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# writing
+
+
+def _write_table_formats(
+    folder: Path, stem: str, table: pd.DataFrame, *, caption: str
+) -> list[str]:
+    fmt = {"snr_db": _snr_label}
+    atomic_write_text(
+        folder / f"{stem}.md", tables.to_markdown(table, formatters=fmt, headers=_HEAD_MD)
+    )
+    atomic_write_text(
+        folder / f"{stem}.tex",
+        tables.to_latex(
+            table, formatters=fmt, headers=_HEAD_TEX, caption=caption, label=f"tab:{stem}"
+        ),
+    )
+    atomic_write_text(folder / f"{stem}.csv", tables.to_csv(table))
+    atomic_write_text(
+        folder / f"{stem}.html",
+        _html_page(
+            caption, tables.to_html(table, formatters=fmt, headers=_HEAD_HTML, caption=caption)
+        ),
+    )
+    return [f"{stem}.{ext}" for ext in ("md", "tex", "csv", "html")]
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;
+margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.6em}
+h2{font-size:1.25em;border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:2em}
+h3{font-size:1.05em}
+table.avhead{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
+table.avhead caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:.3em}
+table.avhead th,table.avhead td{border-bottom:1px solid #ddd;padding:.25em .7em;text-align:right}
+table.avhead th:first-child{text-align:left}
+table.avhead thead th{border-bottom:2px solid #888}
+img{max-width:100%;height:auto}
+.note{color:#555;font-size:.9em}
+code{background:#f4f4f4;padding:0 .2em}
+"""
+
+
+def _html_page(title: str, body: str) -> str:
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n{body}\n"
+        "</body></html>\n"
+    )
+
+
+def _img(path: Path, alt: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def _p_format(value: object) -> str:
+    v = float(value)  # type: ignore[arg-type]
+    if np.isnan(v):
+        return "–"
+    return "< 0.0001" if v < 1e-4 else f"{v:.4f}"
+
+
+def _regression_html(name: str, result: RegressionResult | str) -> str:
+    title = {
+        "cluster": "Logistic regression, two-way cluster-robust (participants, items)",
+        "gee": "Logistic GEE, participants as clusters (check)",
+    }[name]
+    out = [f"<h3>{html.escape(title)}</h3>"]
+    if isinstance(result, str):
+        out.append(f'<p class="note">Not fitted: {html.escape(result)}</p>')
+        return "\n".join(out)
+    out.append(f'<p class="note">{html.escape(result.method)}; {result.n_obs} trials.</p>')
+    stat = "F" if result.test == "F" else "χ²"
+    terms = result.terms.set_index("term").rename(columns={"statistic": stat})
+    out.append(
+        tables.to_html(
+            terms,
+            decimals={"df": 0, stat: 2},
+            formatters={"p": _p_format},
+            caption="Wald tests (condition averaged over SNRs, SNR averaged over conditions)",
+        )
+    )
+    coef = result.coefficients.set_index("term")[["estimate", "se", "ci_low", "ci_high", "p"]]
+    out.append(
+        tables.to_html(
+            coef,
+            decimals=3,
+            formatters={"p": _p_format},
+            caption="Coefficients (log-odds; references audio_only and the highest SNR)",
+        )
+    )
+    contrasts = result.contrasts.copy()
+    contrasts["snr_db"] = contrasts["snr_db"].map(_snr_label)
+    contrasts = contrasts.set_index(["snr_db"])[
+        ["contrast", "odds_ratio", "ci_low", "ci_high", "p"]
+    ]
+    contrasts.index.name = "SNR"
+    out.append(
+        tables.to_html(
+            contrasts,
+            decimals=3,
+            formatters={"p": _p_format, "contrast": str, "SNR": str},
+            caption="Condition contrasts per SNR (odds ratios, 95 % intervals)",
+        )
+    )
+    if result.notes:
+        out.append('<p class="note">Fit notes: ' + html.escape("; ".join(result.notes)) + "</p>")
+    return "\n".join(out)
+
+
+def _scores_table(scores: IntelligibilityScores) -> pd.DataFrame:
+    s = scores.summary.copy()
+    s["SNR"] = s["snr_db"].map(_snr_label)
+    s = s.set_index("SNR")[
+        ["symbol", "condition", "n_participants", "mean", "sd", "ci_low", "ci_high"]
+    ]
+    return s.rename(columns={"n_participants": "n"})
+
+
+def _cv_table(scores: IntelligibilityScores) -> pd.DataFrame:
+    c = scores.cv.copy()
+    c["SNR"] = c["snr_db"].map(_snr_label)
+    return c.set_index("SNR")[
+        [
+            "synthetic",
+            "cv",
+            "ci_low",
+            "ci_high",
+            "n_participants",
+            "cv_participant_mean",
+            "cv_participant_median",
+            "n_undefined",
+        ]
+    ].rename(
+        columns={
+            "cv": "C_V",
+            "n_participants": "n",
+            "cv_participant_mean": "mean of participants' C_V",
+            "cv_participant_median": "median",
+            "n_undefined": "undefined",
+        }
+    )
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _records(frame: pd.DataFrame) -> list[dict]:
+    return json.loads(frame.to_json(orient="records", double_precision=15))
+
+
+def write_response_report(
+    analysis: ResponseAnalysis,
+    out_dir: str | os.PathLike[str],
+    *,
+    input_path: str | os.PathLike[str] | None = None,
+) -> Path:
+    """Write the report folder ``out_dir`` (atomically: all of it or none of it)."""
+    from analysis import figures
+
+    out_dir = Path(out_dir)
+    responses = analysis.responses
+    trials = responses.trials
+    main = analysis.scores["syllable"]
+    body: list[str] = []
+    files: list[str] = []
+    with atomic_folder(out_dir, marker=MARKER) as tmp:
+        # ---- tables
+        table1_variants = []
+        for stem, scoring, synthetic, caption in (
+            ("table1", "syllable", "synthetic_audio", "C_S from the speech-driven animation"),
+            ("table1_synthetic_true", "syllable", "synthetic_true", "C_S from the true parameters"),
+            ("table1_consonant", "consonant", "synthetic_audio", "consonant-only scoring"),
+        ):
+            sc = analysis.scores.get(scoring)
+            if sc is None:
+                continue
+            if synthetic not in responses.conditions and stem != "table1":
+                continue
+            t1 = sc.table1(synthetic=synthetic)
+            cap = (
+                "Average intelligibility scores C_A, C_N, C_S and relative visual contribution "
+                f"C_V per SNR ({caption}; {len(responses.participants)} participants)"
+            )
+            files += _write_table_formats(tmp, stem, t1, caption=cap)
+            table1_variants.append((stem, cap, t1))
+        csvs = {
+            "scores.csv": pd.concat(
+                [sc.summary.assign(scoring=k) for k, sc in analysis.scores.items()]
+            ),
+            "cv.csv": pd.concat([sc.cv.assign(scoring=k) for k, sc in analysis.scores.items()]),
+            "per_participant.csv": pd.concat(
+                [sc.per_participant.assign(scoring=k) for k, sc in analysis.scores.items()]
+            ),
+            "cv_participants.csv": pd.concat(
+                [sc.cv_participants.assign(scoring=k) for k, sc in analysis.scores.items()]
+            ),
+            "items.csv": analysis.items.reset_index(),
+        }
+        if analysis.features is not None:
+            csvs["features.csv"] = analysis.features
+        if analysis.confusions is not None:
+            csvs["confusions.csv"] = pd.concat(
+                [
+                    m.stack().rename("count").reset_index().assign(condition=c, snr_db=s)
+                    for (c, s), m in analysis.confusions.items()
+                ]
+            )[["condition", "snr_db", "stimulus", "response", "count"]]
+        fits = {k: v for k, v in analysis.regressions.items() if not isinstance(v, str)}
+        if fits:
+            csvs["regression.csv"] = pd.concat(
+                [r.coefficients.assign(model=k) for k, r in fits.items()]
+            )
+            csvs["regression_terms.csv"] = pd.concat(
+                [r.terms.assign(model=k, test=r.test) for k, r in fits.items()]
+            )
+            csvs["contrasts.csv"] = pd.concat(
+                [r.contrasts.assign(model=k) for k, r in fits.items()]
+            )
+        for name, frame in csvs.items():
+            atomic_write_text(tmp / name, frame.to_csv(index=False, lineterminator="\n"))
+            files.append(name)
+
+        # ---- figures
+        fig = figures.plot_scores(main)
+        figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
+        files += ["fig6.png", "fig6.pdf"]
+        figure_html = [_img(tmp / "fig6.png", "Fig. 6: intelligibility scores vs SNR")]
+        if "consonant" in analysis.scores:
+            fig = figures.plot_scores(analysis.scores["consonant"])
+            figures.save_figure(fig, tmp / "fig6_consonant", formats=("png",))
+            files.append("fig6_consonant.png")
+        if len(main.cv):
+            fig = figures.plot_cv(main)
+            figures.save_figure(fig, tmp / "cv", formats=("png",))
+            files.append("cv.png")
+        confusion_html = []
+        if analysis.confusions is not None:
+            for snr in responses.snrs_db:
+                mats = {c: analysis.confusions[(c, snr)] for c in responses.conditions}
+                fig = figures.plot_confusions(
+                    mats, title=f"Consonant confusions at {_snr_label(snr)} (rows: stimulus)"
+                )
+                name = f"confusions_snr{snr:g}"
+                figures.save_figure(fig, tmp / name, formats=("png",))
+                files.append(name + ".png")
+                confusion_html.append(_img(tmp / f"{name}.png", f"confusions at {snr:g} dB"))
+        if analysis.features is not None:
+            fig = figures.plot_feature_transmission(analysis.features)
+            figures.save_figure(fig, tmp / "features", formats=("png",))
+            files.append("features.png")
+
+        # ---- HTML
+        n_p = len(responses.participants)
+        body.append("<h1>Intelligibility report</h1>")
+        src = html.escape(Path(responses.source).name)
+        proto = ""
+        if analysis.manifest is not None:
+            m = analysis.manifest
+            proto = (
+                f" Stimuli: <code>{html.escape(str(m.path))}</code>, protocol "
+                f"<code>{html.escape(m.protocol_name)}</code> "
+                f"(sha256 {html.escape(m.protocol_sha256[:12])}…)."
+            )
+        body.append(
+            f"<p>Responses: <code>{src}</code> — {n_p} participants, {len(trials)} main trials, "
+            f"conditions {', '.join(responses.conditions)}, SNRs "
+            f"{', '.join(_snr_label(s) for s in responses.snrs_db)}, "
+            f"{len(responses.labels.labels)} response labels"
+            f"{' (' + html.escape(responses.labels.name) + ')' if responses.labels.name else ''}."
+            f"{proto}</p>"
+        )
+        body.append(
+            '<p class="note">Scores are proportions correct per participant, averaged over '
+            "participants (sd over participants, ddof = 1). C<sub>V</sub> = 1 − (C<sub>N</sub> − "
+            "C<sub>S</sub>) / (1 − C<sub>A</sub>) (eq. 8) from the means, as in the paper; "
+            f"intervals: {main.confidence:.0%} BCa bootstrap over participants "
+            f"({main.n_resamples} resamples, seed {main.seed}).</p>"
+        )
+        body.append("<h2>Table 1</h2>")
+        for _stem, cap, t1 in table1_variants:
+            body.append(
+                tables.to_html(
+                    t1, formatters={"snr_db": _snr_label}, headers=_HEAD_HTML, caption=cap
+                )
+            )
+        body.append("<h2>Scores (Fig. 6)</h2>")
+        body += figure_html
+        for scoring, sc in analysis.scores.items():
+            body.append(
+                tables.to_html(
+                    _scores_table(sc),
+                    decimals={"n": 0},
+                    formatters={"symbol": str, "condition": str, "SNR": str},
+                    caption=f"Scores per condition, {scoring} scoring (mean, sd, "
+                    f"{sc.confidence:.0%} BCa interval of the mean)",
+                )
+            )
+        if "consonant" in analysis.scores:
+            body.append(_img(tmp / "fig6_consonant.png", "scores, consonant-only scoring"))
+        if "cv.png" in files:
+            body.append("<h2>Relative visual contribution C<sub>V</sub></h2>")
+            body.append(_img(tmp / "cv.png", "C_V with intervals"))
+            for scoring, sc in analysis.scores.items():
+                body.append(
+                    tables.to_html(
+                        _cv_table(sc),
+                        decimals={"n": 0, "undefined": 0},
+                        formatters={"synthetic": str, "SNR": str},
+                        caption=f"C_V per SNR, {scoring} scoring: from the means with its "
+                        f"{sc.confidence:.0%} BCa interval, and the mean / median of the "
+                        "participants' own C_V",
+                    )
+                )
+        if analysis.features is not None:
+            body.append("<h2>Confusions and information transmitted</h2>")
+            body.append(
+                '<p class="note">Consonant confusions pooled over participants; information '
+                "transmitted (Miller &amp; Nicely 1955) relative to the stimulus-feature entropy; "
+                "the viseme row is viseme-class accuracy and transmission.</p>"
+            )
+            body.append(_img(tmp / "features.png", "information transmitted per feature"))
+            feats = analysis.features.copy()
+            feats["SNR"] = feats["snr_db"].map(_snr_label)
+            acc = feats.pivot_table(
+                index=["level", "SNR"], columns="condition", values="accuracy", sort=False
+            )
+            rel = feats.pivot_table(
+                index=["level", "SNR"], columns="condition", values="relative", sort=False
+            )
+            for frame, cap in (
+                (acc, "Accuracy per level (viseme: viseme-class accuracy)"),
+                (rel, "Relative information transmitted T/H"),
+            ):
+                frame = frame[[c for c in CONDITIONS if c in frame.columns]]
+                frame.index = [f"{a}, {b}" for a, b in frame.index]
+                frame.index.name = "level, SNR"
+                body.append(tables.to_html(frame, decimals=3, caption=cap))
+            body += confusion_html
+        body.append("<h2>Items</h2>")
+        items = analysis.items.copy()
+        table = phonetic_table()
+        items.index = [f"{x} /{table.ipa(x)}/" for x in items.index]
+        items.index.name = "label"
+        body.append(
+            tables.to_html(items, decimals=3, caption="Proportion correct per item (all SNRs)")
+        )
+        body.append("<h2>Statistics</h2>")
+        for name, result in analysis.regressions.items():
+            body.append(_regression_html(name, result))
+        if analysis.notes:
+            body.append("<h2>Notes</h2><ul>")
+            body += [f"<li>{html.escape(n)}</li>" for n in analysis.notes]
+            body.append("</ul>")
+        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
+        body.append(
+            f'<p class="note">avhead {html.escape(__version__)}, {created}. '
+            f"Files: {', '.join(html.escape(f) for f in files)}.</p>"
+        )
+        atomic_write_text(
+            tmp / "report.html", _html_page("Intelligibility report", "\n".join(body))
+        )
+        files.append("report.html")
+
+        summary = {
+            "format": REPORT_FORMAT,
+            "version": REPORT_VERSION,
+            "created": created,
+            "avhead_version": __version__,
+            "source": str(responses.source),
+            "source_sha256": _sha256(Path(input_path)) if input_path else None,
+            "manifest": str(analysis.manifest.path) if analysis.manifest else None,
+            "n_participants": n_p,
+            "n_trials": len(trials),
+            "n_practice_dropped": responses.n_practice,
+            "labels": list(responses.labels.labels),
+            "conditions": list(responses.conditions),
+            "snrs_db": list(responses.snrs_db),
+            "bootstrap": {
+                "method": "BCa",
+                "confidence": main.confidence,
+                "n_resamples": main.n_resamples,
+                "seed": main.seed,
+            },
+            "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1_variants},
+            "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
+            "notes": analysis.notes,
+            "files": sorted([*files, MARKER]),
+        }
+        atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    return out_dir
