@@ -77,7 +77,7 @@ def new_figure(width: float, height: float):
 
 
 def save_figure(
-    fig, stem: str | os.PathLike[str], *, formats: Sequence[str] = ("png",), dpi: int = 150
+    fig, stem: str | os.PathLike[str], *, formats: Sequence[str] = ("png",), dpi: int = 120
 ) -> list[Path]:
     """Save ``fig`` as ``stem.png`` (and ``stem.pdf``...) atomically; returns the paths."""
     stem = Path(stem)

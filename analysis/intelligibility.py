@@ -196,7 +196,7 @@ class IntelligibilityScores:
         for condition, symbol in (("audio_only", "C_A"), ("natural", "C_N"), (synthetic, "C_S")):
             table[symbol] = means[condition] if condition in means.columns else np.nan
         cv = self.cv[self.cv["synthetic"] == synthetic].set_index("snr_db")["cv"]
-        table["C_V"] = cv.reindex(table.index)
+        table["C_V"] = cv.reindex(table.index).astype(float)
         return table
 
 

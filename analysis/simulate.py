@@ -10,8 +10,8 @@ the participant-population average of P(correct), integrated by Gauss-Hermite qu
 the requested score. So the truth of a simulation is exact: ``truth.scores`` are the population
 means C_A, C_N, C_S for this item set and ``truth.cv`` their eq. (8) values. Wrong answers are drawn
 among the other labels with weights that grow with the phonetic features they share with the
-stimulus (and, in the visual conditions, with its viseme class), so confusion matrices look like
-speech confusions rather than noise.
+stimulus (and, in the visual conditions, with its viseme class), and mostly change the consonant,
+so confusion matrices look like speech confusions rather than noise.
 """
 
 from __future__ import annotations
@@ -95,28 +95,52 @@ def _solve_beta(target: float, item_effects: np.ndarray, sd_total: float) -> flo
     )
 
 
+#: Of the wrong answers to a CV syllable: how many change only the consonant, only the vowel,
+#: both (vowels survive noise far better than consonants).
+_ERROR_TYPES = {"consonant": 0.8, "vowel": 0.1, "both": 0.1}
+
+
 def _confusion_weights(labels: LabelSet, visual: bool, sharpness: float) -> np.ndarray:
-    """Row-stochastic matrix over labels for *wrong* answers (zero diagonal)."""
+    """Row-stochastic matrix over labels for *wrong* answers (zero diagonal).
+
+    A wrong consonant is drawn with weight exp(sharpness x (shared voicing/place/manner + 2 if
+    the viseme class is shared and the face is visible)); a wrong vowel uniformly. Labels that do
+    not split into consonant + vowel are confused uniformly.
+    """
     table = phonetic_table()
     n = len(labels.labels)
-    sim = np.zeros((n, n))
+    if not labels.splits:
+        weights = np.ones((n, n)) - np.eye(n)
+        return weights / weights.sum(axis=1, keepdims=True)
+    consonants, vowels = labels.consonant, labels.vowel
+    weights = np.zeros((n, n))
     for i, a in enumerate(labels.labels):
+        fa = table.consonants[consonants[a]]
+        raw = {}
         for j, b in enumerate(labels.labels):
             if i == j:
                 continue
-            ca, cb = labels.consonant[a], labels.consonant[b]
-            score = 0.0
-            if ca is not None and cb is not None:
-                fa, fb = table.consonants[ca], table.consonants[cb]
-                score += sum(fa[f] == fb[f] for f in ("voicing", "place", "manner"))
+            cons_changed = consonants[a] != consonants[b]
+            vowel_changed = vowels[a] != vowels[b]
+            kind = (
+                "both"
+                if cons_changed and vowel_changed
+                else ("consonant" if cons_changed else "vowel")
+            )
+            w = 1.0
+            if cons_changed:
+                fb = table.consonants[consonants[b]]
+                score = sum(fa[f] == fb[f] for f in ("voicing", "place", "manner"))
                 if visual and fa["viseme"] == fb["viseme"]:
                     score += 2.0
-                if ca == cb:
-                    score += 2.0
-            if labels.vowel[a] is not None and labels.vowel[a] == labels.vowel[b]:
-                score += 1.5
-            sim[i, j] = np.exp(sharpness * score)
-    return sim / sim.sum(axis=1, keepdims=True)
+                w = float(np.exp(sharpness * score))
+            raw[j] = (kind, w)
+        totals = {k: sum(w for kind, w in raw.values() if kind == k) for k in _ERROR_TYPES}
+        present = {k: p for k, p in _ERROR_TYPES.items() if totals[k] > 0}
+        norm = sum(present.values())
+        for j, (kind, w) in raw.items():
+            weights[i, j] = present[kind] / norm * w / totals[kind]
+    return weights
 
 
 def simulate_responses(

@@ -241,7 +241,8 @@ def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | 
 def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
     """Logistic GLM with two-way (participant, item) cluster-robust covariance; see the module
     docstring."""
-    import statsmodels.api as sm
+    from statsmodels.genmod import families
+    from statsmodels.genmod.generalized_linear_model import GLM
 
     y, X, names, conditions, snrs, ref_c, ref_s, X_cell, cells = _design(responses, scoring)
     trials = responses.trials
@@ -253,7 +254,7 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
             f"{responses.source}: cluster-robust errors need at least 3 participants and 3 items, "
             f"got {n_p} and {n_i}"
         )
-    model = sm.GLM(y, X, family=sm.families.Binomial())
+    model = GLM(y, X, family=families.Binomial())
     notes = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -299,7 +300,8 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
 
 def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
     """Population-averaged logistic GEE clustered on participants; see the module docstring."""
-    import statsmodels.api as sm
+    from statsmodels.genmod import cov_struct, families
+    from statsmodels.genmod.generalized_estimating_equations import GEE
 
     y, X, names, conditions, snrs, ref_c, ref_s, X_cell, cells = _design(responses, scoring)
     trials = responses.trials
@@ -309,12 +311,8 @@ def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionR
         raise AnalysisError(
             f"{responses.source}: the GEE needs at least 3 participants, got {n_clusters}"
         )
-    model = sm.GEE(
-        y,
-        X,
-        groups=groups,
-        family=sm.families.Binomial(),
-        cov_struct=sm.cov_struct.Exchangeable(),
+    model = GEE(
+        y, X, groups=groups, family=families.Binomial(), cov_struct=cov_struct.Exchangeable()
     )
     notes = []
     with warnings.catch_warnings(record=True) as caught:
