@@ -165,6 +165,7 @@ def load_responses(
     path: str | os.PathLike[str],
     *,
     labels: LabelSet | str | Iterable[str] | None = None,
+    kind: str | None = None,
 ) -> Responses:
     """Read responses from a CSV file or the GUI's SQLite response store and validate them.
 
@@ -173,6 +174,8 @@ def load_responses(
     path : path of a ``.csv`` file or of a response store (recognised by its SQLite header)
     labels : the response set (see :func:`resolve_label_set`); by default the store's protocol, or
         the packaged set that holds every stimulus label
+    kind : for a store, keep only ``"human"`` or ``"simulated"`` sessions (see
+        :func:`analysis.store.read_store`); for a CSV, filters on a ``kind`` column if present
 
     Raises
     ------
@@ -186,11 +189,19 @@ def load_responses(
     if _is_sqlite(path):
         from analysis.store import read_store
 
-        frame, where, store_labels = read_store(path)
+        frame, where, store_labels = read_store(path, kind=kind)
         if labels is None and store_labels is not None:
             labels = store_labels
     else:
         frame, where = _read_csv(path)
+        if kind is not None:
+            if "kind" not in frame.columns:
+                raise AnalysisError(f"{path}: --kind {kind} given but the file has no kind column")
+            keep = (frame["kind"].astype(str).str.strip() == kind).to_numpy()
+            if not keep.any():
+                raise AnalysisError(f"{path}: no rows of kind {kind!r}")
+            frame = frame.loc[keep].reset_index(drop=True)
+            where = [w for w, k in zip(where, keep, strict=True) if k]
     return responses_from_frame(frame, labels=labels, source=str(path), where=where)
 
 

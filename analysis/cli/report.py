@@ -46,6 +46,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "default: from the store or manifest, else the packaged set holding every stimulus label",
     )
     parser.add_argument(
+        "--kind",
+        choices=("human", "simulated"),
+        help="analyse only human or only simulated sessions (a store that mixes them needs it)",
+    )
+    parser.add_argument(
         "--confidence", type=float, default=0.95, help="bootstrap confidence level (0.95)"
     )
     parser.add_argument(
@@ -73,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         from analysis.manifest import manifest_labels
 
         labels = manifest_labels(manifest)
-    responses = load_responses(args.responses, labels=labels)
+    responses = load_responses(args.responses, labels=labels, kind=args.kind)
     analysis = analyse_responses(
         responses,
         manifest=manifest,

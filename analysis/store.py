@@ -1,0 +1,138 @@
+"""Reading the GUI's response store (SQLite) by its documented schema, read-only.
+
+The store (``perceptual.store``, ``docs/experiment.md``) has the tables ``meta`` (``format`` =
+``avhead-responses``, ``version`` = 1), ``sessions`` (one per participant: protocol name and hash,
+response labels as a JSON list, ``kind`` human / simulated, status), ``trials`` (the planned
+trials: role, condition, snr_db, stimulus_id, stimulus_label, token) and ``responses`` (one per
+answered trial: response, correct, rt_ms). Analysis reads the file with :mod:`sqlite3` in
+read-only mode (``mode=ro``): it never writes to, locks or imports the GUI's code, so a report can
+be built while an experiment is running.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pandas as pd
+
+from analysis.phonetics import LabelSet
+from avhead.errors import AnalysisError
+
+__all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
+
+STORE_FORMAT = "avhead-responses"
+STORE_VERSION = "1"
+KINDS = ("human", "simulated")
+
+_SQL = """
+SELECT s.participant, s.session, s.kind, t.trial, t.role, t.condition, t.snr_db,
+       t.stimulus_id, t.token, t.stimulus_label, r.response, r.correct, r.rt_ms
+FROM trials t
+JOIN sessions s ON s.session = t.session
+JOIN responses r ON r.session = t.session AND r.trial = t.trial
+ORDER BY s.created_utc, s.session, t.trial
+"""
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    try:
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+    except sqlite3.Error as exc:
+        raise AnalysisError(f"response store {path} cannot be opened read-only ({exc})") from None
+    return con
+
+
+def read_store(
+    path: str | Path, *, kind: str | None = None
+) -> tuple[pd.DataFrame, list[str], LabelSet | None]:
+    """Answered trials of a response store.
+
+    Parameters
+    ----------
+    path : the ``.sqlite`` store
+    kind : keep only ``"human"`` or ``"simulated"`` sessions; None keeps all, but refuses a store
+        that mixes both (a report should not average people and simulated observers)
+
+    Returns
+    -------
+    frame : DataFrame, the columns of :data:`analysis.responses.REQUIRED_COLUMNS` plus
+        ``session, trial, role, stimulus_id, token, correct, rt_ms``
+    where : list of str, each row's name for error messages (``session S trial N``)
+    labels : the sessions' response set (None when the store has no sessions)
+
+    Raises
+    ------
+    AnalysisError
+        when the file is not a version-1 avhead response store, the sessions disagree on the
+        protocol or response labels, or it mixes human and simulated sessions.
+    """
+    path = Path(path)
+    if kind is not None and kind not in KINDS:
+        raise AnalysisError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    con = _connect(path)
+    try:
+        try:
+            meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+        except sqlite3.Error:
+            raise AnalysisError(
+                f"{path} is an SQLite file but not an avhead response store (no meta table)"
+            ) from None
+        if meta.get("format") != STORE_FORMAT:
+            raise AnalysisError(
+                f"{path}: expected a store of format {STORE_FORMAT!r}, found {meta.get('format')!r}"
+            )
+        if meta.get("version") != STORE_VERSION:
+            raise AnalysisError(
+                f"{path}: response store version {meta.get('version')!r} is not supported "
+                f"(analysis reads version {STORE_VERSION})"
+            )
+        try:
+            sessions = pd.read_sql_query(
+                "SELECT session, participant, kind, protocol_name, protocol_sha256, "
+                "response_labels FROM sessions",
+                con,
+            )
+            frame = pd.read_sql_query(_SQL, con)
+        except (sqlite3.Error, pd.errors.DatabaseError) as exc:
+            raise AnalysisError(
+                f"{path}: the store's tables are not as documented ({exc})"
+            ) from None
+    finally:
+        con.close()
+
+    if kind is not None:
+        sessions = sessions[sessions["kind"] == kind]
+        frame = frame[frame["kind"] == kind]
+        if sessions.empty:
+            raise AnalysisError(f"{path}: no {kind} sessions")
+    elif sessions["kind"].nunique() > 1:
+        counts = sessions["kind"].value_counts().to_dict()
+        raise AnalysisError(
+            f"{path} mixes human and simulated sessions ({counts}); choose one with --kind "
+            "human or --kind simulated"
+        )
+    if sessions.empty:
+        raise AnalysisError(f"{path}: the store holds no sessions yet")
+    protocols = sessions.drop_duplicates("protocol_sha256")
+    if len(protocols) > 1:
+        listed = ", ".join(
+            f"{r.protocol_name} ({r.protocol_sha256[:8]}) in session {r.session}"
+            for r in protocols.itertuples()
+        )
+        raise AnalysisError(f"{path}: the sessions use different protocols: {listed}")
+    label_lists = {tuple(json.loads(x)) for x in sessions["response_labels"]}
+    if len(label_lists) > 1:
+        raise AnalysisError(f"{path}: the sessions use different response labels")
+    labels = LabelSet.from_labels(
+        next(iter(label_lists)), name=str(protocols["protocol_name"].iloc[0])
+    )
+    if frame.empty:
+        raise AnalysisError(f"{path}: no answered trials yet")
+    where = [
+        f"session {s} trial {t}" for s, t in zip(frame["session"], frame["trial"], strict=True)
+    ]
+    frame = frame.drop(columns=["kind"]).reset_index(drop=True)
+    return frame, where, labels
