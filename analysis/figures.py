@@ -191,7 +191,7 @@ def plot_cv(scores: IntelligibilityScores, *, clip: tuple[float, float] = (-1.0,
             linewidth=1.6,
             zorder=3,
             label=f"$C_V$ {'from audio' if condition == 'synthetic_audio' else 'true parameters'}"
-            f" ({scores.confidence:.0%} BCa)",
+            f" ({scores.confidence:.0%} {'expanded BCa' if scores.expanded else 'BCa'})",
         )
     ax.axhline(1.0, color="black", linewidth=0.8, alpha=0.5)
     ax.axhline(0.0, color="black", linewidth=0.8, alpha=0.5)

@@ -5,7 +5,8 @@ means over participants (with the sample standard deviation, ddof = 1), as in th
 eq. (8), C_V = 1 - (C_N - C_S) / (1 - C_A) (Ouni et al. 2007), computed from the participant means
 (as the paper does) and, as a check, per participant. Confidence intervals resample participants
 (paired: a participant's conditions stay together) with the BCa bootstrap of
-:func:`scipy.stats.bootstrap`; they describe the participant population for *this* item set.
+:func:`scipy.stats.bootstrap`, by default with Hesterberg's small-sample expansion
+(:func:`expanded_level`); they describe the participant population for *this* item set.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ __all__ = [
     "proportion_correct",
     "visual_contribution",
     "bootstrap_ci",
+    "expanded_level",
     "IntelligibilityScores",
     "intelligibility_scores",
 ]
@@ -116,9 +118,15 @@ def bootstrap_ci(
     confidence: float = 0.95,
     n_resamples: int = 9999,
     method: str = "BCa",
+    expand: bool = False,
     rng: np.random.Generator | int | None = 0,
 ) -> tuple[float, float]:
     """Paired bootstrap interval of ``statistic(*samples, axis=-1)`` over participants.
+
+    ``expand`` widens the interval for small samples (Hesterberg's expanded interval): the
+    nominal level 1 - α is replaced by 1 - 2 Φ(-sqrt(n / (n - 1)) t_{n-1, 1-α/2}), which undoes
+    the bootstrap's narrowness bias (its variance divides by n, not n - 1) and uses t rather
+    than normal quantiles; see :func:`expanded_level`.
 
     Returns ``(nan, nan)`` when the interval is undefined (fewer than 3 participants, or a
     degenerate bootstrap distribution, e.g. every participant scored 1).
@@ -126,6 +134,8 @@ def bootstrap_ci(
     n = len(samples[0])
     if n < 3:
         return float("nan"), float("nan")
+    if expand:
+        confidence = expanded_level(confidence, n)
     with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -143,6 +153,18 @@ def bootstrap_ci(
     if not (np.isfinite(low) and np.isfinite(high)):
         return float("nan"), float("nan")
     return low, high
+
+
+def expanded_level(confidence: float, n: int) -> float:
+    """The bootstrap level that gives an expanded ``confidence`` interval for ``n`` participants.
+
+    1 - 2 Φ(-sqrt(n / (n - 1)) t_{n-1}(1 - α/2)) with α = 1 - confidence (Hesterberg 2015,
+    "What teachers should know about the bootstrap", The American Statistician 69(4)). For 20
+    participants a 95 % interval is read at the 96.8 % level.
+    """
+    alpha = 1.0 - confidence
+    z = np.sqrt(n / (n - 1)) * stats.t.ppf(1 - alpha / 2, n - 1)
+    return float(1 - 2 * stats.norm.sf(z))
 
 
 @dataclass(frozen=True)
@@ -167,6 +189,8 @@ class IntelligibilityScores:
     confidence : float
     n_resamples : int
     seed : int
+    expanded : bool
+        Whether the intervals carry the small-sample expansion (:func:`expanded_level`).
     """
 
     scoring: str
@@ -177,6 +201,7 @@ class IntelligibilityScores:
     confidence: float
     n_resamples: int
     seed: int
+    expanded: bool = True
 
     @property
     def snrs_db(self) -> tuple[float, ...]:
@@ -207,6 +232,7 @@ def intelligibility_scores(
     confidence: float = 0.95,
     n_resamples: int = 9999,
     seed: int = 0,
+    expand: bool = True,
 ) -> IntelligibilityScores:
     """C_A, C_N, C_S (means, sds, BCa intervals) and C_V per SNR (see the module docstring).
 
@@ -217,6 +243,9 @@ def intelligibility_scores(
     confidence : confidence level of the bootstrap intervals
     n_resamples : bootstrap resamples per interval
     seed : seed of the bootstrap (the intervals are reproducible)
+    expand : widen the BCa intervals for the number of participants (:func:`expanded_level`);
+        without it, 95 % BCa intervals of C_V cover 93 % with 20 participants and 90 % with 10
+        (``benchmarks/cv_coverage.py``)
     """
     if not 0 < confidence < 1:
         raise AnalysisError(f"confidence must be in (0, 1), got {confidence}")
@@ -230,7 +259,7 @@ def intelligibility_scores(
     for (snr, condition), cell in per.groupby(["snr_db", "condition"], sort=False):
         p = cell["p_correct"].to_numpy()
         low, high = bootstrap_ci(
-            (p,), _mean, confidence=confidence, n_resamples=n_resamples, rng=seed
+            (p,), _mean, confidence=confidence, n_resamples=n_resamples, expand=expand, rng=seed
         )
         rows.append(
             {
@@ -271,7 +300,12 @@ def intelligibility_scores(
             a, n, s = (complete[c].to_numpy() for c in needed)
             cv = float(_cv_of_means(a, n, s))
             low, high = bootstrap_ci(
-                (a, n, s), _cv_of_means, confidence=confidence, n_resamples=n_resamples, rng=seed
+                (a, n, s),
+                _cv_of_means,
+                confidence=confidence,
+                n_resamples=n_resamples,
+                expand=expand,
+                rng=seed,
             )
             cv_p = visual_contribution(c_a=a, c_n=n, c_s=s)
             defined = cv_p[np.isfinite(cv_p)]
@@ -324,4 +358,5 @@ def intelligibility_scores(
         confidence=confidence,
         n_resamples=n_resamples,
         seed=seed,
+        expanded=expand,
     )

@@ -116,6 +116,7 @@ def analyse_responses(
     confidence: float = 0.95,
     n_resamples: int = 9999,
     seed: int = 0,
+    expand: bool = True,
 ) -> ResponseAnalysis:
     """Compute every table of the report (scores, C_V, confusions, features, regressions)."""
     start = time.perf_counter()
@@ -129,7 +130,12 @@ def analyse_responses(
         scorings.append("consonant")
     scores = {
         s: intelligibility_scores(
-            responses, scoring=s, confidence=confidence, n_resamples=n_resamples, seed=seed
+            responses,
+            scoring=s,
+            confidence=confidence,
+            n_resamples=n_resamples,
+            seed=seed,
+            expand=expand,
         )
         for s in scorings
     }
@@ -459,7 +465,9 @@ def write_response_report(
             "participants (sd over participants, ddof = 1). C<sub>V</sub> = 1 − (C<sub>N</sub> − "
             "C<sub>S</sub>) / (1 − C<sub>A</sub>) (eq. 8) from the means, as in the paper; "
             f"intervals: {main.confidence:.0%} BCa bootstrap over participants "
-            f"({main.n_resamples} resamples, seed {main.seed}).</p>"
+            f"({main.n_resamples} resamples, seed {main.seed}"
+            + (", with the small-sample expansion" if main.expanded else "")
+            + "), paired (a participant's conditions are resampled together).</p>"
         )
         body.append("<h2>Table 1</h2>")
         for _stem, cap, t1 in table1_variants:
@@ -561,7 +569,7 @@ def write_response_report(
             "conditions": list(responses.conditions),
             "snrs_db": list(responses.snrs_db),
             "bootstrap": {
-                "method": "BCa",
+                "method": "BCa, expanded" if main.expanded else "BCa",
                 "confidence": main.confidence,
                 "n_resamples": main.n_resamples,
                 "seed": main.seed,

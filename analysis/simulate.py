@@ -64,7 +64,8 @@ class SimulationTruth:
     Attributes
     ----------
     scores : DataFrame, index snr_db, columns conditions
-        Expected proportion correct (population of participants, this item set).
+        Expected proportion correct (population of participants; over this item set, or over the
+        population of items with ``item_population=True``).
     cv : DataFrame, index snr_db, columns synthetic conditions
         eq. (8) of ``scores``.
     beta : DataFrame, index snr_db, columns conditions
@@ -155,6 +156,7 @@ def simulate_responses(
     sd_item: float = 0.5,
     item_effects: Mapping[str, float] | None = None,
     sharpness: float = 1.0,
+    item_population: bool = False,
     rng: np.random.Generator | int | None = None,
 ) -> tuple[pd.DataFrame, SimulationTruth]:
     """Simulate a full perceptual test (every participant sees every label x condition x SNR).
@@ -169,6 +171,9 @@ def simulate_responses(
     sd_participant, sd_participant_condition, sd_item : random-effect SDs on the logit scale
     item_effects : fixed item effects (label -> logit shift) instead of drawing them
     sharpness : how strongly wrong answers prefer phonetically similar labels (0 = uniform)
+    item_population : if True, ``scores`` are the expected scores over the *population* of items
+        (v_i ~ N(0, sd_item²)) rather than over the drawn items, and ``truth.scores`` are those
+        population values (use it to ask whether an analysis generalises to new items)
     rng : seed or generator
 
     Returns
@@ -196,8 +201,13 @@ def simulate_responses(
     else:
         v = np.array([float(item_effects[x]) for x in labels.labels])
     sd_total = float(np.hypot(sd_participant, sd_participant_condition))
+    if item_population:
+        # u + w + v is normal: the population expectation is a single quadrature with the total SD
+        zero, sd_solve = np.zeros(1), float(np.hypot(sd_total, sd_item))
+    else:
+        zero, sd_solve = v, sd_total
     beta = pd.DataFrame(
-        {c: [_solve_beta(scores[s][c], v, sd_total) for s in snrs] for c in conditions},
+        {c: [_solve_beta(scores[s][c], zero, sd_solve) for s in snrs] for c in conditions},
         index=pd.Index([float(s) for s in snrs], name="snr_db"),
     )
     truth_scores = pd.DataFrame(

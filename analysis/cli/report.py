@@ -57,6 +57,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--resamples", type=int, default=9999, help="bootstrap resamples per interval (9999)"
     )
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (0)")
+    parser.add_argument(
+        "--no-expand",
+        dest="expand",
+        action="store_false",
+        help="plain BCa intervals, without the small-sample expansion (see docs/analysis.md)",
+    )
     parser.set_defaults(func=run)
     return parser
 
@@ -85,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         confidence=args.confidence,
         n_resamples=args.resamples,
         seed=args.seed,
+        expand=args.expand,
     )
     out = write_response_report(analysis, args.output, input_path=args.responses)
     table = analysis.scores["syllable"].table1()

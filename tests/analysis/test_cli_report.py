@@ -65,3 +65,12 @@ def test_report_command_bad_manifest(tmp_path, responses_csv, capsys):
     )
     assert "expected format 'avhead-stimuli'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_report_command_plain_bca(tmp_path, responses_csv):
+    out = tmp_path / "report"
+    code = main(
+        ["report", str(responses_csv), "-o", str(out), "--resamples", "200", "--no-expand", "-q"]
+    )
+    assert code == 0
+    assert json.loads((out / "report.json").read_text())["bootstrap"]["method"] == "BCa"

@@ -174,3 +174,22 @@ def test_consonant_scoring_needs_splitting_labels():
     r = responses_from_frame(_frame([("p1", "natural", -10, "yes", "hello")]), labels="yes,hello")
     with pytest.raises(AnalysisError, match="consonant-only scoring needs labels"):
         proportion_correct(r, scoring="consonant")
+
+
+def test_expanded_level():
+    from analysis.intelligibility import expanded_level
+
+    # sqrt(20/19) * t_19(0.975) = 1.02598 * 2.09302 = 2.14739; 1 - 2 Phi(-2.14739) = 0.96824
+    assert expanded_level(0.95, 20) == pytest.approx(0.96824, abs=1e-5)
+    assert expanded_level(0.95, 10) > expanded_level(0.95, 20) > expanded_level(0.95, 40) > 0.95
+    assert expanded_level(0.95, 100000) == pytest.approx(0.95, abs=1e-4)
+
+
+def test_expansion_widens_intervals(responses):
+    plain = intelligibility_scores(responses, n_resamples=999, expand=False)
+    wide = intelligibility_scores(responses, n_resamples=999, expand=True)
+    assert wide.expanded and not plain.expanded
+    w_plain = (plain.cv["ci_high"] - plain.cv["ci_low"]).to_numpy()
+    w_wide = (wide.cv["ci_high"] - wide.cv["ci_low"]).to_numpy()
+    assert np.all(w_wide > w_plain)
+    np.testing.assert_allclose(wide.cv["cv"], plain.cv["cv"])

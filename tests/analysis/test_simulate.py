@@ -82,3 +82,16 @@ def test_bad_arguments():
         simulate_responses(scores={-10.0: {"audio_only": 0.5}})
     with pytest.raises(AnalysisError, match="unknown condition"):
         simulate_responses(conditions=("video",))
+
+
+def test_item_population_truth():
+    # averaged over many simulated experiments (new items each time), the scores hit the truth
+    means = []
+    for seed in range(30):
+        frame, truth = simulate_responses(
+            n_participants=20, item_population=True, sd_item=1.0, rng=seed
+        )
+        means.append(frame.groupby(["snr_db", "condition"])["correct"].mean())
+    mean = sum(means) / len(means)
+    for (snr, condition), value in mean.items():
+        assert value == pytest.approx(truth.scores.loc[snr, condition], abs=0.02)
