@@ -251,6 +251,7 @@ def plot_confusions(matrices: Mapping[str, pd.DataFrame], *, title: str, ipa: bo
                             va="center",
                             fontsize=7,
                             color="white" if prop[i, j] > 0.6 else "black",
+                            in_layout=False,
                         )
     if image is not None:
         bar = fig.colorbar(image, ax=list(axes), shrink=0.8, pad=0.01)
