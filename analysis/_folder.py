@@ -41,6 +41,7 @@ def atomic_folder(target: str | os.PathLike[str], *, marker: str) -> Iterator[Pa
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     try:
         yield tmp
+        _publish_modes(tmp)
         if not (tmp / marker).is_file():
             raise AnalysisError(f"internal: the new folder for {target} lacks {marker}")
         old = None
@@ -59,3 +60,12 @@ def atomic_folder(target: str | os.PathLike[str], *, marker: str) -> Iterator[Pa
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _publish_modes(folder: Path) -> None:
+    """Give the new folder and its files the modes a plain ``mkdir`` / ``open`` would (umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    folder.chmod(0o777 & ~umask)
+    for path in folder.rglob("*"):
+        path.chmod((0o777 if path.is_dir() else 0o666) & ~umask)

@@ -223,3 +223,15 @@ def test_load_csv_and_report_roundtrip(tmp_path, responses_csv):
     out = write_response_report(analysis, tmp_path / "r2", input_path=responses_csv)
     summary = json.loads((out / "report.json").read_text())
     assert len(summary["source_sha256"]) == 64
+
+
+def test_report_modes_follow_umask(tmp_path, analysis_result):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        out = write_response_report(analysis_result, tmp_path / "rep")
+    finally:
+        os.umask(old)
+    assert out.stat().st_mode & 0o777 == 0o755
+    assert (out / "report.html").stat().st_mode & 0o777 == 0o644
