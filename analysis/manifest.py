@@ -82,10 +82,13 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
                 f"manifest {path}: clips[{k}] has unknown condition {clip['condition']!r}"
             )
         try:
-            snr = float(clip["snr_db"])
-            measured = float(clip.get("measured_snr_db", np.nan))
+            snr = np.nan if clip["snr_db"] is None else float(clip["snr_db"])
+            measured = clip.get("measured_snr_db")
+            measured = np.nan if measured is None else float(measured)
         except (TypeError, ValueError):
             raise AnalysisError(f"manifest {path}: clips[{k}] has a non-numeric SNR") from None
+        if np.isnan(snr) and clip["role"] == "main":
+            raise AnalysisError(f"manifest {path}: main clip clips[{k}] has no snr_db")
         rows.append(
             {
                 "id": str(clip["id"]),

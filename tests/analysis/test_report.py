@@ -203,6 +203,22 @@ def test_unknown_stimulus_id(tmp_path, simulated):
             '"condition": "tv", "snr_db": 1, "label": "ba"}]}',
             "unknown condition 'tv'",
         ),
+        (
+            '{"format": "avhead-stimuli", "version": 1, "clips": [{"id": "a", "role": "main", '
+            '"condition": "natural", "snr_db": "loud", "label": "ba"}]}',
+            "non-numeric SNR",
+        ),
+        (
+            '{"format": "avhead-stimuli", "version": 1, "clips": [{"id": "a", "role": "main", '
+            '"condition": "natural", "snr_db": null, "label": "ba"}]}',
+            "has no snr_db",
+        ),
+        (
+            '{"format": "avhead-stimuli", "version": 1, "clips": ['
+            '{"id": "a", "role": "main", "condition": "natural", "snr_db": 1, "label": "ba"},'
+            '{"id": "a", "role": "main", "condition": "natural", "snr_db": 1, "label": "ba"}]}',
+            "appears twice",
+        ),
     ],
 )
 def test_bad_manifest(tmp_path, content, message):
