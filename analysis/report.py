@@ -327,6 +327,10 @@ def _cv_table(scores: IntelligibilityScores) -> pd.DataFrame:
     )
 
 
+def _ci_name(scores: IntelligibilityScores) -> str:
+    return "expanded BCa" if scores.expanded else "BCa"
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -485,7 +489,7 @@ def write_response_report(
                     decimals={"n": 0},
                     formatters={"symbol": str, "condition": str, "SNR": str},
                     caption=f"Scores per condition, {scoring} scoring (mean, sd, "
-                    f"{sc.confidence:.0%} BCa interval of the mean)",
+                    f"{sc.confidence:.0%} {_ci_name(sc)} interval of the mean)",
                 )
             )
         if "consonant" in analysis.scores:
@@ -500,7 +504,7 @@ def write_response_report(
                         decimals={"n": 0, "undefined": 0},
                         formatters={"synthetic": str, "SNR": str},
                         caption=f"C_V per SNR, {scoring} scoring: from the means with its "
-                        f"{sc.confidence:.0%} BCa interval, and the mean / median of the "
+                        f"{sc.confidence:.0%} {_ci_name(sc)} interval, and the mean / median of the "
                         "participants' own C_V",
                     )
                 )
