@@ -504,8 +504,8 @@ def write_response_report(
                         decimals={"n": 0, "undefined": 0},
                         formatters={"synthetic": str, "SNR": str},
                         caption=f"C_V per SNR, {scoring} scoring: from the means with its "
-                        f"{sc.confidence:.0%} {_ci_name(sc)} interval, and the mean / median of the "
-                        "participants' own C_V",
+                        f"{sc.confidence:.0%} {_ci_name(sc)} interval, and the mean / median "
+                        "of the participants' own C_V",
                     )
                 )
         if analysis.features is not None:
