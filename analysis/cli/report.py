@@ -1,8 +1,11 @@
-"""``avhead report``: the responses report (Table 1, Fig. 6, C_V, confusions, statistics).
+"""``avhead report``: the responses report (Table 1, Fig. 6, C_V, confusions, statistics), or
+the model-quality report.
 
     avhead report RESPONSES -o REPORT/ [--manifest STIMULI/manifest.json] [--labels cv27]
+    avhead report model --model M.avhmm --corpus CORPUS/ -o REPORT/ [--split test]
 
-RESPONSES is the GUI's response store (SQLite) or a CSV (see docs/analysis.md).
+RESPONSES is the GUI's response store (SQLite) or a CSV (see docs/analysis.md). A responses file
+literally named ``model`` must be given as ``./model``.
 """
 
 from __future__ import annotations
@@ -19,19 +22,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "report",
         parents=[common_options()],
         help="intelligibility report (Table 1, Fig. 6, C_V, confusions, statistics)",
+        usage=(
+            "avhead report RESPONSES -o REPORT [options]\n"
+            "       avhead report model --model M --corpus C -o REPORT [--split S] [--method X]"
+        ),
         description=(
             "Build the responses report: Table 1 (C_A, C_N, C_S, C_V per SNR) as Markdown, "
             "LaTeX, CSV and HTML, Fig. 6 (PNG, PDF), C_V with BCa intervals, confusion heatmaps, "
             "information transmitted per phonetic feature, a logistic regression of correct ~ "
-            "condition x SNR, and one self-contained report.html. 'avhead report model ...' "
-            "builds the model-quality report instead."
+            "condition x SNR, and one self-contained report.html. 'avhead report model --model M "
+            "--corpus C' builds the model-quality report instead: AMSE/ACC per parameter and "
+            "overall, their distribution over utterances and a Fig. 5-style plot."
         ),
     )
     parser.add_argument(
         "responses",
         metavar="RESPONSES",
         help="the response store (SQLite) or a CSV with participant, condition, snr_db, "
-        "stimulus_label, response",
+        "stimulus_label, response; or the word 'model' for the model report",
     )
     parser.add_argument("-o", "--output", required=True, metavar="REPORT", help="report folder")
     parser.add_argument(
@@ -63,8 +71,62 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_false",
         help="plain BCa intervals, without the small-sample expansion (see docs/analysis.md)",
     )
+    model = parser.add_argument_group("model report ('avhead report model')")
+    model.add_argument("--model", metavar="M", help="the model (.avhmm)")
+    model.add_argument("--corpus", metavar="C", help="the corpus folder")
+    model.add_argument("--split", default="test", help="corpus split to evaluate (test)")
+    model.add_argument(
+        "--method", default="hmmi", choices=("hmmi", "mmse", "viterbi"), help="conversion (hmmi)"
+    )
+    model.add_argument(
+        "--init", default="conditional", choices=("conditional", "random"), help="HMMI start"
+    )
+    model.add_argument(
+        "--utterances",
+        metavar="ID,ID",
+        help="utterances of the Fig. 5 plot (default: the first ones, up to 3 and 12 s)",
+    )
     parser.set_defaults(func=run)
     return parser
+
+
+def _is_model_mode(args: argparse.Namespace) -> bool:
+    from pathlib import Path
+
+    from avhead.errors import ConfigError
+
+    model_options = args.model is not None or args.corpus is not None
+    if args.responses == "model" and (model_options or not Path("model").exists()):
+        if args.model is None or args.corpus is None:
+            raise ConfigError("'avhead report model' needs --model M and --corpus C")
+        return True
+    if model_options:
+        raise ConfigError(
+            "--model and --corpus belong to the model report: 'avhead report model --model M "
+            "--corpus C -o REPORT'"
+        )
+    return False
+
+
+def run_model(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from analysis.model_eval import evaluate_model
+    from analysis.model_report import write_model_report
+
+    evaluation = evaluate_model(
+        args.model,
+        args.corpus,
+        split=args.split,
+        method=args.method,
+        init=args.init,
+        show_progress=True,
+    )
+    utterances = [u.strip() for u in args.utterances.split(",")] if args.utterances else None
+    out = write_model_report(evaluation, args.output, utterances=utterances)
+    print(evaluation.table())
+    print(f"report written to {Path(out) / 'report.html'}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
     from analysis.report import analyse_responses, write_response_report
     from analysis.responses import load_responses
 
+    if _is_model_mode(args):
+        return run_model(args)
     log = logging.getLogger("avhead.report")
     start = time.perf_counter()
     manifest = load_manifest(args.manifest) if args.manifest else None

@@ -33,6 +33,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("invert", "avhead.cli.invert"),
     ("evaluate", "analysis.cli.evaluate"),
     ("report", "analysis.cli.report"),
+    ("check", "analysis.cli.check"),
 )
 
 _log = logging.getLogger("avhead")

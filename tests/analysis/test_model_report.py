@@ -1,0 +1,149 @@
+import json
+
+import numpy as np
+import pytest
+
+from analysis.model_eval import evaluate_model
+from analysis.model_report import (
+    metrics_table,
+    per_utterance_table,
+    plot_fig5,
+    write_model_report,
+)
+from avhead.cli import main
+from avhead.errors import AnalysisError
+
+
+@pytest.fixture(scope="module")
+def evaluation(synthetic_model_file, synthetic_corpus):
+    return evaluate_model(synthetic_model_file, synthetic_corpus, split="test")
+
+
+def test_metrics_table(evaluation):
+    table = metrics_table(evaluation)
+    assert list(table.index) == ["AUV0", "AUV11", "AUV2", "AUV14", "overall"]
+    assert table.loc["overall", "AMSE"] == pytest.approx(evaluation.amse)
+    assert table.loc["overall", "ACC"] == pytest.approx(evaluation.acc)
+    assert table.loc["AUV11", "ACC*"] == pytest.approx(evaluation.pooled()["acc_per_parameter"][1])
+    np.testing.assert_allclose(table["ACC"].iloc[:4], evaluation.acc_per_parameter)
+
+
+def test_per_utterance_table(evaluation):
+    per = per_utterance_table(evaluation)
+    assert list(per["utterance"]) == list(evaluation.utterance_ids)
+    assert per["acc"].mean() == pytest.approx(evaluation.acc)
+    np.testing.assert_allclose(per["amse_AUV2"], evaluation.amse_per_utterance[:, 2])
+
+
+def test_report_folder(tmp_path, evaluation, synthetic_corpus):
+    out = write_model_report(evaluation, tmp_path / "rep", corpus=synthetic_corpus)
+    names = {p.name for p in out.iterdir()}
+    assert {
+        "report.html",
+        "report.json",
+        "metrics.md",
+        "metrics.tex",
+        "metrics.csv",
+        "metrics.html",
+        "per_utterance.csv",
+        "utterances.png",
+        "fig5.png",
+        "fig5.pdf",
+    } == names
+    summary = json.loads((out / "report.json").read_text())
+    assert summary["format"] == "avhead-model-report"
+    assert summary["acc"] == pytest.approx(evaluation.acc)
+    assert len(summary["model_sha256"]) == 64
+    assert 1 <= len(summary["fig5_utterances"]) <= 3
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 2
+    assert "overall" in (out / "metrics.md").read_text()
+
+
+def test_fig5_utterance_choice(evaluation, synthetic_corpus):
+    ids = list(evaluation.utterance_ids)
+    _fig, chosen = plot_fig5(evaluation, synthetic_corpus, utterances=[ids[-1]])
+    assert chosen == [ids[-1]]
+    _fig, chosen = plot_fig5(evaluation, synthetic_corpus)
+    assert chosen == ids[: len(chosen)] and len(chosen) == 3  # 2-3 s utterances: three fit
+    with pytest.raises(AnalysisError, match="not in the evaluated split"):
+        plot_fig5(evaluation, synthetic_corpus, utterances=["nope"])
+
+
+def test_cli_model_report(tmp_path, synthetic_model_file, synthetic_corpus, capsys):
+    out = tmp_path / "rep"
+    code = main(
+        [
+            "report",
+            "model",
+            "--model",
+            str(synthetic_model_file),
+            "--corpus",
+            str(synthetic_corpus.root),
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
+    assert code == 0
+    assert "overall" in capsys.readouterr().out
+    assert (out / "fig5.png").is_file()
+
+
+def test_cli_model_report_needs_both(tmp_path, synthetic_model_file, capsys):
+    assert (
+        main(["report", "model", "--model", str(synthetic_model_file), "-o", str(tmp_path / "r")])
+        == 2
+    )
+    assert "needs --model M and --corpus C" in capsys.readouterr().err
+    assert main(["report", "r.csv", "--model", "m", "-o", str(tmp_path / "r")]) == 2
+    assert "belong to the model report" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_model_report_bad_inputs(tmp_path, synthetic_model_file, synthetic_corpus, capsys):
+    out = tmp_path / "r"
+    code = main(
+        [
+            "report",
+            "model",
+            "--model",
+            str(tmp_path / "none.avhmm"),
+            "--corpus",
+            str(synthetic_corpus.root),
+            "-o",
+            str(out),
+        ]
+    )
+    assert code == 2
+    assert capsys.readouterr().err.startswith("avhead: error:")
+    code = main(
+        [
+            "report",
+            "model",
+            "--model",
+            str(synthetic_model_file),
+            "--corpus",
+            str(tmp_path),
+            "-o",
+            str(out),
+        ]
+    )
+    assert code == 2
+    code = main(
+        [
+            "report",
+            "model",
+            "--model",
+            str(synthetic_model_file),
+            "--corpus",
+            str(synthetic_corpus.root),
+            "--utterances",
+            "nope",
+            "-o",
+            str(out),
+        ]
+    )
+    assert code == 2
+    assert "not in the evaluated split" in capsys.readouterr().err
+    assert not out.exists()
