@@ -32,6 +32,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("train", "avhead.cli.train"),
     ("invert", "avhead.cli.invert"),
     ("evaluate", "analysis.cli.evaluate"),
+    ("fit", "avhead.cli.fit"),
+    ("animate", "avhead.cli.animate"),
     ("report", "analysis.cli.report"),
     ("check", "analysis.cli.check"),
 )
