@@ -1,0 +1,566 @@
+"""Building a corpus: track every clip (in parallel), store audio and visual parameters, split.
+
+:func:`build_corpus` turns a list of :class:`~avhead.corpus.sources.ClipSource` into a corpus
+folder (:mod:`avhead.corpus.format`):
+
+- every clip is tracked by the face tracker (:func:`avhead.tracking.track_video`, or any
+  function with its signature: ``track(path, *, config, progress[, person]) -> TrackResult``)
+  in worker processes, one per core by default;
+- each clip's audio is read as mono (:func:`avhead.features.load_audio`: sample 0 is the start
+  of video frame 0), optionally resampled, and trimmed or padded with silence to exactly
+  ``n_frames / fps`` seconds, where ``n_frames`` is the number of decoded video frames;
+- lost frames: the tracker's raw values are stored as ``units``/``pose`` with the ``lost`` flags
+  and ``residual``; ``visual`` has the lost frames linearly interpolated between the nearest
+  tracked frames (held constant at the ends). An utterance whose lost-frame fraction exceeds
+  ``max_lost`` is kept on disk but put in the split ``"excluded"``, so that the ``train`` and
+  ``test`` splits the tools use never see it;
+- one person model for all clips (``person="auto"``, the default): the reference clip (the
+  first id, or ``person_clip``) is tracked first and its ``TrackResult.person`` (the speaker's
+  Candide-3 shape and neutral texture) is passed to every clip, so that the unit values of all
+  utterances share one shape and one zero. It is saved as ``person.npz`` in the corpus (for
+  ``avhead track --person``) and re-derived, deterministically, when a build is continued.
+  ``person=None`` tracks every clip on its own (e.g. a folder of several speakers); a
+  ``PersonModel`` object uses that one;
+- the manifest is rewritten atomically after every utterance; a build that is run again on the
+  same folder (after a crash or ^C) skips the utterances already there and retries the clips
+  that failed;
+- a clip that cannot be read or tracked (an :class:`~avhead.errors.AvheadError`) is reported,
+  recorded in the manifest's ``failed`` list and skipped;
+- the split (:class:`~avhead.corpus.split.SplitSpec`) is computed over the ids of all input
+  clips (and utterances already in the corpus), independent of the processing order, and is
+  re-applied to the whole corpus at the end of every run, so it may be changed on a re-run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avhead.candide import MOUTH_UNITS
+from avhead.corpus.clip import init_worker, interpolate_lost, longest_run, process_clip
+from avhead.corpus.format import MANIFEST_NAME, CorpusWriter
+from avhead.corpus.sources import ClipSource, check_sources
+from avhead.corpus.split import SplitSpec
+from avhead.errors import AvheadError, ConfigError, CorpusError
+
+__all__ = [
+    "DEFAULT_MAX_LOST",
+    "EXCLUDED",
+    "PERSON_FILE",
+    "BuildReport",
+    "build_corpus",
+    "interpolate_lost",
+    "longest_run",
+    "process_clip",
+    "default_jobs",
+]
+
+_log = logging.getLogger(__name__)
+
+#: Utterances with a larger fraction of lost frames go to the split ``"excluded"``.
+DEFAULT_MAX_LOST = 0.2
+EXCLUDED = "excluded"
+_FPS_TOLERANCE = 1e-3  # relative
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    """What a :func:`build_corpus` run did."""
+
+    root: Path
+    n_utterances: int
+    n_new: int
+    n_skipped: int
+    failed: dict[str, str]
+    counts: dict[str, int]
+    elapsed_s: float
+    n_new_frames: int
+    lost_fraction: float
+    jobs: int
+
+    def summary(self) -> str:
+        splits = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
+        text = (
+            f"{self.root}: {self.n_utterances} utterances ({splits}); {self.n_new} new in "
+            f"{self.elapsed_s:.1f} s with {self.jobs} job(s), {self.n_skipped} already there; "
+            f"lost frames {100 * self.lost_fraction:.2f} %"
+        )
+        if self.failed:
+            ids = ", ".join(sorted(self.failed)[:5])
+            more = " ..." if len(self.failed) > 5 else ""
+            text += (
+                f"; {len(self.failed)} clip(s) failed ({ids}{more}: see 'failed' in "
+                f"{MANIFEST_NAME})"
+            )
+        return text
+
+
+def default_jobs() -> int:
+    """The number of cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _tracker_name(tracker: Callable[..., Any]) -> str:
+    return (
+        f"{getattr(tracker, '__module__', '?')}.{getattr(tracker, '__qualname__', repr(tracker))}"
+    )
+
+
+def _config_record(config: Any) -> Any:
+    if config is None:
+        return None
+    if hasattr(config, "to_dict"):
+        return config.to_dict()
+    return repr(config)
+
+
+def _default_tracker(visual_names: Sequence[str], config: Any):
+    from avhead.tracking import TrackerConfig, track_video
+
+    if config is None:
+        config = TrackerConfig(units=tuple(visual_names))
+    missing = [n for n in visual_names if n not in config.units]
+    if missing:
+        raise ConfigError(
+            f"the tracker configuration tracks {list(config.units)}, but the corpus needs the "
+            f"visual parameters {list(visual_names)} (missing {missing})"
+        )
+    return track_video, config
+
+
+def _probe_rates(
+    sources: Sequence[ClipSource], failed: dict[str, dict[str, str]]
+) -> dict[str, float]:
+    from avhead.video import probe
+
+    rates = {}
+    for source in sources:
+        try:
+            rates[source.id] = probe(source.path).fps
+        except AvheadError as exc:
+            failed[source.id] = {"source": str(source.path), "error": " ".join(str(exc).split())}
+    return rates
+
+
+def _common_fps(rates: dict[str, float], existing: float | None) -> float | None:
+    groups: dict[float, list[str]] = {}
+    for clip_id, rate in sorted(rates.items()):
+        key = next((r for r in groups if abs(r - rate) <= _FPS_TOLERANCE * r), rate)
+        groups.setdefault(key, []).append(clip_id)
+    if existing is not None:
+        key = next((r for r in groups if abs(r - existing) <= _FPS_TOLERANCE * r), None)
+        others = {r: ids for r, ids in groups.items() if r != key}
+        if others:
+            detail = "; ".join(f"{r:g} fps: {', '.join(ids[:3])}" for r, ids in others.items())
+            raise CorpusError(
+                f"the corpus has {existing:g} fps but some clips have another frame rate "
+                f"({detail}); a corpus holds one frame rate"
+            )
+        return existing
+    if len(groups) > 1:
+        detail = "; ".join(
+            f"{r:g} fps ({len(ids)} clips: {', '.join(ids[:3])}{' ...' if len(ids) > 3 else ''})"
+            for r, ids in groups.items()
+        )
+        raise CorpusError(
+            f"the clips have different frame rates: {detail}; a corpus holds one frame rate: "
+            "convert the clips or build one corpus per rate"
+        )
+    return next(iter(groups), None)
+
+
+def _check_resumable(root: Path, stored: dict[str, Any], wanted: dict[str, Any]) -> None:
+    def comparable(key: str, value: Any) -> Any:
+        if key == "person" and isinstance(value, dict):  # the reference clip found is a result
+            return {k: v for k, v in value.items() if k != "reference"}
+        return value
+
+    for key in ("kind", "input", "tracker", "person", "sample_rate"):
+        if key in stored and comparable(key, stored.get(key)) != comparable(key, wanted.get(key)):
+            raise CorpusError(
+                f"{root} was built with {key} = {stored.get(key)!r}, this build asks for "
+                f"{wanted.get(key)!r}: continue it with the same settings or use a new folder"
+            )
+
+
+def _final_split(assigned: str, lost_fraction: float, max_lost: float) -> str:
+    return EXCLUDED if lost_fraction > max_lost else assigned
+
+
+def _apply_splits(
+    writer: CorpusWriter, assigned: dict[str, str], max_lost: float
+) -> dict[str, int]:
+    assignment = {}
+    for utt_id in writer.ids:
+        lost = writer.entry(utt_id).get("info", {}).get("lost_fraction", 0.0)
+        assignment[utt_id] = _final_split(assigned[utt_id], float(lost), max_lost)
+    if assignment:
+        writer.set_splits(assignment)
+    counts: dict[str, int] = {}
+    for name in assignment.values():
+        counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
+def _store(
+    writer: CorpusWriter, source: ClipSource, out: dict[str, Any], assigned: str, max_lost: float
+) -> None:
+    lost = out["lost"]
+    lost_fraction = float(lost.mean())
+    info: dict[str, Any] = {
+        "lost_fraction": lost_fraction,
+        "n_lost": int(lost.sum()),
+        "longest_lost_run": longest_run(lost),
+        "median_residual": float(np.median(out["residual"])),
+        "audio_adjust_s": float(out["audio_adjust_s"]),
+    }
+    if source.text is not None:
+        info["text"] = source.text
+    if source.transcript is not None:
+        info["transcript"] = str(source.transcript)
+    if out["shape"]:
+        info["shape_params"] = out["shape"]
+    writer.add(
+        source.id,
+        audio=out["audio"],
+        sample_rate=out["sample_rate"],
+        visual=out["visual"],
+        split=_final_split(assigned, lost_fraction, max_lost),
+        words=source.words,
+        source=str(source.path),
+        pose=out["pose"],
+        units=out["units"],
+        unit_names=out["unit_names"],
+        lost=lost,
+        residual=out["residual"],
+        info=info,
+    )
+
+
+PERSON_FILE = "person.npz"
+
+
+def _derive_person(
+    sources: Sequence[ClipSource],
+    person_clip: str | None,
+    tracker: Callable[..., Any],
+    tracker_config: Any,
+    *,
+    attempts: int = 10,
+) -> tuple[Any, str]:
+    """Track the reference clip alone: ``(its person model, its id)``.
+
+    Without ``person_clip`` the clips are tried in id order until one tracks (at most
+    ``attempts``), so the choice is deterministic.
+    """
+    ordered = sorted(sources, key=lambda s: s.id)
+    if person_clip is not None:
+        candidates = [s for s in ordered if s.id == person_clip]
+        if not candidates:
+            raise CorpusError(
+                f"the person model's clip {person_clip!r} is not among the {len(ordered)} clips"
+            )
+    else:
+        candidates = ordered[:attempts]
+    errors = []
+    for source in candidates:
+        try:
+            result = tracker(source.path, config=tracker_config, progress=False)
+        except AvheadError as exc:
+            errors.append(f"{source.id}: {' '.join(str(exc).split())}")
+            _log.warning("clip %s cannot give the person model: %s", source.id, exc)
+            continue
+        person = getattr(result, "person", None)
+        if person is None:
+            raise CorpusError(
+                f"the tracker {_tracker_name(tracker)} gives no person model; use person=None"
+            )
+        return person, source.id
+    raise CorpusError(
+        f"cannot make the person model: {'; '.join(errors)}; choose another reference clip "
+        "(person_clip / --person-clip) or track every clip on its own (person=None)"
+    )
+
+
+def build_corpus(
+    sources: Sequence[ClipSource],
+    root: str | Path,
+    *,
+    tracker: Callable[..., Any] | None = None,
+    tracker_config: Any = None,
+    jobs: int | None = None,
+    split: SplitSpec | None = None,
+    max_lost: float = DEFAULT_MAX_LOST,
+    sample_rate: int | None = None,
+    visual_names: Sequence[str] = MOUTH_UNITS,
+    description: dict[str, Any] | None = None,
+    person: Any = "auto",
+    person_clip: str | None = None,
+) -> BuildReport:
+    """Track ``sources`` and write (or continue) the corpus in ``root``.
+
+    Parameters
+    ----------
+    sources : sequence of ClipSource
+    root : path
+        The corpus folder: new, empty, or a corpus to continue.
+    tracker : callable, optional
+        ``tracker(path, *, config, progress) -> TrackResult``; default
+        :func:`avhead.tracking.track_video`. It must be picklable (a module-level function)
+        when ``jobs > 1``.
+    tracker_config : optional
+        Passed to the tracker (default: ``TrackerConfig(units=visual_names)`` for the real one).
+    jobs : int, optional
+        Worker processes (default: the number of cores); 1 runs in this process.
+    split : SplitSpec, optional
+        Default ``SplitSpec()`` (hash of the id with seed 0, about 20 % test).
+    max_lost : float
+        Utterances with a larger lost-frame fraction go to the split ``"excluded"``.
+    sample_rate : int, optional
+        Resample the audio to this rate (default: keep each clip's own rate).
+    visual_names : sequence of str
+        The tracked units stored as ``visual``.
+    description : dict, optional
+        Provenance for the manifest's ``source`` field (``kind``, ``input``, ...).
+    person : "auto", None or a person model
+        One person model for every clip (see the module docstring); ``"auto"`` derives it
+        from ``person_clip`` (default: the first clip id).
+    person_clip : str, optional
+        The reference clip of ``person="auto"`` (its first frame should be neutral).
+
+    Raises
+    ------
+    CorpusError
+        No clips, duplicate ids, clips of different frame rates, a folder that is not a corpus,
+        a corpus built with other settings, or no utterance at all could be built.
+    ConfigError
+        Bad ``jobs``, ``max_lost`` or ``sample_rate``.
+    """
+    from avhead._progress import progress
+
+    tic = time.perf_counter()
+    check_sources(sources)
+    split = split if split is not None else SplitSpec()
+    split.check_ids(s.id for s in sources)
+    jobs = default_jobs() if jobs is None else jobs
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
+    if not (isinstance(max_lost, int | float) and 0.0 <= max_lost <= 1.0):
+        raise ConfigError(f"max_lost must be a fraction in [0, 1], got {max_lost!r}")
+    if sample_rate is not None and (
+        isinstance(sample_rate, bool) or not isinstance(sample_rate, int) or sample_rate < 1000
+    ):
+        raise ConfigError(f"sample_rate must be an integer >= 1000 Hz, got {sample_rate!r}")
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise CorpusError(f"output {root} exists and is not a folder")
+    created = not root.exists()
+    resuming = (root / MANIFEST_NAME).is_file()
+    if root.is_dir() and not resuming and any(root.iterdir()):
+        raise CorpusError(
+            f"output folder {root} is not empty and holds no corpus ({MANIFEST_NAME}): "
+            "choose a new or empty folder"
+        )
+    if tracker is None:
+        tracker, tracker_config = _default_tracker(visual_names, tracker_config)
+    if isinstance(person, str) and person != "auto":
+        raise ConfigError(f"person must be 'auto', None or a person model, got {person!r}")
+    if person_clip is not None and person != "auto":
+        raise ConfigError("person_clip names the reference clip of person='auto' only")
+    if person_clip is not None and person_clip not in {s.id for s in sources}:
+        raise CorpusError(f"person clip {person_clip!r} is not among the {len(sources)} clips")
+    if person is None:
+        person_record: dict[str, Any] | None = None
+    elif isinstance(person, str):
+        person_record = {"mode": "auto", "clip": person_clip}
+    else:
+        person_record = {"mode": "given", "source": str(getattr(person, "source", ""))}
+    settings = {
+        **(description or {}),
+        "tracker": {"function": _tracker_name(tracker), "config": _config_record(tracker_config)},
+        "person": person_record,
+        "sample_rate": sample_rate,
+    }
+    try:
+        settings = json.loads(json.dumps(settings, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"the corpus description must hold JSON values only ({exc})") from exc
+
+    existing_fps = None
+    stored_person: dict[str, Any] = {}
+    done: set[str] = set()
+    previous_failed: dict[str, dict[str, str]] = {}
+    if resuming:
+        from avhead.corpus.format import Corpus
+
+        corpus = Corpus.open(root)
+        _check_resumable(root, corpus.meta.get("source", {}), settings)
+        stored_person = corpus.meta.get("source", {}).get("person") or {}
+        existing_fps = corpus.fps
+        done = {u.id for u in corpus.utterances}
+        previous_failed = {
+            f["id"]: {"source": f.get("source", ""), "error": f.get("error", "")}
+            for f in corpus.meta.get("failed", [])
+            if isinstance(f, dict) and "id" in f
+        }
+    todo = [s for s in sources if s.id not in done]
+    failed: dict[str, dict[str, str]] = {}
+    rates = _probe_rates(todo, failed)
+    fps = _common_fps(rates, existing_fps)
+    if fps is None:
+        raise CorpusError(
+            f"none of the {len(todo)} clips could be opened: "
+            + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed.items())[:3])
+        )
+    runnable = [s for s in todo if s.id in rates]
+    person_model = None if isinstance(person, str) else person
+    if person == "auto" and runnable:
+        # a continued build re-makes the person model of the clip it was first made from
+        clip = person_clip or stored_person.get("reference")
+        person_model, reference = _derive_person(sources, clip, tracker, tracker_config)
+        settings["person"]["reference"] = reference
+        _log.info("person model from clip %s (saved as %s)", reference, PERSON_FILE)
+    elif "reference" in stored_person:
+        settings["person"]["reference"] = stored_person["reference"]
+    writer = CorpusWriter(
+        root,
+        fps=fps,
+        visual_names=visual_names,
+        source=settings,
+        split={**split.describe(), "max_lost": max_lost},
+    )
+    known = {s.id for s in sources}
+    # over every input clip (built or not) and every utterance already in the corpus
+    assigned = split.assign_all(known | done)
+    stale = sorted(done - known)
+    if stale:
+        _log.warning(
+            "%d utterance(s) of %s are not among the inputs and are kept: %s",
+            len(stale),
+            root,
+            ", ".join(stale[:5]),
+        )
+    failed_record = {k: v for k, v in previous_failed.items() if k in known and k not in rates}
+    failed_record.update(failed)
+
+    def record_failures() -> None:
+        writer.update_meta(failed=[{"id": k, **failed_record[k]} for k in sorted(failed_record)])
+
+    record_failures()
+    if person_model is not None and hasattr(person_model, "save"):
+        person_model.save(root / PERSON_FILE)
+    n_workers = min(jobs, max(1, len(runnable)))
+    _log.info(
+        "%s: %d clips to track (%d already done, %d unreadable) with %d job(s)",
+        root,
+        len(runnable),
+        len(done),
+        len(failed),
+        n_workers,
+    )
+    kwargs = {
+        "tracker": tracker,
+        "tracker_config": tracker_config,
+        "fps": fps,
+        "sample_rate": sample_rate,
+        "visual_names": tuple(visual_names),
+        "person": person_model,
+    }
+    by_id = {s.id: s for s in runnable}
+    n_new = n_new_frames = 0
+    bar = progress(total=len(runnable), desc="tracking", unit="clip")
+
+    def handle(out: dict[str, Any]) -> None:
+        nonlocal n_new, n_new_frames
+        source = by_id[out["id"]]
+        if out["ok"]:
+            _store(writer, source, out, assigned[source.id], max_lost)
+            failed_record.pop(source.id, None)
+            n_new += 1
+            n_new_frames += out["n_frames"]
+            _log.debug(
+                "%s: %d frames, %d lost, %.2f s",
+                source.id,
+                out["n_frames"],
+                int(out["lost"].sum()),
+                out["seconds"],
+            )
+        else:
+            failed_record[source.id] = {"source": str(source.path), "error": out["error"]}
+            _log.warning("skipping %s: %s", source.path, out["error"])
+        record_failures()
+        bar.update(1)
+        bar.set_postfix(failed=len(failed_record), refresh=False)
+
+    try:
+        if n_workers == 1:
+            for source in runnable:
+                handle(process_clip(source, **kwargs))
+        else:
+            _run_pool(runnable, kwargs, n_workers, handle)
+    finally:
+        bar.close()
+    if not writer.ids:
+        if not resuming:  # leave no empty corpus behind
+            (root / MANIFEST_NAME).unlink(missing_ok=True)
+            (root / PERSON_FILE).unlink(missing_ok=True)
+            if created and not any(root.iterdir()):
+                root.rmdir()
+        raise CorpusError(
+            f"no utterance could be built into {root}: every clip failed ("
+            + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed_record.items())[:3])
+            + ")"
+        )
+    counts = _apply_splits(writer, assigned, max_lost)
+    writer.update_meta(split={**split.describe(), "max_lost": max_lost, "counts": counts})
+    n_lost = n_total = 0
+    for utt_id in writer.ids:
+        entry = writer.entry(utt_id)
+        n_total += entry["n_frames"]
+        n_lost += entry.get("info", {}).get("n_lost", 0)
+    return BuildReport(
+        root=root,
+        n_utterances=len(writer.ids),
+        n_new=n_new,
+        n_skipped=len(done),
+        failed={k: v["error"] for k, v in failed_record.items()},
+        counts=counts,
+        elapsed_s=time.perf_counter() - tic,
+        n_new_frames=n_new_frames,
+        lost_fraction=n_lost / n_total if n_total else math.nan,
+        jobs=n_workers,
+    )
+
+
+def _run_pool(
+    runnable: Sequence[ClipSource],
+    kwargs: dict[str, Any],
+    n_workers: int,
+    handle: Callable[[dict[str, Any]], None],
+) -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # "spawn": clean workers whatever threads the parent runs (tqdm, logging), on every OS.
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context, initializer=init_worker)
+    try:
+        futures = [pool.submit(process_clip, source, **kwargs) for source in runnable]
+        for future in as_completed(futures):
+            handle(future.result())
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
