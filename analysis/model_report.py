@@ -41,6 +41,8 @@ __all__ = [
     "plot_fig5",
     "plot_utterance_distribution",
     "write_model_report",
+    "training_overlap",
+    "model_training_utterances",
 ]
 
 MODEL_REPORT_FORMAT = "avhead-model-report"
@@ -243,6 +245,21 @@ def plot_fig5(evaluation, corpus, *, utterances: Sequence[str] | None = None, ma
     return fig, chosen
 
 
+def training_overlap(evaluation, training_utterances: Sequence[str] | None) -> list[str]:
+    """Evaluated utterances that are among the model's training utterances (sorted)."""
+    if not training_utterances:
+        return []
+    return sorted(set(evaluation.utterance_ids) & {str(u) for u in training_utterances})
+
+
+def model_training_utterances(model_path: str | os.PathLike[str]) -> list[str] | None:
+    """The utterance ids a model file records as its training data, or None if it does not."""
+    from avhead.model import load_model
+
+    ids = load_model(model_path).metadata.get("utterances")
+    return [str(u) for u in ids] if isinstance(ids, list) else None
+
+
 def _sha256(path: str) -> str | None:
     p = Path(path)
     if not p.is_file():
@@ -260,11 +277,14 @@ def write_model_report(
     *,
     corpus=None,
     utterances: Sequence[str] | None = None,
+    training_utterances: Sequence[str] | None = None,
 ) -> Path:
     """Write the model-quality report folder (all or nothing).
 
     ``corpus`` (a :class:`avhead.corpus.format.Corpus`) supplies the waveforms for Fig. 5; by
-    default the evaluation's ``corpus_path`` is opened.
+    default the evaluation's ``corpus_path`` is opened. ``training_utterances`` (the ids the model
+    was trained on, e.g. ``model.metadata["utterances"]``) makes the report flag evaluated
+    utterances the model has seen (see :func:`training_overlap`).
     """
     from analysis.figures import save_figure
     from analysis.report import _html_page, _img
@@ -273,6 +293,7 @@ def write_model_report(
     if corpus is None:
         corpus = Corpus.open(evaluation.corpus_path)
     out_dir = Path(out_dir)
+    overlap = training_overlap(evaluation, training_utterances)
     table = metrics_table(evaluation)
     per = per_utterance_table(evaluation)
     files: list[str] = []
@@ -320,6 +341,16 @@ def write_model_report(
             "variance of its true trajectory; ACC (eq. 7): Pearson correlation of true and "
             "estimated trajectories; both averaged over the parameters. The paper reports AMSE "
             "0.47 and ACC 0.81 (N = 28, M = 5, t<sub>c</sub> = 3, its own speaker).</p>",
+            *(
+                [
+                    f'<p class="warning"><strong>{len(overlap)} of the '
+                    f"{len(evaluation.utterance_ids)} evaluated utterances were used to train "
+                    f"the model</strong> ({html.escape(', '.join(overlap))}): these scores are "
+                    "not held-out scores.</p>"
+                ]
+                if overlap
+                else []
+            ),
             "<h2>AMSE and ACC</h2>",
             table_html,
             "<h2>Per utterance</h2>",
@@ -345,6 +376,7 @@ def write_model_report(
             "avhead_version": __version__,
             "model_sha256": _sha256(evaluation.model_path) if evaluation.model_path else None,
             "fig5_utterances": chosen,
+            "training_overlap": overlap if training_utterances is not None else None,
             **evaluation.to_dict(),
             "files": sorted([*files, MARKER]),
         }

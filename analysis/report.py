@@ -221,6 +221,7 @@ table.avhead th:first-child{text-align:left}
 table.avhead thead th{border-bottom:2px solid #888}
 img{max-width:100%;height:auto}
 .note{color:#555;font-size:.9em}
+.warning{background:#fff3cd;border-left:4px solid #c90;padding:.5em .8em}
 code{background:#f4f4f4;padding:0 .2em}
 """
 

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.check import baseline_from_evaluation, compare, load_baseline, write_baseline
     from analysis.model_eval import evaluate_model
-    from analysis.model_report import _sha256
+    from analysis.model_report import _sha256, model_training_utterances, training_overlap
     from avhead.errors import AnalysisError
 
     if args.tolerance < 0 or (
@@ -106,6 +106,12 @@ def run(args: argparse.Namespace) -> int:
         f"{settings['method']} on split {settings['split']!r} of {args.corpus}: "
         f"{len(evaluation.utterance_ids)} utterances, {evaluation.n_frames} frames"
     )
+    overlap = training_overlap(evaluation, model_training_utterances(args.model))
+    if overlap:
+        print(
+            f"WARNING: {len(overlap)} evaluated utterances were used to train the model "
+            f"({', '.join(overlap[:5])}{' ...' if len(overlap) > 5 else ''}): not held-out scores"
+        )
     if args.update_baseline:
         if baseline is not None:
             try:
@@ -113,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
             except AnalysisError as exc:
                 print(f"(previous baseline not comparable: {exc})")
         new = baseline_from_evaluation(evaluation, model_sha256=_sha256(args.model))
+        new["training_overlap"] = overlap
         write_baseline(baseline_path, new)
         print(f"baseline written to {baseline_path}: AMSE {new['amse']:.4f}, ACC {new['acc']:.4f}")
         return 0

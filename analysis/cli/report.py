@@ -112,7 +112,11 @@ def run_model(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.model_eval import evaluate_model
-    from analysis.model_report import write_model_report
+    from analysis.model_report import (
+        model_training_utterances,
+        training_overlap,
+        write_model_report,
+    )
 
     evaluation = evaluate_model(
         args.model,
@@ -123,8 +127,17 @@ def run_model(args: argparse.Namespace) -> int:
         show_progress=True,
     )
     utterances = [u.strip() for u in args.utterances.split(",")] if args.utterances else None
-    out = write_model_report(evaluation, args.output, utterances=utterances)
+    trained_on = model_training_utterances(args.model)
+    out = write_model_report(
+        evaluation, args.output, utterances=utterances, training_utterances=trained_on
+    )
     print(evaluation.table())
+    overlap = training_overlap(evaluation, trained_on)
+    if overlap:
+        print(
+            f"WARNING: {len(overlap)} of the {len(evaluation.utterance_ids)} evaluated utterances "
+            f"were used to train the model: {', '.join(overlap)}"
+        )
     print(f"report written to {Path(out) / 'report.html'}")
     return 0
 

@@ -128,3 +128,12 @@ def test_cli_check_bad_inputs(args, tmp_path, capsys):
     baseline.write_text("not json")
     assert main(argv) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_cli_check_warns_on_training_data(args, capsys):
+    baseline, argv = args
+    assert main([*argv, "--split", "train", "--update-baseline"]) == 0
+    assert "WARNING: 12 evaluated utterances were used to train" in capsys.readouterr().out
+    assert len(json.loads(baseline.read_text())["training_overlap"]) == 12
+    assert main(argv) == 0  # the baseline's split is used
+    assert "WARNING" in capsys.readouterr().out

@@ -147,3 +147,22 @@ def test_cli_model_report_bad_inputs(tmp_path, synthetic_model_file, synthetic_c
     assert code == 2
     assert "not in the evaluated split" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_training_overlap_is_flagged(tmp_path, synthetic_model_file, synthetic_corpus, capsys):
+    from analysis.model_report import model_training_utterances, training_overlap
+
+    trained_on = model_training_utterances(synthetic_model_file)
+    assert trained_on == [u.id for u in synthetic_corpus.split("train")]
+    held_out = evaluate_model(synthetic_model_file, synthetic_corpus, split="test")
+    assert training_overlap(held_out, trained_on) == []
+    assert training_overlap(held_out, None) == []
+    out = tmp_path / "rep"
+    argv = ["report", "model", "--model", str(synthetic_model_file), "--corpus"]
+    argv += [str(synthetic_corpus.root), "--split", "all", "-o", str(out), "-q"]
+    assert main(argv) == 0
+    assert (
+        "WARNING: 12 of the 16 evaluated utterances were used to train" in capsys.readouterr().out
+    )
+    assert "were used to train the model" in (out / "report.html").read_text()
+    assert len(json.loads((out / "report.json").read_text())["training_overlap"]) == 12
