@@ -281,7 +281,7 @@ def test_missing_pipeline_parts_are_named(project, monkeypatch):
 
 def test_practice_prefers_spare_tokens():
     from perceptual.protocol import parse_protocol
-    from perceptual.stimuli import _pick_practice
+    from perceptual.stimulus_plan import _pick_practice
     from perceptual.tokens import Token
 
     text = PROTOCOL.replace("trials = 1", "trials = 4")
