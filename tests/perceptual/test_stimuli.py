@@ -194,9 +194,9 @@ def test_synthetic_conditions_need_their_inputs(project):
         plan_build(path)
 
 
-def test_cli_build_and_verify(project, tmp_path, capsys):
+def test_cli_build_and_verify(built, project, tmp_path, capsys):
     out = tmp_path / "cli"
-    shutil.copytree(project / "set", out)
+    shutil.copytree(built, out)
     assert main(["stimuli", "verify", str(out)]) == 0
     assert "OK, 18 files verified" in capsys.readouterr().out
     clip = sorted((out / "clips").iterdir())[0]
