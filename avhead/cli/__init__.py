@@ -40,6 +40,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("check", "analysis.cli.check"),
     ("protocol", "perceptual.cli.protocol"),
     ("stimuli", "perceptual.cli.stimuli"),
+    ("demo", "analysis.cli.demo"),
 )
 
 _log = logging.getLogger("avhead")

@@ -1,0 +1,504 @@
+"""The whole study, end to end: ``avhead demo`` (and ``make demo``).
+
+Stages, each a command a lab would run by hand (the demo runs exactly those commands,
+in-process, through :func:`avhead.cli.main`):
+
+1. check the reference data;
+2. build the GRID s1 corpus (face tracking of every clip);
+3. train the AV-HMM (N=28, M=5, t_c=3, full covariances);
+4. evaluate AMSE / ACC on the held-out split;
+5. animate both reference heads from a held-out sentence;
+6. build the grid-letters stimulus set (4 conditions x 3 SNRs);
+7. run simulated participants through the real trial logic and response store;
+8. write the model report and the Table-1 report.
+
+Every stage records a fingerprint of its inputs in ``OUT/demo-stages.json``; a stage whose
+fingerprint and outputs are unchanged is skipped, so a second run takes a fraction of the first.
+The corpus and stimulus builds are resumable by themselves, so an interrupted demo continues
+where it stopped.
+
+The demo lives in :mod:`analysis` because it is the one package allowed to use all the others.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import re
+import shutil
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from avhead._atomic import atomic_write_text
+from avhead.errors import AvheadError, ConfigError, DataError
+
+__all__ = ["DemoConfig", "SMALL", "run_demo", "REPO_PROTOCOLS"]
+
+_log = logging.getLogger(__name__)
+
+#: The protocols folder of a source checkout (the demo runs from the repository).
+REPO_PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
+
+STATE_FILE = "demo-stages.json"
+HEADS = ("lee-perry-smith", "ict-facekit")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo builds. The defaults are the paper's configuration on all of GRID s1."""
+
+    output: Path
+    states: int = 28
+    mixtures: int = 5
+    context: int = 3
+    participants: int = 20
+    jobs: int = max(1, min(os.cpu_count() or 1, 4))
+    protocol: Path = REPO_PROTOCOLS / "grid-letters.toml"
+    test_list: Path | None = REPO_PROTOCOLS / "grid-letters-test.txt"
+    #: Reduced runs: only these GRID clips (train and test), and a protocol restricted to
+    #: ``labels`` and ``snrs_db``; ``None`` keeps everything.
+    clips: tuple[str, ...] | None = None
+    labels: tuple[str, ...] | None = None
+    snrs_db: tuple[float, ...] | None = None
+    heads: tuple[str, ...] = HEADS
+    animation_size: str = "640x480"
+    iterations: int | None = None
+    extra: dict = field(default_factory=dict)
+
+
+#: The reduced demo of the test suite: a few clips, a small model, 2 participants.
+SMALL = {
+    # 8 training sentences and 3 held-out ones whose letter words (b, f, m) become the tokens
+    "clips": (
+        "bbaf2n",
+        "bbal6n",
+        "bbas1s",
+        "bbaz4n",
+        "bbbf6n",
+        "bbbm1s",
+        "bbbs4n",
+        "bbbz8n",
+        "lbij6n",
+        "brif4n",
+        "bram4p",
+    ),
+    "test": ("lbij6n", "brif4n", "bram4p"),
+    "labels": ("j", "f", "m"),
+    "snrs_db": (-10.0,),
+    "states": 4,
+    "mixtures": 1,
+    "context": 1,
+    "participants": 2,
+    "iterations": 5,
+    "animation_size": "160x120",
+}
+
+
+class _Stages:
+    """Fingerprinted stages: run unless the same inputs already produced the outputs."""
+
+    def __init__(self, output: Path, n_stages: int, echo: Callable[[str], None]):
+        self.output = output
+        self.path = output / STATE_FILE
+        self.n_stages = n_stages
+        self.index = 0
+        self.echo = echo
+        self.state: dict[str, str] = {}
+        if self.path.is_file():
+            try:
+                self.state = json.loads(self.path.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError):
+                self.state = {}
+
+    def run(
+        self,
+        name: str,
+        title: str,
+        fingerprint: object,
+        outputs: Sequence[Path],
+        action: Callable[[], None],
+    ) -> bool:
+        self.index += 1
+        key = hashlib.sha256(
+            json.dumps(fingerprint, sort_keys=True, default=str).encode()
+        ).hexdigest()
+        header = f"[{self.index}/{self.n_stages}] {title}"
+        if self.state.get(name) == key and all(p.exists() for p in outputs):
+            self.echo(f"{header}: up to date, skipped")
+            return False
+        self.echo(header)
+        started = time.perf_counter()
+        # Forget the stage while it runs: an interruption must not look like success.
+        self.state.pop(name, None)
+        self._save()
+        action()
+        self.state[name] = key
+        self._save()
+        self.echo(f"    done in {time.perf_counter() - started:.1f} s")
+        return True
+
+    def _save(self) -> None:
+        atomic_write_text(self.path, json.dumps(self.state, indent=1, sort_keys=True) + "\n")
+
+
+_QUIET = False
+
+
+def _cli(argv: Sequence[str], *, ok: tuple[int, ...] = (0,)) -> int:
+    from avhead.cli import main
+
+    argv = [str(a) for a in argv]
+    # Each nested call sets the global quiet flag anew, so it must be repeated every time.
+    code = main((["-q"] if _QUIET else []) + argv)
+    if code not in ok:
+        raise AvheadError(f"demo stage 'avhead {' '.join(argv)}' failed with exit code {code}")
+    return code
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+
+
+def _grid_subset(clips: Sequence[str], folder: Path) -> Path:
+    """A GRID folder holding only ``clips`` (symbolic links into the reference data)."""
+    from avhead.data import data_path
+
+    source = data_path("grid/s1")
+    for sub, suffix in (("video", ".mpg"), ("align", ".align")):
+        (folder / "s1" / sub).mkdir(parents=True, exist_ok=True)
+        for clip in clips:
+            target = source / sub / f"{clip}{suffix}"
+            if not target.is_file():
+                raise DataError(f"GRID clip {clip!r} not found: expected {target}")
+            link = folder / "s1" / sub / f"{clip}{suffix}"
+            if not link.exists():
+                link.symlink_to(target)
+    return folder
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # JSON string escapes are valid TOML
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise ConfigError(f"cannot write {type(value).__name__} value {value!r} to TOML")
+
+
+def _toml_key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+def _is_table_array(value: object) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(i, dict) for i in value)
+
+
+def _to_toml(data: dict, prefix: str = "") -> str:
+    """TOML text of parsed TOML data (scalars, arrays, tables and arrays of tables)."""
+    lines = [
+        f"{_toml_key(k)} = {_toml_value(v)}"
+        for k, v in data.items()
+        if not isinstance(v, dict) and not _is_table_array(v)
+    ]
+    for key, value in data.items():
+        name = f"{prefix}{_toml_key(key)}"
+        if isinstance(value, dict):
+            lines += ["", f"[{name}]", _to_toml(value, f"{name}.").rstrip("\n")]
+        elif _is_table_array(value):
+            for item in value:
+                lines += ["", f"[[{name}]]", _to_toml(item, f"{name}.").rstrip("\n")]
+    return "\n".join(lines) + "\n"
+
+
+def _reduced_protocol(config: DemoConfig, grid_root: Path | None, out: Path, model: Path) -> Path:
+    """The demo's protocol: the configured one, restricted for reduced runs."""
+    if config.labels is None and config.snrs_db is None and grid_root is None:
+        return config.protocol
+    data = tomllib.loads(config.protocol.read_text(encoding="utf-8"))
+    data["participants"] = config.participants
+    if config.snrs_db is not None:
+        data["snrs_db"] = [float(s) for s in config.snrs_db]
+    if config.labels is not None:
+        labels = [label for label in data["response"]["labels"] if label in config.labels]
+        data["response"]["labels"] = labels
+        display = data["response"].get("display")
+        if display:
+            data["response"]["display"] = {k: v for k, v in display.items() if k in labels}
+        words = data["tokens"].get("words")
+        if words:
+            data["tokens"]["words"] = {k: v for k, v in words.items() if k in labels}
+        data["tokens"]["max_per_label"] = 1
+        data.setdefault("practice", {})["trials"] = 0
+    if grid_root is not None:
+        data["tokens"]["path"] = str(grid_root)
+    data["model"] = {"path": str(model)}
+    header = f"# Written by avhead demo from {config.protocol.name}, restricted for a short run.\n"
+    atomic_write_text(out, header + _to_toml(data))
+    return out
+
+
+def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict:
+    """Run every stage (skipping the ones already done); returns where everything is."""
+    from avhead.data import DATA_ENV, data_dir
+
+    out = Path(config.output).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    if not config.protocol.is_file():
+        raise ConfigError(
+            f"demo protocol {config.protocol} not found (run the demo from a "
+            f"source checkout of avhead, or pass --protocol)"
+        )
+    stages = _Stages(out, 9, echo)
+    corpus, model = out / "corpus", out / "model.avhmm"
+    stimuli, responses = out / "stimuli", out / "responses.sqlite"
+    reports = {"model": out / "report-model", "responses": out / "report"}
+    global _QUIET
+    _QUIET = bool(config.extra.get("quiet"))
+
+    # 1. Reference data: present (AVHEAD_DATA) or fetched; offline and absent, one clear error.
+    def check_data() -> None:
+        datasets = ["candide3", "grid-s1", *config.heads]
+        if _cli(["data", "check", *datasets], ok=(0, 1)) != 0:
+            echo(f"    reference data incomplete in {data_dir()}: fetching")
+            try:
+                _cli(["data", "fetch", *datasets])
+            except AvheadError as exc:
+                raise DataError(
+                    f"the reference data is not in {data_dir()} and cannot be fetched ({exc}); "
+                    f"set {DATA_ENV} to a folder laid out like shared/data"
+                ) from exc
+
+    stages.run("data", f"reference data in {data_dir()}", [str(data_dir())], [], check_data)
+
+    # 2. Corpus (tracking); a reduced run links a subset of the clips.
+    grid_root = _grid_subset(config.clips, out / "grid-subset") if config.clips else None
+    test_list = config.test_list
+    if config.clips:
+        test_list = out / "test-list.txt"
+        held_out = [c for c in config.extra.get("test", ()) if c in config.clips]
+        atomic_write_text(test_list, "\n".join(held_out) + "\n")
+    corpus_args = [
+        "corpus",
+        "build",
+        "grid",
+        "--speaker",
+        "s1",
+        "-o",
+        corpus,
+        "--jobs",
+        config.jobs,
+    ]
+    if grid_root is not None:
+        corpus_args += ["--grid-root", grid_root]
+    if test_list is not None:
+        corpus_args += ["--test-list", test_list]
+    stages.run(
+        "corpus",
+        "build the GRID s1 corpus (face tracking of every clip)",
+        ["s1", config.clips, _file_digest(test_list) if test_list else None],
+        [corpus / "corpus.json"],
+        lambda: _cli(corpus_args),
+    )
+
+    # 3. Training.
+    train_args = [
+        "train",
+        "--corpus",
+        corpus,
+        "--states",
+        config.states,
+        "--mixtures",
+        config.mixtures,
+        "--context",
+        config.context,
+        "-o",
+        model,
+    ]
+    if config.iterations:
+        train_args += ["--iterations", config.iterations]
+    stages.run(
+        "train",
+        f"train the AV-HMM (N={config.states}, M={config.mixtures}, "
+        f"t_c={config.context}, full covariances)",
+        [train_args, _file_digest(corpus / "corpus.json")],
+        [model],
+        lambda: _cli(train_args),
+    )
+
+    # 4. Evaluation (always printed: it is the headline).
+    stages.index += 1
+    echo(f"[{stages.index}/{stages.n_stages}] AMSE / ACC on the held-out split")
+    _cli(["evaluate", "--model", model, "--corpus", corpus, "--split", "test"])
+
+    # 5. Talking heads from a held-out sentence.
+    from avhead.corpus import Corpus
+
+    held_out = Corpus.open(corpus).split("test")[0]
+    videos = [out / f"talk-{head}.mp4" for head in config.heads]
+
+    def animate() -> None:
+        for head, video in zip(config.heads, videos, strict=True):
+            _cli(
+                [
+                    "animate",
+                    held_out.audio_path,
+                    "--model",
+                    model,
+                    "--head",
+                    head,
+                    "-o",
+                    video,
+                    "--size",
+                    config.animation_size,
+                ]
+            )
+
+    stages.run(
+        "animate",
+        f"animate {', '.join(config.heads)} from held-out {held_out.id}",
+        [_file_digest(model), held_out.id, config.heads, config.animation_size],
+        videos,
+        animate,
+    )
+
+    # 6. Stimuli.
+    protocol = _reduced_protocol(config, grid_root, out / "protocol.toml", model)
+    stimuli_args = [
+        "stimuli",
+        "build",
+        protocol,
+        "--model",
+        model,
+        "-o",
+        stimuli,
+        "--jobs",
+        config.jobs,
+    ]
+    stages.run(
+        "stimuli",
+        f"build the stimulus set of {config.protocol.name}",
+        [_file_digest(protocol), _file_digest(model)],
+        [stimuli / "manifest.json"],
+        lambda: _cli(stimuli_args),
+    )
+
+    # 7. Simulated participants through the real trial logic and store.
+    def simulate() -> None:
+        if responses.exists():
+            responses.unlink()
+        _cli(
+            [
+                "experiment",
+                "simulate",
+                stimuli,
+                "--protocol",
+                protocol,
+                "--participants",
+                config.participants,
+                "-o",
+                responses,
+            ]
+        )
+
+    stages.run(
+        "simulate",
+        f"run {config.participants} simulated participants",
+        [_file_digest(stimuli / "manifest.json"), config.participants],
+        [responses],
+        simulate,
+    )
+
+    # 8-9. Reports.
+    def report_model() -> None:
+        shutil.rmtree(reports["model"], ignore_errors=True)
+        _cli(["report", "model", "--model", model, "--corpus", corpus, "-o", reports["model"]])
+
+    stages.run(
+        "report-model",
+        "model report (AMSE/ACC, Fig. 5)",
+        [_file_digest(model)],
+        [reports["model"] / "report.html"],
+        report_model,
+    )
+
+    def report_responses() -> None:
+        shutil.rmtree(reports["responses"], ignore_errors=True)
+        _cli(
+            [
+                "report",
+                responses,
+                "--manifest",
+                stimuli / "manifest.json",
+                "--kind",
+                "simulated",
+                "-o",
+                reports["responses"],
+            ]
+        )
+
+    stages.run(
+        "report",
+        "Table-1 report (C_A, C_N, C_S, C_V, Fig. 6)",
+        [_file_digest(responses)],
+        [reports["responses"] / "report.html"],
+        report_responses,
+    )
+
+    where = {
+        "corpus": corpus,
+        "model": model,
+        "talking heads": videos,
+        "stimuli": stimuli,
+        "responses": responses,
+        "model report": reports["model"] / "report.html",
+        "Table-1 report": reports["responses"] / "report.html",
+    }
+    _summary(where, reports, echo)
+    return {k: [str(p) for p in v] if isinstance(v, list) else str(v) for k, v in where.items()}
+
+
+def _summary(where: dict, reports: dict, echo: Callable[[str], None]) -> None:
+    echo("")
+    echo("avhead demo: everything is in place")
+    for name, path in where.items():
+        paths = path if isinstance(path, list) else [path]
+        for p in paths:
+            echo(f"  {name:15s} {p}")
+    metrics = reports["model"] / "metrics.md"
+    table1 = reports["responses"] / "table1.md"
+    for title, path in (
+        ("Model quality (held-out split)", metrics),
+        ("Table 1 (simulated participants)", table1),
+    ):
+        if path.is_file():
+            echo("")
+            echo(title)
+            echo(path.read_text(encoding="utf-8").rstrip())
+
+
+def config_from_args(output: Path, *, small: bool, **overrides) -> DemoConfig:
+    """A :class:`DemoConfig` for the full demo, or the reduced one of the test suite."""
+    values: dict = {}
+    if small:
+        values.update({k: v for k, v in SMALL.items() if k != "test"})
+        values["extra"] = {"test": SMALL["test"]}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    extra = dict(values.pop("extra", {}))
+    if overrides.get("quiet"):
+        extra["quiet"] = True
+    values.pop("quiet", None)
+    return DemoConfig(output=Path(output), extra=extra, **values)
+
+
+def describe(config: DemoConfig) -> str:
+    return json.dumps({k: str(v) for k, v in asdict(config).items()}, indent=1)
