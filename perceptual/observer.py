@@ -1,0 +1,333 @@
+"""Simulated participants: psychometric accuracy, viseme-class confusions and reaction times.
+
+A simulated participant answers a trial of condition ``c`` at SNR ``s`` correctly with
+probability
+
+    p(c, s) = g + (1 - g - λ) / (1 + exp(-(s - θ_c - δ) / σ_c))
+
+where ``g = 1 / n_labels`` is the guessing rate, ``λ`` the lapse rate, ``θ_c`` and ``σ_c`` the
+threshold and spread (dB) of condition ``c``'s logistic psychometric curve, and ``δ`` the
+participant's own threshold shift, drawn once per participant from N(0, ``threshold_sd_db``²).
+The default curves are fitted to the paper's Table 1 (C_A, C_N, C_S at −10, −15, −20 dB).
+
+A wrong answer keeps the consonant and changes the vowel with probability ``vowel_error``;
+otherwise it keeps the vowel and changes the consonant, to one of the same viseme class
+(e.g. /b/ for /p/) with probability ``within_class[c]`` (high when the face is visible, near
+chance in ``audio_only``), else to a consonant of another class. Labels of a plain response list
+(no consonant x vowel grid) are confused uniformly.
+
+Reaction times (ms, from the response screen) are ex-Gaussian, slower for hard trials and
+errors: ``speed * (mu + difficulty_ms * (1 - p) + N(0, sigma²) + Exp(tau)) + error_ms``.
+
+The truth behind a simulated data set is recoverable: every simulated session stores its
+participant's ``threshold_shift_db`` and ``speed`` in ``participant_info``, and
+:meth:`ObserverModel.p_correct` gives the exact accuracy, so an analysis can be checked against it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from avhead._progress import progress
+from avhead.errors import ConfigError
+from perceptual.session import Session, open_session
+from perceptual.store import ResponseStore, utc_now
+from perceptual.trials import Trial
+
+__all__ = [
+    "PsychometricCurve",
+    "ObserverModel",
+    "SimulatedParticipant",
+    "LabelSpace",
+    "DEFAULT_VISEME_CLASSES",
+    "make_panel",
+    "run_simulated_session",
+    "simulate_experiment",
+]
+
+_log = logging.getLogger(__name__)
+
+#: Consonant -> viseme class: groups of English consonants that look alike on the face.
+DEFAULT_VISEME_CLASSES: Mapping[str, str] = MappingProxyType(
+    {
+        **dict.fromkeys(("p", "b", "m"), "bilabial"),
+        **dict.fromkeys(("f", "v"), "labiodental"),
+        **dict.fromkeys(("th", "dh", "θ", "ð"), "dental"),
+        # Tongue consonants look alike on the lips (Binnie et al. 1974: /t d s z k g n/).
+        **dict.fromkeys(("t", "d", "s", "z", "n", "l", "k", "g", "ng"), "lingual"),
+        **dict.fromkeys(("sh", "zh", "ch", "jh", "ʃ", "ʒ", "tʃ", "dʒ"), "postalveolar"),
+        **dict.fromkeys(("w", "r"), "rounded"),
+        **dict.fromkeys(("y", "j", "h"), "open"),
+    }
+)
+
+
+@dataclass(frozen=True)
+class PsychometricCurve:
+    """Logistic psychometric curve over SNR in dB: 50 % of the way up at ``threshold_db``."""
+
+    threshold_db: float
+    spread_db: float
+
+    def __post_init__(self) -> None:
+        if not (self.spread_db > 0 and math.isfinite(self.spread_db)):
+            raise ConfigError(f"spread_db must be a positive number, got {self.spread_db!r}")
+        if not math.isfinite(self.threshold_db):
+            raise ConfigError(f"threshold_db must be finite, got {self.threshold_db!r}")
+
+
+def _default_curves() -> Mapping[str, PsychometricCurve]:
+    # Least-squares fits (guess 1/27, lapse 0.02) to Table 1 of Terissi et al. (2011).
+    return MappingProxyType(
+        {
+            "audio_only": PsychometricCurve(-13.3, 11.6),
+            "natural": PsychometricCurve(-35.3, 14.4),
+            "synthetic_audio": PsychometricCurve(-26.4, 18.6),
+            "synthetic_true": PsychometricCurve(-27.0, 18.6),
+        }
+    )
+
+
+def _default_within() -> Mapping[str, float]:
+    return MappingProxyType(
+        {"audio_only": 0.3, "natural": 0.85, "synthetic_audio": 0.75, "synthetic_true": 0.75}
+    )
+
+
+@dataclass(frozen=True)
+class ObserverModel:
+    """Parameters of a population of simulated participants (see the module docstring)."""
+
+    curves: Mapping[str, PsychometricCurve] = field(default_factory=_default_curves)
+    lapse: float = 0.02
+    threshold_sd_db: float = 1.5
+    within_class: Mapping[str, float] = field(default_factory=_default_within)
+    vowel_error: float = 0.1
+    viseme_classes: Mapping[str, str] = field(default_factory=lambda: DEFAULT_VISEME_CLASSES)
+    rt_mu_ms: float = 700.0
+    rt_sigma_ms: float = 120.0
+    rt_tau_ms: float = 250.0
+    rt_difficulty_ms: float = 600.0
+    rt_error_ms: float = 150.0
+    speed_sd: float = 0.15
+
+    def __post_init__(self) -> None:
+        for name in ("lapse", "vowel_error"):
+            value = getattr(self, name)
+            if not 0.0 <= value < 1.0:
+                raise ConfigError(f"{name} must be in [0, 1), got {value!r}")
+        for cond, value in self.within_class.items():
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"within_class[{cond!r}] must be in [0, 1], got {value!r}")
+        for name in ("threshold_sd_db", "rt_mu_ms", "rt_sigma_ms", "rt_tau_ms", "speed_sd"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+    def curve(self, condition: str) -> PsychometricCurve:
+        try:
+            return self.curves[condition]
+        except KeyError:
+            raise ConfigError(
+                f"the observer model has no psychometric curve for condition {condition!r} "
+                f"(it has {', '.join(self.curves)})"
+            ) from None
+
+    def p_correct(
+        self, condition: str, snr_db: float | None, *, n_labels: int, shift_db: float = 0.0
+    ) -> float:
+        """Probability of a correct answer (a clean clip, ``snr_db=None``, counts as +inf dB)."""
+        if n_labels < 2:
+            raise ConfigError(f"n_labels must be >= 2, got {n_labels}")
+        guess = 1.0 / n_labels
+        if snr_db is None:
+            return 1.0 - self.lapse * (1.0 - guess)
+        curve = self.curve(condition)
+        z = (float(snr_db) - curve.threshold_db - shift_db) / curve.spread_db
+        return guess + (1.0 - guess - self.lapse) / (1.0 + math.exp(-z))
+
+    def expected_accuracy(self, condition: str, snr_db: float | None, *, n_labels: int) -> float:
+        """Population mean of :meth:`p_correct` over the participants' threshold shifts."""
+        # Gauss-Hermite quadrature over δ ~ N(0, threshold_sd_db²).
+        nodes, weights = np.polynomial.hermite_e.hermegauss(32)
+        values = [
+            self.p_correct(condition, snr_db, n_labels=n_labels, shift_db=self.threshold_sd_db * x)
+            for x in nodes
+        ]
+        return float(np.dot(weights, values) / weights.sum())
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["curves"] = {k: asdict(v) for k, v in self.curves.items()}
+        out["within_class"] = dict(self.within_class)
+        out.pop("viseme_classes")
+        return out
+
+
+class LabelSpace:
+    """The response labels with their consonant and vowel (from a response set's grid)."""
+
+    def __init__(
+        self,
+        labels: Sequence[str],
+        *,
+        rows: Sequence[str] = (),
+        columns: Sequence[str] = (),
+        grid: Sequence[Sequence[str]] | None = None,
+    ) -> None:
+        self.labels = tuple(labels)
+        if len(self.labels) < 2:
+            raise ConfigError(f"a response set needs at least 2 labels, got {len(self.labels)}")
+        self.parts: dict[str, tuple[str, str]] = {}
+        if rows and columns and grid is not None:
+            for r, row in enumerate(grid):
+                for c, label in enumerate(row):
+                    if label:
+                        self.parts[label] = (rows[r], columns[c])
+
+    @classmethod
+    def from_response_set(cls, response: Any) -> LabelSpace:
+        """From a :class:`perceptual.protocol.ResponseSet` (or a plain sequence of labels)."""
+        if isinstance(response, Sequence) and not isinstance(response, str):
+            return cls(response)
+        rows, columns = tuple(response.rows), tuple(response.columns)
+        return cls(response.labels, rows=rows, columns=columns, grid=response.grid())
+
+    @property
+    def is_grid(self) -> bool:
+        return len(self.parts) == len(self.labels)
+
+
+@dataclass
+class SimulatedParticipant:
+    """One simulated observer with its own threshold shift, speed and random stream."""
+
+    participant: str
+    model: ObserverModel
+    shift_db: float
+    speed: float
+    rng: np.random.Generator
+
+    def p_correct(self, condition: str, snr_db: float | None, *, n_labels: int) -> float:
+        return self.model.p_correct(condition, snr_db, n_labels=n_labels, shift_db=self.shift_db)
+
+    def respond(self, trial: Trial, space: LabelSpace) -> tuple[str, float]:
+        """Answer one trial: (label, reaction time in ms)."""
+        m = self.model
+        p = self.p_correct(trial.condition, trial.snr_db, n_labels=len(space.labels))
+        correct = self.rng.random() < p
+        answer = trial.label if correct else self._confuse(trial, space)
+        rt = (
+            m.rt_mu_ms
+            + m.rt_difficulty_ms * (1.0 - p)
+            + self.rng.normal(0.0, m.rt_sigma_ms)
+            + self.rng.exponential(m.rt_tau_ms)
+        ) * self.speed + (0.0 if answer == trial.label else m.rt_error_ms)
+        return answer, max(150.0, float(rt))
+
+    def _confuse(self, trial: Trial, space: LabelSpace) -> str:
+        m, rng, label = self.model, self.rng, trial.label
+        others = [x for x in space.labels if x != label]
+        if not space.is_grid or label not in space.parts:
+            return others[rng.integers(len(others))]
+        cons, vowel = space.parts[label]
+        same_cons = [x for x in others if space.parts[x][0] == cons]
+        same_vowel = [x for x in others if space.parts[x][1] == vowel]
+        if same_cons and (not same_vowel or rng.random() < m.vowel_error):
+            return same_cons[rng.integers(len(same_cons))]
+        cls = m.viseme_classes.get(cons)
+        inside = [x for x in same_vowel if cls and m.viseme_classes.get(space.parts[x][0]) == cls]
+        outside = [x for x in same_vowel if x not in inside]
+        within = m.within_class.get(trial.condition, 0.5)
+        pool = inside if inside and (not outside or rng.random() < within) else outside
+        return pool[rng.integers(len(pool))]
+
+
+def make_panel(
+    n: int, *, model: ObserverModel | None = None, seed: int = 0, prefix: str = "sim-"
+) -> list[SimulatedParticipant]:
+    """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits."""
+    if int(n) != n or n < 1:
+        raise ConfigError(f"the number of simulated participants must be >= 1, got {n!r}")
+    model = model or ObserverModel()
+    width = max(2, len(str(n)))
+    seeds = np.random.SeedSequence(seed).spawn(int(n))
+    panel = []
+    for i, ss in enumerate(seeds, start=1):
+        rng = np.random.default_rng(ss)
+        shift = float(rng.normal(0.0, model.threshold_sd_db))
+        speed = float(math.exp(rng.normal(0.0, model.speed_sd)))
+        panel.append(SimulatedParticipant(f"{prefix}{i:0{width}d}", model, shift, speed, rng))
+    return panel
+
+
+def run_simulated_session(
+    session: Session, observer: SimulatedParticipant, space: LabelSpace, *, limit: int | None = None
+) -> int:
+    """Answer the session's remaining trials (at most ``limit``); returns how many were answered.
+
+    Each answer goes through :meth:`Session.record`, i.e. the real store, committed one by one.
+    """
+    done = 0
+    while session.current is not None and (limit is None or done < limit):
+        trial = session.current
+        onset = utc_now()
+        answer, rt = observer.respond(trial, space)
+        session.record(answer, rt_ms=rt, input="simulated", trial_onset_utc=onset)
+        done += 1
+    return done
+
+
+def simulate_experiment(
+    store: ResponseStore,
+    *,
+    protocol: Any,
+    stimulus_set: Any,
+    n_participants: int,
+    model: ObserverModel | None = None,
+    seed: int = 0,
+    prefix: str = "sim-",
+) -> list[str]:
+    """Run ``n_participants`` simulated observers through the real trial logic and store.
+
+    Returns the participant ids. Raises :class:`~avhead.errors.StoreError` before anything is
+    written when one of the ids already has a session in ``store``.
+    """
+    model = model or ObserverModel()
+    space = LabelSpace.from_response_set(protocol.response)
+    for clip in stimulus_set.clips:
+        model.curve(clip.condition)  # every condition needs a curve: fail before writing
+    panel = make_panel(n_participants, model=model, seed=seed, prefix=prefix)
+    taken = sorted(set(store.participants()) & {p.participant for p in panel})
+    if taken:
+        from avhead.errors import StoreError
+
+        raise StoreError(
+            f"{store.path} already holds participant(s) {', '.join(taken)}; write to another "
+            "file or choose another id prefix"
+        )
+    for observer in progress(panel, desc="simulated participants", unit="participant"):
+        info = {
+            "simulated": True,
+            "threshold_shift_db": round(observer.shift_db, 6),
+            "speed": round(observer.speed, 6),
+            "seed": seed,
+            "observer_model": model.to_dict(),
+        }
+        session = open_session(
+            store,
+            protocol=protocol,
+            stimulus_set=stimulus_set,
+            participant=observer.participant,
+            participant_info=info,
+            kind="simulated",
+        )
+        run_simulated_session(session, observer, space)
+        _log.info("%s: %d trials", observer.participant, len(session.trials))
+    return [p.participant for p in panel]

@@ -1,0 +1,260 @@
+"""A participant's session: the planned trial list walked through, one stored response at a time.
+
+The same driver runs behind the Qt GUI, the simulated observers (``avhead experiment simulate``)
+and the crash test, so all three share one notion of "the next trial":
+
+- :func:`start_session` creates a session with a freshly planned list, or resumes an existing
+  one. A participant id that already has a session is refused unless ``resume=True``; a
+  completed session, or one made with another protocol or stimulus set, cannot be resumed.
+- :attr:`Session.current` is the first unanswered trial: resuming continues exactly there.
+- :meth:`Session.record` stores the answer to the current trial and returns only once it is
+  committed to disk; only then does :attr:`Session.current` move on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from avhead.errors import StoreError
+from perceptual.store import Response, ResponseStore, SessionRecord, utc_now
+from perceptual.trials import Trial, participant_seed, plan_session
+
+__all__ = ["Session", "start_session", "resume_session", "open_session", "manifest_sha256"]
+
+_log = logging.getLogger(__name__)
+
+
+class Session:
+    """One participant's progress through a stored trial list (see :func:`start_session`)."""
+
+    def __init__(self, store: ResponseStore, record: SessionRecord) -> None:
+        self.store = store
+        self.info = record
+        self.trials: list[Trial] = store.planned_trials(record.session)
+        self._answered = set(store.answered_trials(record.session))
+        self._next = self._first_unanswered(0)
+        #: Milliseconds from the call of :meth:`record` to its durable commit, per response.
+        self.commit_ms: list[float] = []
+
+    @property
+    def session_id(self) -> str:
+        return self.info.session
+
+    @property
+    def participant(self) -> str:
+        return self.info.participant
+
+    @property
+    def response_labels(self) -> tuple[str, ...]:
+        return self.info.response_labels
+
+    @property
+    def current(self) -> Trial | None:
+        """The first unanswered trial, or ``None`` when the session is complete."""
+        return None if self._next is None else self.trials[self._next]
+
+    @property
+    def finished(self) -> bool:
+        return self._next is None
+
+    @property
+    def n_answered(self) -> int:
+        return len(self._answered)
+
+    def progress(self, role: str = "main") -> tuple[int, int]:
+        """(answered, planned) trials of ``role`` ("main" or "practice")."""
+        planned = [t.index for t in self.trials if t.role == role]
+        return sum(i in self._answered for i in planned), len(planned)
+
+    def record(
+        self,
+        response: str,
+        *,
+        rt_ms: float,
+        input: str,
+        trial_onset_utc: str | None = None,
+        clip_onset_ms: float | None = None,
+        av_offset_ms: float | None = None,
+    ) -> Response:
+        """Store the answer to :attr:`current` (durably) and move to the next trial."""
+        trial = self.current
+        if trial is None:
+            raise StoreError(f"session {self.session_id} is complete: no trial left to answer")
+        start = time.perf_counter()
+        stored = self.store.record_response(
+            self.session_id,
+            trial.index,
+            response=response,
+            rt_ms=rt_ms,
+            input=input,
+            trial_onset_utc=trial_onset_utc or utc_now(),
+            clip_onset_ms=clip_onset_ms,
+            av_offset_ms=av_offset_ms,
+        )
+        self.commit_ms.append((time.perf_counter() - start) * 1000.0)
+        self._answered.add(trial.index)
+        self._next = self._first_unanswered(trial.index + 1)
+        if self._next is None:
+            self.store.set_status(self.session_id, "completed", detail=f"{len(self.trials)} trials")
+            self.info = self.store.get_session(self.session_id) or self.info
+        return stored
+
+    def log_event(self, kind: str, detail: str = "") -> None:
+        self.store.log_event(self.session_id, kind, detail)
+
+    def interrupt(self, reason: str = "") -> None:
+        """Mark the session interrupted (resumable); every answered trial is already stored."""
+        if not self.finished:
+            self.store.set_status(self.session_id, "interrupted", detail=reason)
+            self.info = self.store.get_session(self.session_id) or self.info
+
+    def _first_unanswered(self, start: int) -> int | None:
+        for i in range(start, len(self.trials)):
+            if i not in self._answered:
+                return i
+        for i in range(start):  # a gap before ``start`` (never made by this driver)
+            if i not in self._answered:
+                return i
+        return None
+
+
+def start_session(
+    store: ResponseStore,
+    *,
+    participant: str,
+    trials: Sequence[Trial] | None,
+    protocol_name: str,
+    protocol_sha256: str,
+    stimuli_sha256: str,
+    stimuli_path: str,
+    seed: int,
+    randomisation: str,
+    response_labels: Sequence[str],
+    participant_info: Mapping[str, Any] | None = None,
+    kind: str = "human",
+    resume: bool = False,
+) -> Session:
+    """Create the session of ``participant`` or, with ``resume=True``, continue it.
+
+    ``trials`` is the planned list for a new session (ignored when resuming: the stored list
+    is used). Raises :class:`StoreError` when the id already has a session and ``resume`` is
+    false, when there is nothing to resume, or when the existing session was made with another
+    protocol or stimulus set or is already complete.
+    """
+    existing = store.find_session(participant)
+    if existing is None:
+        if resume:
+            raise StoreError(
+                f"cannot resume: participant {participant} has no session in {store.path}"
+            )
+        if not trials:
+            raise StoreError("cannot start a session without a planned trial list")
+        record = store.create_session(
+            participant=participant,
+            trials=trials,
+            protocol_name=protocol_name,
+            protocol_sha256=protocol_sha256,
+            stimuli_sha256=stimuli_sha256,
+            stimuli_path=stimuli_path,
+            seed=seed,
+            randomisation=randomisation,
+            response_labels=response_labels,
+            participant_info=participant_info,
+            kind=kind,
+        )
+        _log.info("participant %s: new session %s", participant, record.session)
+        return Session(store, record)
+    done = store.n_answered(existing.session)
+    if not resume:
+        raise StoreError(
+            f"participant {participant} already has a session in {store.path} "
+            f"({done} of {existing.n_trials} trials answered, {existing.status}); "
+            + (
+                "choose another participant id"
+                if existing.status == "completed"
+                else "resume it (--resume) or choose another participant id"
+            )
+        )
+    if existing.status == "completed":
+        raise StoreError(
+            f"participant {participant} has already completed the session in {store.path}"
+        )
+    for what, theirs, ours in (
+        ("protocol", existing.protocol_sha256, protocol_sha256),
+        ("stimulus set", existing.stimuli_sha256, stimuli_sha256),
+    ):
+        if theirs != ours:
+            raise StoreError(
+                f"cannot resume participant {participant}: the session was started with another "
+                f"{what} (sha256 {theirs[:12]}..., now {ours[:12]}...)"
+            )
+    return resume_session(store, participant)
+
+
+def resume_session(store: ResponseStore, participant: str) -> Session:
+    """Continue the stored session of ``participant`` at its first unanswered trial."""
+    existing = store.find_session(participant)
+    if existing is None:
+        raise StoreError(f"cannot resume: participant {participant} has no session in {store.path}")
+    if existing.status == "completed":
+        raise StoreError(
+            f"participant {participant} has already completed the session in {store.path}"
+        )
+    index = store.first_unanswered(existing.session)
+    store.set_status(existing.session, "running", detail=f"resume at trial {index}")
+    _log.info(
+        "participant %s: resuming session %s at trial %s", participant, existing.session, index
+    )
+    record = store.get_session(existing.session)
+    assert record is not None
+    return Session(store, record)
+
+
+def manifest_sha256(folder: str | Path) -> str:
+    """sha256 of a stimulus set's ``manifest.json`` bytes: the identity the store records."""
+    path = Path(folder) / "manifest.json"
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise StoreError(f"cannot read the stimulus manifest {path}: {exc}") from exc
+
+
+def open_session(
+    store: ResponseStore,
+    *,
+    protocol: Any,
+    stimulus_set: Any,
+    participant: str,
+    participant_info: Mapping[str, Any] | None = None,
+    kind: str = "human",
+    resume: bool = False,
+) -> Session:
+    """:func:`start_session` for a :class:`~perceptual.protocol.Protocol` and a stimulus set.
+
+    A new session's list is planned by :func:`perceptual.trials.plan_session`.
+    """
+    folder = Path(stimulus_set.folder)
+    existing = store.find_session(participant)
+    trials = None
+    if existing is None and not resume:
+        trials = plan_session(protocol, stimulus_set.clips, participant)
+    return start_session(
+        store,
+        participant=participant,
+        trials=trials,
+        protocol_name=protocol.name,
+        protocol_sha256=protocol.sha256,
+        stimuli_sha256=manifest_sha256(folder),
+        stimuli_path=str(folder.resolve()),
+        seed=participant_seed(protocol.seed, participant),
+        randomisation=protocol.randomisation,
+        response_labels=protocol.response.labels,
+        participant_info=participant_info,
+        kind=kind,
+        resume=resume,
+    )
