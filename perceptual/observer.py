@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
@@ -163,10 +163,11 @@ class ObserverModel:
         return float(np.dot(weights, values) / weights.sum())
 
     def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
+        """The parameters as plain JSON-able values (stored with every simulated session)."""
+        out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
         out["curves"] = {k: asdict(v) for k, v in self.curves.items()}
         out["within_class"] = dict(self.within_class)
-        out.pop("viseme_classes")
+        out["viseme_classes"] = dict(self.viseme_classes)
         return out
 
 

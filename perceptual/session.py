@@ -238,7 +238,7 @@ def open_session(
 
     A new session's list is planned by :func:`perceptual.trials.plan_session`.
     """
-    folder = Path(stimulus_set.folder)
+    folder = Path(stimulus_set.root)
     existing = store.find_session(participant)
     trials = None
     if existing is None and not resume:

@@ -202,15 +202,14 @@ def plan_session(protocol: Any, clips: Sequence[Any], participant: str) -> list[
 
     ``protocol`` needs the fields ``seed``, ``randomisation``, ``practice_trials`` and
     ``break_every`` of :class:`perceptual.protocol.Protocol`; ``clips`` are the stimulus set's
-    clip records (any objects with the manifest's clip fields). The stimulus generator already
-    made one clip per token, condition and SNR (the protocol's ``repetitions`` are tokens), so
-    each main clip is presented once.
+    clip records (any objects with the manifest's clip fields). Each main clip is presented
+    ``protocol.repetitions`` times (``docs/protocols.md``).
     """
     return plan_trials(
         clips=[c if isinstance(c, ClipSpec) else ClipSpec.from_clip(c) for c in clips],
         seed=participant_seed(protocol.seed, participant),
         randomisation=protocol.randomisation,
-        repetitions=1,
+        repetitions=protocol.repetitions,
         practice_trials=protocol.practice_trials,
         break_every=protocol.break_every,
     )

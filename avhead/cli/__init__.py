@@ -25,7 +25,7 @@ from avhead.errors import AvheadError
 __all__ = ["main", "build_parser", "COMMANDS", "common_options"]
 
 # (sub-command, module) in the order ``avhead --help`` lists them.
-COMMANDS: tuple[tuple[str, str], ...] = ()
+COMMANDS: tuple[tuple[str, str], ...] = (("experiment", "perceptual.cli.experiment"),)
 
 _log = logging.getLogger("avhead")
 

@@ -1,8 +1,8 @@
 """Tiny stimulus sets on disk, laid out exactly as docs/formats.md says, for the experiment tests.
 
-Clips are a few frames of H.264 video (a moving mouth-like bar, its label's colour) with AAC
-sound, written with PyAV; the manifest is the documented ``manifest.json`` (+ ``manifest.csv``),
-and ``reference/noise.wav`` the reference noise.
+Clips are a few frames of H.264 video (a moving mouth-like bar) with AAC sound, written with
+:func:`avhead.video.write_video`; the manifest is the documented ``manifest.json`` (+
+``manifest.csv``), and ``reference/noise.wav`` the reference noise.
 """
 
 from __future__ import annotations
@@ -13,14 +13,12 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-import av
 import numpy as np
 import soundfile as sf
 
 CONDITIONS = ("audio_only", "natural", "synthetic_audio", "synthetic_true")
 ROWS = ("b", "d", "sh")
 COLUMNS = ("a", "i")
-DISPLAY = {"sh": "ʃ"}
 
 
 def labels_of(rows: Sequence[str] = ROWS, columns: Sequence[str] = COLUMNS) -> list[str]:
@@ -37,77 +35,145 @@ def write_clip(
     sample_rate: int = 16000,
 ) -> None:
     """An mp4 (H.264 + AAC) of ``seconds``: a bright bar opening and closing on grey."""
+    from avhead.video import write_video
+
     rng = np.random.default_rng(seed)
     width, height = size
     n_frames = max(2, round(seconds * fps))
-    with av.open(str(path), "w") as container:
-        video = container.add_stream("libx264", rate=fps)
-        video.width, video.height, video.pix_fmt = width, height, "yuv420p"
-        video.options = {"preset": "ultrafast", "tune": "zerolatency"}
-        audio = container.add_stream("aac", rate=sample_rate)
-        audio.layout = "mono"
-        hue = rng.integers(60, 255, size=3)
-        for k in range(n_frames):
-            img = np.full((height, width, 3), 90, np.uint8)
-            opening = int((height // 3) * np.sin(np.pi * k / (n_frames - 1)))
-            cy = height // 2
-            img[cy - opening - 2 : cy + opening + 2, width // 4 : 3 * width // 4] = hue
-            frame = av.VideoFrame.from_ndarray(img, format="rgb24")
-            frame.pts = k
-            for packet in video.encode(frame):
-                container.mux(packet)
-        for packet in video.encode():
-            container.mux(packet)
-        t = np.arange(int(seconds * sample_rate)) / sample_rate
-        wave = 0.1 * np.sin(2 * np.pi * 300 * t) + 0.02 * rng.standard_normal(t.size)
-        wave = wave.astype(np.float32)
-        for start in range(0, wave.size, 1024):
-            chunk = wave[None, start : start + 1024]
-            frame = av.AudioFrame.from_ndarray(chunk, format="flt", layout="mono")
-            frame.sample_rate = sample_rate
-            frame.pts = start
-            for packet in audio.encode(frame):
-                container.mux(packet)
-        for packet in audio.encode():
-            container.mux(packet)
+    hue = rng.integers(60, 255, size=3).astype(np.uint8)
+    frames = []
+    for k in range(n_frames):
+        img = np.full((height, width, 3), 90, np.uint8)
+        opening = int((height // 3) * np.sin(np.pi * k / (n_frames - 1)))
+        cy = height // 2
+        img[cy - opening - 2 : cy + opening + 2, width // 4 : 3 * width // 4] = hue
+        frames.append(img)
+    t = np.arange(round(n_frames / fps * sample_rate)) / sample_rate
+    wave = 0.1 * np.sin(2 * np.pi * 300 * t) + 0.02 * rng.standard_normal(t.size)
+    write_video(
+        path, frames, fps=fps, audio=wave.astype(np.float32), sample_rate=sample_rate,
+        preset="ultrafast",
+    )  # fmt: skip
 
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def make_stimulus_set(
-    folder: Path,
+def protocol_text(
     *,
+    name: str = "tiny",
     rows: Sequence[str] = ROWS,
     columns: Sequence[str] = COLUMNS,
     conditions: Sequence[str] = CONDITIONS,
     snrs: Sequence[float] = (-10.0, -20.0),
-    n_practice: int = 2,
+    practice: int = 2,
+    feedback: bool = True,
+    break_every: int = 10,
+    randomisation: str = "full",
+    seed: int = 5,
+) -> str:
+    """A valid protocol TOML (docs/protocols.md) for a tiny stimulus set."""
+
+    def toml_list(items):
+        return "[" + ", ".join(json.dumps(x) for x in items) + "]"
+
+    display = '[response.display]\nsh = "ʃ"\n' if "sh" in rows else ""
+
+    return f"""version = 1
+name = "{name}"
+seed = {seed}
+conditions = {toml_list(conditions)}
+snrs_db = {toml_list([float(x) for x in snrs])}
+randomisation = "{randomisation}"
+instructions = "You will see and hear a syllable in noise. Click the syllable you perceived."
+
+[response]
+rows = {toml_list(rows)}
+columns = {toml_list(columns)}
+
+{display}
+[practice]
+trials = {practice}
+feedback = {str(feedback).lower()}
+condition = "natural"
+snr_db = -5.0
+
+[breaks]
+every = {break_every}
+
+[[participant_fields]]
+name = "age"
+label = "Age (years)"
+kind = "int"
+
+[[participant_fields]]
+name = "hearing"
+label = "Normal hearing?"
+kind = "choice"
+choices = ["yes", "no"]
+required = false
+
+[tokens]
+source = "folder"
+path = "tokens"
+
+[model]
+path = "model.avhmm"
+
+[head]
+name = "lee-perry-smith"
+"""
+
+
+def make_stimulus_set(
+    folder: Path,
+    *,
     clip_seconds: float = 0.32,
-    protocol_text: str = "",
-    protocol_name: str = "tiny",
-    protocol_sha256: str = "",
-) -> Path:
-    """Write a stimulus set: one clip per label x condition x SNR, plus practice clips."""
+    clip_size: tuple[int, int] = (64, 48),
+    **protocol_options,
+) -> tuple[Path, Path]:
+    """Write ``folder`` (a stimulus set) and ``folder.parent/<name>.toml`` (its protocol).
+
+    One clip per label x condition x SNR, plus the protocol's practice clips. Returns
+    (stimulus folder, protocol path).
+    """
+    from perceptual.protocol import load_protocol
+
     folder = Path(folder)
+    text = protocol_text(**protocol_options)
+    protocol_path = folder.parent / f"{protocol_options.get('name', 'tiny')}.toml"
+    protocol_path.parent.mkdir(parents=True, exist_ok=True)
+    protocol_path.write_bytes(text.encode("utf-8"))
+    protocol = load_protocol(protocol_path)
     (folder / "clips").mkdir(parents=True, exist_ok=True)
     (folder / "reference").mkdir(exist_ok=True)
+    labels = list(protocol.response.labels)
+    specs = [
+        ("main", lab, cond, snr)
+        for lab in labels
+        for cond in protocol.conditions
+        for snr in protocol.snrs_db
+    ]
+    specs += [
+        ("practice", labels[i % len(labels)], protocol.practice_condition, protocol.practice_snr_db)
+        for i in range(protocol.practice_trials)
+    ]
     entries = []
-    labels = labels_of(rows, columns)
-    specs = [("main", lab, cond, snr) for lab in labels for cond in conditions for snr in snrs]
-    specs += [("practice", labels[i % len(labels)], "natural", -5.0) for i in range(n_practice)]
+    fps = 25
     for n, (role, label, cond, snr) in enumerate(specs):
         token = f"tok{label}:{n}"
         clip_id = hashlib.sha256(f"{role}|{token}|{cond}|{snr}".encode()).hexdigest()[:16]
         rel = f"clips/{clip_id}.mp4"
-        write_clip(folder / rel, seconds=clip_seconds, seed=n)
+        write_clip(folder / rel, seconds=clip_seconds, seed=n, size=clip_size, fps=fps)
         entries.append(
             {
                 "id": clip_id,
                 "file": rel,
                 "sha256": _sha256(folder / rel),
+                "size_bytes": (folder / rel).stat().st_size,
                 "duration_s": clip_seconds,
+                "n_frames": max(2, round(clip_seconds * fps)),
                 "role": role,
                 "condition": cond,
                 "snr_db": snr,
@@ -126,12 +192,16 @@ def make_stimulus_set(
     manifest = {
         "format": "avhead-stimuli",
         "version": 1,
-        "protocol": {"name": protocol_name, "sha256": protocol_sha256, "text": protocol_text},
+        "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": text},
         "model_sha256": "0" * 64,
         "head": "test-head",
         "seeds": {"noise": 1},
         "created": "2026-01-01T00:00:00+00:00",
         "avhead_version": "0.1.0",
+        "plan": {
+            "n_main": sum(e["role"] == "main" for e in entries),
+            "n_practice": sum(e["role"] == "practice" for e in entries),
+        },
         "reference_noise": {
             "file": "reference/noise.wav",
             "sha256": _sha256(folder / "reference" / "noise.wav"),
@@ -144,7 +214,7 @@ def make_stimulus_set(
         writer = csv.DictWriter(fh, fieldnames=list(entries[0]))
         writer.writeheader()
         writer.writerows(entries)
-    return folder
+    return folder, protocol_path
 
 
 def clip_specs(

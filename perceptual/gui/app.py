@@ -1,0 +1,68 @@
+"""Start the experiment application: a QApplication and one :class:`ExperimentWindow`."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from typing import Any
+
+from perceptual.store import ResponseStore
+
+__all__ = ["run", "ensure_application"]
+
+_log = logging.getLogger(__name__)
+
+
+def ensure_application():
+    """The running QApplication, created if needed (quiet about FFmpeg's stream dumps)."""
+    # Qt's FFmpeg backend logs each opened file; keep stderr for real problems.
+    os.environ.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication([sys.argv[0] if sys.argv else "avhead"])
+        app.setApplicationName("avhead experiment")
+    return app
+
+
+def run(
+    *,
+    protocol: Any,
+    stimulus_set: Any,
+    store: ResponseStore,
+    participant: str | None = None,
+    resume: bool = False,
+    fullscreen: bool = False,
+    timing: Any = None,
+    experimenter_screen: bool = True,
+    size: tuple[int, int] = (1280, 720),
+    resume_hint: str = "",
+) -> int:
+    """Show the window and run until it is closed; returns Qt's exit code."""
+    app = ensure_application()
+    from perceptual.gui.window import ExperimentWindow
+
+    window = ExperimentWindow(
+        protocol=protocol,
+        stimulus_set=stimulus_set,
+        store=store,
+        participant=participant,
+        resume=resume,
+        timing=timing,
+        experimenter_screen=experimenter_screen,
+        resume_hint=resume_hint,
+    )
+    window.resize(*size)
+    if fullscreen:
+        window.showFullScreen()
+    else:
+        window.show()
+    code = app.exec()
+    if window.session is not None:
+        done, total = window.session.progress()
+        _log.info(
+            "participant %s: %d of %d trials answered", window.session.participant, done, total
+        )
+    return int(code)
