@@ -6,7 +6,12 @@ Importing this package does not import Qt; :func:`run_experiment` and the module
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# Qt's FFmpeg backend prints every opened file's stream layout to stderr; keep stderr for real
+# problems (set QT_LOGGING_RULES yourself to see them). Must happen before Qt is imported.
+os.environ.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")
 
 __all__ = ["run_experiment"]
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import os
 import sys
 from typing import Any
 
@@ -15,9 +14,7 @@ _log = logging.getLogger(__name__)
 
 
 def ensure_application():
-    """The running QApplication, created if needed (quiet about FFmpeg's stream dumps)."""
-    # Qt's FFmpeg backend logs each opened file; keep stderr for real problems.
-    os.environ.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")
+    """The running QApplication, created if needed."""
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance()

@@ -206,6 +206,11 @@ class ClipPlayer(QObject):
         self._reset_measurement()
 
     @property
+    def frame_shown(self) -> bool:
+        """Whether the current clip's first frame has been painted."""
+        return self._first_paint is not None
+
+    @property
     def playing(self) -> bool:
         return self._active is not None and self._t_start is not None
 

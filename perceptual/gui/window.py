@@ -78,7 +78,10 @@ class ExperimentWindow(QMainWindow):
         self.last_report: PlaybackReport | None = None
         self.reports: list[PlaybackReport] = []
         self.setWindowTitle(f"avhead experiment: {protocol.name}")
-        self.setStyleSheet("QMainWindow, QStackedWidget > QWidget { background: #d8d8d8; }")
+        self.setStyleSheet(
+            "QMainWindow, QStackedWidget > QWidget { background: #d8d8d8; }"
+            "QPushButton { padding: 6px 28px; }"
+        )
 
         self.stack = QStackedWidget(self)
         self.setCentralWidget(self.stack)

@@ -131,13 +131,16 @@ def make_stimulus_set(
     *,
     clip_seconds: float = 0.32,
     clip_size: tuple[int, int] = (64, 48),
+    clip_writer=None,
     **protocol_options,
 ) -> tuple[Path, Path]:
     """Write ``folder`` (a stimulus set) and ``folder.parent/<name>.toml`` (its protocol).
 
-    One clip per label x condition x SNR, plus the protocol's practice clips. Returns
-    (stimulus folder, protocol path).
+    One clip per label x condition x SNR, plus the protocol's practice clips. ``clip_writer``,
+    if given, writes each clip: ``clip_writer(path, n, role=, label=, condition=, snr_db=)``
+    (default: :func:`write_clip`). Returns (stimulus folder, protocol path).
     """
+    from avhead.video import probe
     from perceptual.protocol import load_protocol
 
     folder = Path(folder)
@@ -165,15 +168,19 @@ def make_stimulus_set(
         token = f"tok{label}:{n}"
         clip_id = hashlib.sha256(f"{role}|{token}|{cond}|{snr}".encode()).hexdigest()[:16]
         rel = f"clips/{clip_id}.mp4"
-        write_clip(folder / rel, seconds=clip_seconds, seed=n, size=clip_size, fps=fps)
+        if clip_writer is None:
+            write_clip(folder / rel, seconds=clip_seconds, seed=n, size=clip_size, fps=fps)
+        else:
+            clip_writer(folder / rel, n, role=role, label=label, condition=cond, snr_db=snr)
+        info = probe(folder / rel)
         entries.append(
             {
                 "id": clip_id,
                 "file": rel,
                 "sha256": _sha256(folder / rel),
                 "size_bytes": (folder / rel).stat().st_size,
-                "duration_s": clip_seconds,
-                "n_frames": max(2, round(clip_seconds * fps)),
+                "duration_s": round(info.duration, 4),
+                "n_frames": info.n_frames,
                 "role": role,
                 "condition": cond,
                 "snr_db": snr,

@@ -194,25 +194,40 @@ def test_participant_dialog_refuses_an_existing_id_unless_resuming(qtbot, tiny, 
     store.close()
 
 
-@pytest.mark.parametrize("size", [(1280, 720), (1920, 1080)])
-def test_response_grid_is_complete_and_readable(qtbot, tiny, tmp_path, size):
-    store = ResponseStore(tmp_path / "r.sqlite")
-    win = _window(qtbot, tiny, store, participant="P03", experimenter_screen=False)
-    win.resize(*size)
-    qtbot.keyClicks(win.participant_page.inputs["age"], "22")
-    qtbot.mouseClick(win.participant_page.start, Qt.MouseButton.LeftButton)
-    win.message.default_action()
-    qtbot.waitUntil(lambda: win.phase == "response", timeout=5000)
+def test_screenshots_at_both_sizes_show_a_complete_readable_grid(qtbot, tiny, tmp_path):
+    from PySide6.QtGui import QImage
+
+    from perceptual.gui.screenshots import SCREENS, capture_screens
+
+    paths = capture_screens(tiny.protocol, tiny.stimulus_set, tmp_path)  # raises on layout faults
+    names = {p.name for p in paths}
+    for size in ("1280x720", "1920x1080"):
+        for screen in SCREENS:
+            assert f"experiment-{screen}-{size}.png" in names
+    trial = QImage(str(tmp_path / "experiment-trial-1280x720.png"))
+    assert (trial.width(), trial.height()) == (1280, 720)
+    # The clip's frame is painted in the middle of the trial screen (not the grey background).
+    assert trial.pixelColor(640, 360).name() != trial.pixelColor(10, 10).name()
+
+
+@pytest.mark.parametrize(("size", "readable"), [((1280, 720), True), ((480, 270), False)])
+def test_layout_check_on_the_papers_27_syllable_grid(qtbot, tmp_path, size, readable):
+    from perceptual.gui.screenshots import layout_problems
+    from perceptual.gui.widgets import ResponsePage
+    from perceptual.protocol import parse_protocol
+    from tests.perceptual.experiment_helpers import protocol_text
+
+    rows = ("b", "d", "f", "k", "m", "p", "s", "t", "sh")
+    protocol = parse_protocol(protocol_text(rows=rows, columns=("a", "i", "u")))
+    page = ResponsePage(protocol.response)
+    qtbot.addWidget(page)
+    page.resize(*size)
+    page.show()
     qtbot.wait(50)
-    grid = win.response_page.grid
-    window_rect = win.rect()
-    for label, button in grid.buttons.items():
-        top_left = button.mapTo(win, button.rect().topLeft())
-        bottom_right = button.mapTo(win, button.rect().bottomRight())
-        assert window_rect.contains(top_left) and window_rect.contains(bottom_right), label
-        metrics = button.fontMetrics()
-        assert metrics.horizontalAdvance(button.text()) < button.width(), label
-        assert metrics.height() < button.height(), label
-        assert button.font().pixelSize() >= 16, label
-    win.close()
-    store.close()
+    assert len(page.grid.buttons) == 27
+    assert page.grid.buttons["sha"].text() == "ʃa"
+    problems = layout_problems(page, page.grid, size=size)
+    if readable:
+        assert problems == []
+    else:
+        assert any(p.startswith("the window needs") for p in problems)
