@@ -210,7 +210,7 @@ def test_run_checks_the_participant_before_opening_a_window(stimuli, tmp_path, c
     assert "cannot resume: participant P02 has no session" in _error(capsys)
 
 
-def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbot):
+def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbot, monkeypatch):
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
 
@@ -218,6 +218,13 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
 
     folder, protocol = stimuli
     seen = []
+    # The offscreen screen is 800x800, smaller than the window's minimum size, so Qt cannot
+    # honour full screen there: check that it is requested.
+    fullscreen = []
+    original = ExperimentWindow.showFullScreen
+    monkeypatch.setattr(
+        ExperimentWindow, "showFullScreen", lambda self: (fullscreen.append(1), original(self))
+    )
 
     def close_windows():
         for widget in QApplication.topLevelWidgets():
@@ -227,8 +234,9 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
 
     QTimer.singleShot(300, close_windows)
     code = main(["-q", "experiment", "run", str(folder), "--protocol", str(protocol), "-o",
-                 str(tmp_path / "r.sqlite"), "--participant", "P05"])  # fmt: skip
+                 str(tmp_path / "r.sqlite"), "--participant", "P05", "--fullscreen"])  # fmt: skip
     assert code == 0
     assert seen == [("avhead experiment: tiny", "experimenter", True)]
+    assert fullscreen == [1]
     with ResponseStore(tmp_path / "r.sqlite", create=False) as store:
         assert store.participants() == []  # nobody started
