@@ -60,6 +60,7 @@ class VideoView(QWidget):
         self._background = background or QColor(128, 128, 128)
         self._image: QImage | None = None
         self._image_pts_us: int | None = None
+        self._painted_pts: int | None = None
         self._mode = "blank"
         self.scale = 0.8  # largest share of the widget's height (and width) the video may use
         self.paint_listener = None  # callable(pts_us, perf_counter_s) after a new frame is painted

@@ -91,6 +91,7 @@ class ExperimentWindow(QMainWindow):
             "Stimulus set": str(stimulus_set.root),
             "Clips": f"{len(stimulus_set.clips)}",
             "Response store": str(store.path),
+            "Sessions": _session_summary(store, protocol),
             "Reference noise": (
                 f"{noise.file}, {noise.level_dbfs:.1f} dBFS" if noise is not None else "none"
             ),
@@ -486,3 +487,11 @@ class ExperimentWindow(QMainWindow):
             except (AvheadError, sqlite3.Error, OSError):
                 _log.exception("could not mark the session interrupted")
         event.accept()
+
+
+def _session_summary(store: ResponseStore, protocol: Any) -> str:
+    sessions = [s for s in store.sessions() if s.protocol_sha256 == protocol.sha256]
+    done = sum(s.status == "completed" for s in sessions)
+    open_ = len(sessions) - done
+    planned = getattr(protocol, "participants", 0)
+    return f"{done} completed, {open_} not finished (of {planned} planned participants)"

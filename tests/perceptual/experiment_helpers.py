@@ -1,13 +1,13 @@
 """Tiny stimulus sets on disk, laid out exactly as docs/formats.md says, for the experiment tests.
 
 Clips are a few frames of H.264 video (a moving mouth-like bar) with AAC sound, written with
-:func:`avhead.video.write_video`; the manifest is the documented ``manifest.json`` (+
-``manifest.csv``), and ``reference/noise.wav`` the reference noise.
+:func:`avhead.video.write_video`; the manifest (``manifest.json`` + ``manifest.csv``) is
+written by :class:`perceptual.stimulus_set.StimulusSetWriter`, and ``reference/noise.wav`` is the
+reference noise.
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 from collections.abc import Sequence
@@ -142,6 +142,7 @@ def make_stimulus_set(
     """
     from avhead.video import probe
     from perceptual.protocol import load_protocol
+    from perceptual.stimulus_set import StimulusSetWriter
 
     folder = Path(folder)
     text = protocol_text(**protocol_options)
@@ -196,31 +197,26 @@ def make_stimulus_set(
         )
     noise = np.random.default_rng(7).standard_normal(16000).astype(np.float32) * 0.05
     sf.write(folder / "reference" / "noise.wav", noise, 16000)
-    manifest = {
-        "format": "avhead-stimuli",
-        "version": 1,
-        "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": text},
-        "model_sha256": "0" * 64,
-        "head": "test-head",
-        "seeds": {"noise": 1},
-        "created": "2026-01-01T00:00:00+00:00",
-        "avhead_version": "0.1.0",
-        "plan": {
-            "n_main": sum(e["role"] == "main" for e in entries),
-            "n_practice": sum(e["role"] == "practice" for e in entries),
+    StimulusSetWriter(
+        folder,
+        {
+            "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": text},
+            "model_sha256": "0" * 64,
+            "head": "test-head",
+            "seeds": {"noise": 1},
+            "created": "2026-01-01T00:00:00+00:00",
+            "avhead_version": "0.1.0",
+            "plan": {
+                "n_main": sum(e["role"] == "main" for e in entries),
+                "n_practice": sum(e["role"] == "practice" for e in entries),
+            },
+            "reference_noise": {
+                "file": "reference/noise.wav",
+                "sha256": _sha256(folder / "reference" / "noise.wav"),
+                "level_dbfs": -26.0,
+            },
         },
-        "reference_noise": {
-            "file": "reference/noise.wav",
-            "sha256": _sha256(folder / "reference" / "noise.wav"),
-            "level_dbfs": -26.0,
-        },
-        "clips": entries,
-    }
-    (folder / "manifest.json").write_text(json.dumps(manifest, indent=1), encoding="utf-8")
-    with open(folder / "manifest.csv", "w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(entries[0]))
-        writer.writeheader()
-        writer.writerows(entries)
+    ).write(entries)
     return folder, protocol_path
 
 
