@@ -206,6 +206,14 @@ class ClipPlayer(QObject):
             self._active = None
         self._reset_measurement()
 
+    def shutdown(self) -> None:
+        """Stop every slot and release its file (call before the player is destroyed)."""
+        self.stop()
+        for slot in self._slots:
+            slot.player.stop()
+            slot.player.setSource(QUrl())
+            slot.path, slot.loaded, slot.failed = None, False, None
+
     @property
     def frame_shown(self) -> bool:
         """Whether the current clip's first frame has been painted."""

@@ -82,6 +82,9 @@ def capture_screens(
     Images larger than ``max_bytes`` are re-saved with a 256-colour palette (0 = never).
     Raises ``RuntimeError`` when :func:`layout_problems` finds a problem.
     """
+    from PySide6.QtCore import QEvent
+    from PySide6.QtWidgets import QApplication
+
     from perceptual.gui.app import ensure_application
     from perceptual.gui.window import ExperimentWindow, Timing
     from perceptual.store import ResponseStore
@@ -107,6 +110,9 @@ def capture_screens(
                 )  # fmt: skip
             finally:
                 window.close()
+                window.deleteLater()  # release the players before the next window
+                QApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+                _wait_until(lambda: False, 0.2)
                 store.close()
     return saved
 

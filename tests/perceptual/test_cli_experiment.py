@@ -228,7 +228,7 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
 
     def close_windows():
         for widget in QApplication.topLevelWidgets():
-            if isinstance(widget, ExperimentWindow):
+            if isinstance(widget, ExperimentWindow) and widget.isVisible():
                 seen.append((widget.windowTitle(), widget.phase, widget.isVisible()))
                 widget.close()
 
