@@ -183,3 +183,29 @@ def test_simulated_session_goes_through_the_real_store(tmp_path):
 def test_bad_observer_parameters_are_refused(make, message):
     with pytest.raises(ConfigError, match=message):
         make()
+
+
+def test_simulated_experiment_stores_a_truth_that_analysis_can_recover(tmp_path):
+    from perceptual.experiment import load_experiment
+    from perceptual.observer import simulate_experiment
+    from tests.perceptual.experiment_helpers import make_stimulus_set
+
+    folder, protocol = make_stimulus_set(tmp_path / "set", snrs=(-10.0, -25.0), clip_seconds=0.1)
+    exp = load_experiment(folder, protocol)
+    model = ObserverModel()
+    with ResponseStore(tmp_path / "r.sqlite") as store:
+        ids = simulate_experiment(
+            store, protocol=exp.protocol, stimulus_set=exp.stimulus_set, n_participants=12,
+            model=model, seed=8,
+        )  # fmt: skip
+        frame = store.to_dataframe(include_practice=False)
+        shifts = {s.participant: s.participant_info["threshold_shift_db"] for s in store.sessions()}
+    assert ids == [f"sim-{i:02d}" for i in range(1, 13)]
+    n_labels = len(exp.protocol.response.labels)
+    for (condition, snr), group in frame.groupby(["condition", "snr_db"]):
+        truth = np.mean(
+            [model.p_correct(condition, snr, n_labels=n_labels, shift_db=shifts[p])
+             for p in group["participant"]]
+        )  # fmt: skip
+        se = np.sqrt(truth * (1 - truth) / len(group))
+        assert abs(group["correct"].mean() - truth) < 4 * se + 1e-9, (condition, snr)
