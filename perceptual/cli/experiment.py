@@ -148,8 +148,10 @@ def _open_store_for_participant(path, participant, resume):
 
 def _run(args: argparse.Namespace) -> int:
     from perceptual.experiment import load_experiment
+    from perceptual.gui.app import check_display
 
     exp = load_experiment(args.stimuli, args.protocol)
+    check_display()
     store = _open_store_for_participant(args.store, args.participant, args.resume)
     try:
         from perceptual.gui import run_experiment

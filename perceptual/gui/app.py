@@ -3,14 +3,28 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from typing import Any
 
+from avhead.errors import ConfigError
 from perceptual.store import ResponseStore
 
-__all__ = ["run", "ensure_application"]
+__all__ = ["run", "ensure_application", "check_display"]
 
 _log = logging.getLogger(__name__)
+
+
+def check_display() -> None:
+    """Raise a clear error when Qt would find no screen (instead of Qt aborting the process)."""
+    if os.environ.get("QT_QPA_PLATFORM") or not sys.platform.startswith("linux"):
+        return
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    raise ConfigError(
+        "no display for the experiment window (neither DISPLAY nor WAYLAND_DISPLAY is set): run "
+        "it on the lab computer's desktop, or set QT_QPA_PLATFORM=offscreen for a headless try"
+    )
 
 
 def ensure_application():

@@ -353,7 +353,7 @@ class ExperimentWindow(QMainWindow):
         session, trial = self.session, self._trial
         assert session is not None and trial is not None
         rt = (time.perf_counter() - self._response_shown) * 1000.0 - self._paused_ms
-        self.response_page.grid.setEnabled(False)
+        self.phase = "saving"  # no second answer; the store comes before any screen update
         report = self.last_report
         try:
             session.record(
@@ -367,6 +367,7 @@ class ExperimentWindow(QMainWindow):
         except (AvheadError, sqlite3.Error, OSError) as exc:
             self._fail(f"The answer could not be saved: {exc}")
             return
+        self.response_page.grid.setEnabled(False)
         if trial.role == "practice" and self.protocol.practice_feedback:
             right = label == trial.label
             text = self.protocol.response.text(trial.label)

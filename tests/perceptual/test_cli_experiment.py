@@ -240,3 +240,14 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
     assert fullscreen == [1]
     with ResponseStore(tmp_path / "r.sqlite", create=False) as store:
         assert store.participants() == []  # nobody started
+
+
+def test_run_without_a_display_fails_cleanly(stimuli, tmp_path, capsys, monkeypatch, no_gui):
+    folder, protocol = stimuli
+    for name in ("QT_QPA_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    store = tmp_path / "r.sqlite"
+    code = main(["experiment", "run", str(folder), "--protocol", str(protocol), "-o", str(store)])
+    assert code == 2
+    assert "no display for the experiment window" in _error(capsys)
+    assert not store.exists()
