@@ -234,9 +234,12 @@ class ResponsePage(QWidget):
 
     def __init__(self, response: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
-        self.prompt = QLabel("Which syllable did you perceive?", self)
-        self.prompt.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.grid = ResponseGrid(response, self)
+        question = (
+            "Which syllable did you perceive?" if self.grid.is_grid else "What did you perceive?"
+        )
+        self.prompt = QLabel(question, self)
+        self.prompt.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.feedback = QLabel("", self)
         self.feedback.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.feedback.setObjectName("feedback")
