@@ -17,12 +17,16 @@ __all__ = ["atomic_path", "atomic_open", "atomic_write_text", "atomic_write_byte
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike[str], *, suffix: str | None = None) -> Iterator[Path]:
+def atomic_path(
+    target: str | os.PathLike[str], *, suffix: str | None = None, mode: int | None = None
+) -> Iterator[Path]:
     """Yield a temporary path next to ``target``; on success it is renamed onto ``target``.
 
     The temporary file keeps the target's suffix (or ``suffix``) so that libraries that pick a
     format from the file name (soundfile, PyAV, matplotlib) still do the right thing. On error
-    the temporary file is removed and ``target`` is left as it was.
+    the temporary file is removed and ``target`` is left as it was. The file gets ``mode``
+    (e.g. 0o600 for participant data: it is never readable by others, not even briefly), or by
+    default the mode a plain ``open()`` would give it.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -37,7 +41,7 @@ def atomic_path(target: str | os.PathLike[str], *, suffix: str | None = None) ->
         yield tmp
         _fsync_file(tmp)
         # mkstemp creates the file 0600; give it the mode a plain open() would (0666 & ~umask)
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, (0o666 & ~_umask()) if mode is None else mode)
         os.replace(tmp, target)
         _fsync_dir(target.parent)
     except BaseException:

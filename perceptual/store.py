@@ -659,8 +659,7 @@ class ResponseStore:
             include_practice=include_practice, include_unanswered=include_unanswered
         )
         target = Path(target)
-        with atomic_path(target) as tmp:
-            os.chmod(tmp, 0o600)
+        with atomic_path(target, mode=0o600) as tmp:
             frame.to_csv(tmp, index=False)
         return target
 

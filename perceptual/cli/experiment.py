@@ -205,7 +205,7 @@ def _simulate(args: argparse.Namespace) -> None:
         if not out.parent.is_dir():
             raise StoreError(f"cannot write {out}: folder {out.parent} does not exist")
         # Built under a temporary name and renamed when complete: no half-written store.
-        with atomic_path(out) as tmp:
+        with atomic_path(out, mode=0o600) as tmp:
             os.remove(tmp)
             with ResponseStore(tmp) as store:
                 ids = simulate_experiment(

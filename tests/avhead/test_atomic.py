@@ -31,3 +31,13 @@ def test_written_files_get_the_umask_mode(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "shared.json").stat().st_mode) == 0o640
+
+
+def test_an_explicit_mode_wins_over_the_umask(tmp_path):
+    import stat
+
+    from avhead._atomic import atomic_path
+
+    with atomic_path(tmp_path / "private.csv", mode=0o600) as tmp:
+        tmp.write_text("participant data")
+    assert stat.S_IMODE((tmp_path / "private.csv").stat().st_mode) == 0o600
