@@ -495,4 +495,4 @@ def _session_summary(store: ResponseStore, protocol: Any) -> str:
     done = sum(s.status == "completed" for s in sessions)
     open_ = len(sessions) - done
     planned = getattr(protocol, "participants", 0)
-    return f"{done} completed, {open_} not finished (of {planned} planned participants)"
+    return f"{done} completed, {open_} not finished; {planned} planned"
