@@ -38,6 +38,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("animate", "avhead.cli.animate"),
     ("report", "analysis.cli.report"),
     ("check", "analysis.cli.check"),
+    ("protocol", "perceptual.cli.protocol"),
+    ("stimuli", "perceptual.cli.stimuli"),
     ("experiment", "perceptual.cli.experiment"),
 )
 
