@@ -9,9 +9,6 @@ import stat
 import pandas as pd
 import pytest
 
-pytest.importorskip("perceptual.protocol")  # the protocol and stimulus-set modules (issue 5)
-pytest.importorskip("perceptual.stimulus_set")
-
 from avhead.cli import main
 from perceptual.store import ResponseStore
 from tests.perceptual.experiment_helpers import make_stimulus_set

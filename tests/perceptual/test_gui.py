@@ -9,8 +9,6 @@ os.environ.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")  # before Qt 
 import pytest
 
 pytest.importorskip("PySide6.QtMultimedia")
-pytest.importorskip("perceptual.protocol")  # the protocol and stimulus-set modules (issue 5)
-pytest.importorskip("perceptual.stimulus_set")
 
 from PySide6.QtCore import Qt
 

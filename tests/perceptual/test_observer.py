@@ -186,7 +186,6 @@ def test_bad_observer_parameters_are_refused(make, message):
 
 
 def test_simulated_experiment_stores_a_truth_that_analysis_can_recover(tmp_path):
-    pytest.importorskip("perceptual.stimulus_set")
     from perceptual.experiment import load_experiment
     from perceptual.observer import simulate_experiment
     from tests.perceptual.experiment_helpers import make_stimulus_set
