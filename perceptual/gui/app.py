@@ -1,0 +1,79 @@
+"""Start the experiment application: a QApplication and one :class:`ExperimentWindow`."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from typing import Any
+
+from avhead.errors import ConfigError
+from perceptual.store import ResponseStore
+
+__all__ = ["run", "ensure_application", "check_display"]
+
+_log = logging.getLogger(__name__)
+
+
+def check_display() -> None:
+    """Raise a clear error when Qt would find no screen (instead of Qt aborting the process)."""
+    if os.environ.get("QT_QPA_PLATFORM") or not sys.platform.startswith("linux"):
+        return
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    raise ConfigError(
+        "no display for the experiment window (neither DISPLAY nor WAYLAND_DISPLAY is set): run "
+        "it on the lab computer's desktop, or set QT_QPA_PLATFORM=offscreen for a headless try"
+    )
+
+
+def ensure_application():
+    """The running QApplication, created if needed."""
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication([sys.argv[0] if sys.argv else "avhead"])
+        app.setApplicationName("avhead experiment")
+    return app
+
+
+def run(
+    *,
+    protocol: Any,
+    stimulus_set: Any,
+    store: ResponseStore,
+    participant: str | None = None,
+    resume: bool = False,
+    fullscreen: bool = False,
+    timing: Any = None,
+    experimenter_screen: bool = True,
+    size: tuple[int, int] = (1280, 720),
+    resume_hint: str = "",
+) -> int:
+    """Show the window and run until it is closed; returns Qt's exit code."""
+    app = ensure_application()
+    from perceptual.gui.window import ExperimentWindow
+
+    window = ExperimentWindow(
+        protocol=protocol,
+        stimulus_set=stimulus_set,
+        store=store,
+        participant=participant,
+        resume=resume,
+        timing=timing,
+        experimenter_screen=experimenter_screen,
+        resume_hint=resume_hint,
+    )
+    window.resize(*size)
+    if fullscreen:
+        window.showFullScreen()
+    else:
+        window.show()
+    code = app.exec()
+    if window.session is not None:
+        done, total = window.session.progress()
+        _log.info(
+            "participant %s: %d of %d trials answered", window.session.participant, done, total
+        )
+    return int(code)
