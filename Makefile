@@ -14,6 +14,14 @@ DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libg
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
 	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
 
+# The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
+# (else avhead falls back to its per-user cache and says what to set).
+ifeq ($(strip $(AVHEAD_DATA)),)
+ifneq ($(wildcard ../shared/data/candide3/candide3.wfm),)
+export AVHEAD_DATA := $(abspath ../shared/data)
+endif
+endif
+
 export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
@@ -48,8 +56,15 @@ test: lint
 demo: $(STAMP)
 	$(PY) -m avhead demo $(DEMO_ARGS)
 
+# The speed benchmarks (each prints a table and writes benchmarks/results/*.json). They compare
+# against their peers in the same run; run them on a quiet machine.
 bench: $(STAMP)
-	$(PY) benchmarks/run_all.py
+	$(PY) benchmarks/bench_features.py
+	$(PY) benchmarks/bench_hmm.py
+	$(PY) benchmarks/bench_tracking.py
+	$(PY) benchmarks/bench_render.py
+	rm -rf .cache/bench-corpus && $(PY) benchmarks/bench_corpus_build.py --output .cache/bench-corpus
+	$(PY) benchmarks/report_speed.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
