@@ -7,6 +7,8 @@ protocol needs and this installation lacks.
 
 from __future__ import annotations
 
+import contextlib
+
 import importlib.util
 
 from avhead.errors import StimulusError
@@ -78,14 +80,13 @@ def model_training_set(model_path):
     if corpus and (Path(corpus) / "corpus.json").is_file():
         from avhead.corpus.format import Corpus
 
-        try:
+        # An unreadable corpus is no error here: the ids alone still identify the utterances.
+        with contextlib.suppress(AvheadError):
             opened = Corpus.open(corpus)
             wanted = set(ids)
             sources |= {
                 Path(u.source).stem for u in opened.utterances if u.id in wanted and u.source
             }
-        except AvheadError:
-            pass  # the ids alone still identify the utterances
     return TrainingSet(
         ids=frozenset(ids),
         sources=frozenset(sources),
