@@ -8,7 +8,6 @@ protocol needs and this installation lacks.
 from __future__ import annotations
 
 import contextlib
-
 import importlib.util
 
 from avhead.errors import StimulusError
