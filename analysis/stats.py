@@ -46,6 +46,7 @@ from scipy import stats
 
 from analysis.intelligibility import SCORINGS
 from analysis.responses import Responses
+from avhead._threads import single_threaded
 from avhead.errors import AnalysisError
 
 __all__ = ["RegressionResult", "cluster_logit", "gee_logit", "CONTRASTS"]
@@ -238,6 +239,7 @@ def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | 
     return coefficients, pd.DataFrame(term_rows), pd.DataFrame(contrast_rows)
 
 
+@single_threaded  # per-cluster solves: BLAS threads only add hand-off stalls
 def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
     """Logistic GLM with two-way (participant, item) cluster-robust covariance; see the module
     docstring."""
@@ -298,6 +300,7 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
     )
 
 
+@single_threaded
 def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
     """Population-averaged logistic GEE clustered on participants; see the module docstring."""
     from statsmodels.genmod import cov_struct, families
