@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import logging
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +25,11 @@ from analysis.metrics import acc, amse, utterance_scores
 from avhead._progress import progress
 from avhead.corpus.format import Corpus
 from avhead.errors import AnalysisError
+from avhead.inversion import smooth_trajectory
 from avhead.model import METHODS, SpeechModel, load_model
-from avhead.training import visual_columns
+from avhead.training import UtteranceFeatures, utterance_features, visual_columns
 
-__all__ = ["Trajectory", "ModelEvaluation", "evaluate_model"]
+__all__ = ["Trajectory", "ModelEvaluation", "evaluate_model", "evaluate_features"]
 
 _log = logging.getLogger(__name__)
 
@@ -66,6 +68,8 @@ class ModelEvaluation:
     trajectories : tuple of Trajectory
     method, init, split : str
     model_path, corpus_path : str
+    smoothing : float
+        Gaussian smoothing of the estimates (frames; 0: none).
     """
 
     visual_names: tuple[str, ...]
@@ -78,6 +82,7 @@ class ModelEvaluation:
     split: str
     model_path: str = ""
     corpus_path: str = ""
+    smoothing: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     # aggregated over utterances ("mean" aggregation: the headline figures)
@@ -124,6 +129,7 @@ class ModelEvaluation:
         return {
             "method": self.method,
             "init": self.init,
+            "smoothing_frames": self.smoothing,
             "split": self.split,
             "model": self.model_path,
             "corpus": self.corpus_path,
@@ -172,7 +178,8 @@ class ModelEvaluation:
         """Plain-text table: AMSE and ACC per parameter and overall, both aggregations."""
         pooled = self.pooled()
         head = (
-            f"{self.method}{' (init ' + self.init + ')' if self.method == 'hmmi' else ''} on "
+            f"{self.method}{' (init ' + self.init + ')' if self.method == 'hmmi' else ''}"
+            f"{f', smoothed {self.smoothing:g} frames' if self.smoothing else ''} on "
             f"split {self.split!r}: {len(self.utterance_ids)} utterances, {self.n_frames} frames"
         )
         width = max(8, *(len(n) for n in self.visual_names))
@@ -209,6 +216,7 @@ def evaluate_model(
     init: str = "conditional",
     n_iter: int = 30,
     random_state=0,
+    smoothing: float = 0.0,
     show_progress: bool = False,
 ) -> ModelEvaluation:
     """Convert every utterance of ``split`` from its audio and score it against its visual track.
@@ -224,6 +232,8 @@ def evaluate_model(
         HMMI's starting sequence.
     n_iter, random_state
         HMMI's iteration limit and seed.
+    smoothing : float
+        Gaussian smoothing of the estimates along time, in frames (0: none, the paper's).
     show_progress : bool
         A progress bar over utterances.
     """
@@ -239,39 +249,99 @@ def evaluate_model(
     utts = corpus.split(split)
     if show_progress:
         utts = progress(utts, desc=f"evaluate ({method})", unit="utt")
+
+    def features():
+        for utt in utts:
+            if utt.n_frames < 2:
+                _log.warning("utterance %r has %d frame(s): skipped", utt.id, utt.n_frames)
+                continue
+            yield utterance_features(utt, config=model.feature_config, columns=columns)
+
+    result = evaluate_features(
+        model,
+        features(),
+        fps=corpus.fps,
+        method=method,
+        init=init,
+        n_iter=n_iter,
+        random_state=random_state,
+        smoothing=smoothing,
+        split=split,
+    )
+    if not result.utterance_ids:
+        raise AnalysisError(f"split {split!r} of corpus {corpus.root} has no utterance to score")
+    return replace(result, model_path=model_path, corpus_path=str(corpus.root))
+
+
+def evaluate_features(
+    model: SpeechModel,
+    feats: Iterable[UtteranceFeatures],
+    *,
+    fps: float,
+    method: str = "hmmi",
+    init: str = "conditional",
+    n_iter: int = 30,
+    random_state=0,
+    smoothing: float = 0.0,
+    split: str = "",
+) -> ModelEvaluation:
+    """Score a model on utterances whose features are already computed.
+
+    Parameters
+    ----------
+    model : SpeechModel
+    feats : iterable of UtteranceFeatures
+        Unstandardised audio features computed with ``model.feature_config`` and the true
+        visual parameters (columns ``model.visual_names``), as
+        :func:`avhead.training.utterance_features` returns them.
+    fps : float
+        Their frame rate (for the trajectories' times).
+    method, init, n_iter, random_state, smoothing
+        As for :func:`evaluate_model`.
+    split : str
+        A label for the set (stored in the result).
+
+    Returns
+    -------
+    ModelEvaluation
+        Its ``utterance_ids`` is empty when ``feats`` was.
+    """
+    if method not in METHODS:
+        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
+    smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # a bad value fails before the work
     ids, amse_rows, acc_rows, trajectories = [], [], [], []
-    for utt in utts:
-        if utt.n_frames < 2:
-            _log.warning("utterance %r has %d frame(s): skipped", utt.id, utt.n_frames)
-            continue
-        y, sr = utt.load_audio()
-        true = utt.load_visual().visual[:, columns]
-        est = model.visual_from_audio(
-            y,
-            sample_rate=sr,
-            fps=corpus.fps,
-            n_frames=utt.n_frames,
+    for f in feats:
+        if f.visual.shape != (len(f.audio), model.n_visual):
+            raise AnalysisError(
+                f"utterance {f.id!r}: expected true visual parameters of shape "
+                f"({len(f.audio)}, {model.n_visual}), got {f.visual.shape}"
+            )
+        est = model.visual_from_features(
+            f.audio,
             method=method,
             init=init,
             n_iter=n_iter,
             random_state=random_state,
+            smoothing=smoothing,
         )
-        a, c = utterance_scores(true, est)
-        ids.append(utt.id)
+        a, c = utterance_scores(f.visual, est)
+        ids.append(f.id)
         amse_rows.append(a)
         acc_rows.append(c)
-        trajectories.append(Trajectory(utt.id, true, est, corpus.fps))
-    if not ids:
-        raise AnalysisError(f"split {split!r} of corpus {corpus.root} has no utterance to score")
+        trajectories.append(Trajectory(f.id, f.visual, est, fps))
+    shape = (0, model.n_visual)
     return ModelEvaluation(
         visual_names=model.visual_names,
         utterance_ids=tuple(ids),
-        amse_per_utterance=np.array(amse_rows),
-        acc_per_utterance=np.array(acc_rows),
+        amse_per_utterance=np.array(amse_rows).reshape(-1, model.n_visual)
+        if ids
+        else np.empty(shape),
+        acc_per_utterance=np.array(acc_rows).reshape(-1, model.n_visual)
+        if ids
+        else np.empty(shape),
         trajectories=tuple(trajectories),
         method=method,
         init=init,
         split=split,
-        model_path=model_path,
-        corpus_path=str(corpus.root),
+        smoothing=float(smoothing),
     )

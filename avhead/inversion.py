@@ -45,6 +45,7 @@ __all__ = [
     "mmse_visual",
     "viterbi_visual",
     "joint_log_likelihood",
+    "smooth_trajectory",
     "INIT_METHODS",
 ]
 
@@ -309,3 +310,37 @@ def joint_log_likelihood(o_a, o_v, params: HMMParams) -> float:
     o_v = np.asarray(o_v, dtype=np.float64)
     o_a, _ = _check(o_a, params, o_v.shape[1] if o_v.ndim == 2 else 0)
     return AVHMM.from_params(params).score(np.hstack([o_a, o_v]))
+
+
+def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
+    """Smooth estimated visual trajectories along time with a Gaussian of ``sigma`` frames.
+
+    A post-processing step, not part of the paper's method: the estimators decide every
+    frame from the state posteriors, and when those switch abruptly the trajectory jumps.
+    Edges repeat the first and last frame (``scipy.ndimage.gaussian_filter1d``, truncated at
+    4 σ). ``sigma = 0`` returns a copy.
+
+    Parameters
+    ----------
+    o_v : ndarray, shape (n_frames, n_visual)
+    sigma : float
+        Standard deviation of the Gaussian, in frames (>= 0).
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_visual)
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.number):
+        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
+    o_v = np.asarray(o_v, dtype=np.float64)
+    if o_v.ndim != 2 or o_v.shape[0] == 0:
+        raise ConfigError(
+            f"expected visual trajectories of shape (n_frames >= 1, n_visual), got {o_v.shape}"
+        )
+    if sigma == 0:
+        return o_v.copy()
+    return gaussian_filter1d(o_v, float(sigma), axis=0, mode="nearest")

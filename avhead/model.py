@@ -104,6 +104,7 @@ class SpeechModel:
         n_iter: int = 30,
         tol: float = 1e-3,
         random_state=0,
+        smoothing: float = 0.0,
     ) -> np.ndarray:
         """Visual parameters (original units) from *unstandardised* audio features.
 
@@ -117,15 +118,24 @@ class SpeechModel:
         n_iter, tol, random_state
             HMMI's iteration limit, tolerance (largest change of a visual parameter, in
             standard deviations) and seed (for ``init="random"``).
+        smoothing : float
+            Standard deviation (frames) of a Gaussian smoothing of the estimate along time
+            (:func:`avhead.inversion.smooth_trajectory`; 0: none, the paper's method).
 
         Returns
         -------
         ndarray, shape (n_frames, n_visual)
         """
-        from avhead.inversion import invert_visual, mmse_visual, viterbi_visual
+        from avhead.inversion import (
+            invert_visual,
+            mmse_visual,
+            smooth_trajectory,
+            viterbi_visual,
+        )
 
         if method not in METHODS:
             raise ConfigError(f"method must be one of {METHODS}, got {method!r}")
+        smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # validate before the work
         x_a = self.audio_standardization.apply(o_a)
         if x_a.ndim != 2:
             raise ConfigError(f"expected audio features of shape (n_frames, {self.n_audio})")
@@ -145,6 +155,8 @@ class SpeechModel:
             x_v = mmse_visual(x_a, self.hmm, n_visual=self.n_visual)
         else:
             x_v = viterbi_visual(x_a, self.hmm, n_visual=self.n_visual)
+        if smoothing:
+            x_v = smooth_trajectory(x_v, sigma=smoothing)
         return self.visual_standardization.invert(x_v)
 
     def visual_from_audio(
@@ -159,6 +171,7 @@ class SpeechModel:
         n_iter: int = 30,
         tol: float = 1e-3,
         random_state=0,
+        smoothing: float = 0.0,
     ) -> np.ndarray:
         """Visual parameters for every video frame of a waveform, in original units.
 
@@ -174,7 +187,7 @@ class SpeechModel:
             were learned per frame at :attr:`fps`.
         n_frames : int, optional
             Number of frames; default the whole frames the waveform spans.
-        method, init, n_iter, tol, random_state
+        method, init, n_iter, tol, random_state, smoothing
             See :meth:`visual_from_features`.
 
         Returns
@@ -193,7 +206,13 @@ class SpeechModel:
             waveform, sr=sample_rate, fps=fps, n_frames=n_frames, config=self.feature_config
         )
         return self.visual_from_features(
-            o_a, method=method, init=init, n_iter=n_iter, tol=tol, random_state=random_state
+            o_a,
+            method=method,
+            init=init,
+            n_iter=n_iter,
+            tol=tol,
+            random_state=random_state,
+            smoothing=smoothing,
         )
 
     # -- storage --------------------------------------------------------------------------

@@ -29,6 +29,7 @@ __all__ = [
     "corpus_features",
     "visual_columns",
     "train_model",
+    "fit_speech_model",
 ]
 
 _log = logging.getLogger(__name__)
@@ -88,6 +89,7 @@ def train_model(
     n_iter: int = 30,
     tol: float = 1e-4,
     covariance_floor: float = 1e-3,
+    transition_floor: float = 1e-5,
     split: str = "train",
     random_state=0,
     verbose: bool = False,
@@ -102,7 +104,7 @@ def train_model(
     config : FeatureConfig, optional
         Audio feature configuration (default ``FeatureConfig()``: 11 MFCCs, context ±3).
     covariance : {"full", "diag"}
-    n_iter, tol, covariance_floor, random_state
+    n_iter, tol, covariance_floor, transition_floor, random_state
         Passed to :class:`avhead.hmm.AVHMM`.
     split : str
         The corpus split to train on.
@@ -116,11 +118,94 @@ def train_model(
         raise ConfigError(f"config must be a FeatureConfig, got {type(config).__name__}")
     tic = time.perf_counter()
     feats = corpus_features(corpus, split=split, config=config, verbose=verbose)
+    return fit_speech_model(
+        feats,
+        config=config,
+        visual_names=corpus.visual_names,
+        fps=corpus.fps,
+        n_states=n_states,
+        n_mixtures=n_mixtures,
+        covariance=covariance,
+        n_iter=n_iter,
+        tol=tol,
+        covariance_floor=covariance_floor,
+        transition_floor=transition_floor,
+        random_state=random_state,
+        verbose=verbose,
+        metadata={
+            "corpus": str(corpus.root),
+            "corpus_source": corpus.meta.get("source", {}),
+            "split": split,
+        },
+        started=tic,
+    )
+
+
+def fit_speech_model(
+    feats: Sequence[UtteranceFeatures],
+    *,
+    config: FeatureConfig,
+    visual_names: Sequence[str],
+    fps: float,
+    n_states: int = 28,
+    n_mixtures: int = 5,
+    covariance: str = "full",
+    n_iter: int = 30,
+    tol: float = 1e-4,
+    covariance_floor: float = 1e-3,
+    transition_floor: float = 1e-5,
+    random_state=0,
+    verbose: bool = False,
+    metadata: dict | None = None,
+    started: float | None = None,
+) -> SpeechModel:
+    """Fit a speech-to-visual model to already computed features (see :func:`train_model`).
+
+    Experiments that train many models on the same utterances compute the features once
+    (:func:`corpus_features` or :func:`utterance_features`) and call this.
+
+    Parameters
+    ----------
+    feats : sequence of UtteranceFeatures
+        Unstandardised audio features (computed with ``config``) and visual parameters
+        (columns ``visual_names``), one entry per training utterance.
+    config : FeatureConfig
+        The configuration the audio features were computed with (stored in the model).
+    visual_names : sequence of str
+        Names of the visual columns.
+    fps : float
+        Frame rate of the features.
+    n_states, n_mixtures, covariance, n_iter, tol, covariance_floor, transition_floor,
+    random_state, verbose
+        As for :func:`train_model`.
+    metadata : dict, optional
+        Extra JSON-compatible training information stored in the model.
+    started : float, optional
+        ``time.perf_counter()`` at the start of the work (for the recorded training time).
+    """
+    tic = time.perf_counter() if started is None else started
+    if not isinstance(config, FeatureConfig):
+        raise ConfigError(f"config must be a FeatureConfig, got {type(config).__name__}")
+    feats = list(feats)
+    if not feats:
+        raise CorpusError("no training utterances: expected at least one")
+    visual_names = tuple(str(n) for n in visual_names)
+    for f in feats:
+        if f.audio.ndim != 2 or f.audio.shape[1] != config.n_audio:
+            raise ConfigError(
+                f"utterance {f.id!r}: expected audio features of shape (n_frames, "
+                f"{config.n_audio}) for the feature configuration, got {f.audio.shape}"
+            )
+        if f.visual.shape != (len(f.audio), len(visual_names)):
+            raise ConfigError(
+                f"utterance {f.id!r}: expected visual parameters of shape "
+                f"({len(f.audio)}, {len(visual_names)}), got {f.visual.shape}"
+            )
     audio = np.concatenate([f.audio for f in feats])
     visual = np.concatenate([f.visual for f in feats])
     lengths = np.array([len(f.audio) for f in feats])
     if not np.all(np.isfinite(visual)):
-        raise CorpusError(f"corpus {corpus.root}: visual parameters hold NaN or infinite values")
+        raise CorpusError("training visual parameters hold NaN or infinite values")
     audio_std = Standardization.fit(audio)
     visual_std = Standardization.fit(visual)
     X = np.hstack([audio_std.apply(audio), visual_std.apply(visual)])
@@ -139,30 +224,32 @@ def train_model(
         n_iter=n_iter,
         tol=tol,
         covariance_floor=covariance_floor,
+        transition_floor=transition_floor,
         random_state=random_state,
         verbose=verbose,
     ).fit(X, lengths)
-    metadata = {
-        "corpus": str(corpus.root),
-        "corpus_source": corpus.meta.get("source", {}),
-        "split": split,
-        "utterances": [f.id for f in feats],
-        "n_frames": len(X),
-        "n_states": n_states,
-        "n_mixtures": n_mixtures,
-        "covariance": covariance,
-        "covariance_floor": covariance_floor,
-        "random_state": None if random_state is None else str(random_state),
-        "em": hmm.monitor_.to_dict(),
-        "train_log_likelihood_per_frame": hmm.monitor_.history[-1] / len(X),
-        "seconds": round(time.perf_counter() - tic, 3),
-    }
+    meta = dict(metadata or {})
+    meta.update(
+        {
+            "utterances": [f.id for f in feats],
+            "n_frames": len(X),
+            "n_states": n_states,
+            "n_mixtures": n_mixtures,
+            "covariance": covariance,
+            "covariance_floor": covariance_floor,
+            "transition_floor": transition_floor,
+            "random_state": None if random_state is None else str(random_state),
+            "em": hmm.monitor_.to_dict(),
+            "train_log_likelihood_per_frame": hmm.monitor_.history[-1] / len(X),
+            "seconds": round(time.perf_counter() - tic, 3),
+        }
+    )
     return SpeechModel(
         hmm=hmm.params_,
         feature_config=config,
         audio_standardization=audio_std,
         visual_standardization=visual_std,
-        visual_names=corpus.visual_names,
-        fps=corpus.fps,
-        metadata=metadata,
+        visual_names=visual_names,
+        fps=fps,
+        metadata=meta,
     )

@@ -26,6 +26,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("conditional", "random"), default="conditional")
     p.add_argument("--iterations", type=int, default=30, help="maximum HMMI iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the random HMMI start")
+    p.add_argument(
+        "--smooth",
+        type=float,
+        default=0.0,
+        metavar="FRAMES",
+        help="smooth the estimate with a Gaussian of this many frames (default 0: none; "
+        "not in the paper)",
+    )
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     p.set_defaults(func=run)
     return p
@@ -55,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
         init=args.init,
         n_iter=args.iterations,
         random_state=args.seed,
+        smoothing=args.smooth,
         show_progress=True,
     )
     print(result.table())

@@ -36,6 +36,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=None, help="frame rate (default: the model's)")
     p.add_argument("--iterations", type=int, default=30, help="maximum HMMI iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the random HMMI start")
+    p.add_argument(
+        "--smooth",
+        type=float,
+        default=0.0,
+        metavar="FRAMES",
+        help="smooth the estimate with a Gaussian of this many frames (default 0: none; "
+        "not in the paper)",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -69,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         init=args.init,
         n_iter=args.iterations,
         random_state=args.seed,
+        smoothing=args.smooth,
     )
     times = np.arange(len(visual)) / fps
     buf = io.StringIO()

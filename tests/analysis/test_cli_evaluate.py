@@ -27,6 +27,15 @@ def test_evaluate_other_split_and_method(synthetic_model_file, synthetic_corpus,
     assert "mmse on split 'train': 12 utterances" in capsys.readouterr().out
 
 
+def test_evaluate_smoothed(synthetic_model_file, synthetic_corpus, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    code = main(["-q", "evaluate", "--model", str(synthetic_model_file), "--corpus",
+                 str(synthetic_corpus.root), "--smooth", "1.5", "--json", str(out)])  # fmt: skip
+    assert code == 0
+    assert "hmmi (init conditional), smoothed 1.5 frames on split 'test'" in capsys.readouterr().out
+    assert json.loads(out.read_text())["smoothing_frames"] == 1.5
+
+
 @pytest.mark.parametrize(
     ("case", "fragment"),
     [
@@ -34,6 +43,7 @@ def test_evaluate_other_split_and_method(synthetic_model_file, synthetic_corpus,
         ("missing_model", "does not exist"),
         ("other_version", "expected avhead model format version 1, found 7"),
         ("bad_split", "no utterance in split 'dev'"),
+        ("bad_smoothing", "smoothing must be a number of frames >= 0, got -1.0"),
     ],
 )
 def test_evaluate_bad_input(
@@ -51,6 +61,8 @@ def test_evaluate_bad_input(
         write_npz(model, fmt="avhead-model", version=7, header=header, arrays=arrays)
     elif case == "bad_split":
         extra = ["--split", "dev"]
+    elif case == "bad_smoothing":
+        extra = ["--smooth", "-1"]
     out = tmp_path / "res" / "eval.json"
     code = main(
         ["-q", "evaluate", "--model", model, "--corpus", corpus, "--json", str(out), *extra]

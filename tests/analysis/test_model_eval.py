@@ -83,3 +83,42 @@ def test_bad_requests(synthetic_model, synthetic_corpus, tmp_path, rng):
     )
     with pytest.raises(AnalysisError, match="has no utterance to score"):
         evaluate_model(synthetic_model, tmp_path / "short")
+
+
+def test_features_give_the_same_evaluation(synthetic_model, synthetic_corpus, evaluation):
+    from analysis.model_eval import evaluate_features
+    from avhead.training import corpus_features
+
+    feats = corpus_features(synthetic_corpus, split="test", config=synthetic_model.feature_config)
+    result = evaluate_features(synthetic_model, feats, fps=25.0, split="held-out")
+    np.testing.assert_allclose(result.acc_per_utterance, evaluation.acc_per_utterance)
+    np.testing.assert_allclose(result.amse_per_utterance, evaluation.amse_per_utterance)
+    assert result.split == "held-out" and result.utterance_ids == evaluation.utterance_ids
+    empty = evaluate_features(synthetic_model, [], fps=25.0)
+    assert empty.utterance_ids == () and empty.acc_per_utterance.shape == (0, 4)
+
+
+def test_smoothed_evaluation(synthetic_model, synthetic_corpus, evaluation):
+    from avhead.inversion import smooth_trajectory
+
+    smoothed = evaluate_model(synthetic_model, synthetic_corpus, smoothing=1.0)
+    assert smoothed.smoothing == 1.0 and smoothed.to_dict()["smoothing_frames"] == 1.0
+    assert "smoothed 1 frames" in smoothed.table().splitlines()[0]
+    for a, b in zip(smoothed.trajectories, evaluation.trajectories, strict=True):
+        np.testing.assert_allclose(a.estimated, smooth_trajectory(b.estimated, sigma=1.0))
+    assert evaluation.to_dict()["smoothing_frames"] == 0.0
+
+
+def test_evaluate_features_bad_input(synthetic_model, synthetic_corpus):
+    from analysis.model_eval import evaluate_features
+    from avhead.errors import ConfigError
+    from avhead.training import UtteranceFeatures, corpus_features
+
+    feats = corpus_features(synthetic_corpus, split="test", config=synthetic_model.feature_config)
+    bad = [UtteranceFeatures("x", feats[0].audio, feats[0].visual[:-1])]
+    with pytest.raises(AnalysisError, match=r"utterance 'x': expected true visual parameters"):
+        evaluate_features(synthetic_model, bad, fps=25.0)
+    with pytest.raises(AnalysisError, match="method must be one of"):
+        evaluate_features(synthetic_model, feats, fps=25.0, method="oracle")
+    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0"):
+        evaluate_features(synthetic_model, feats, fps=25.0, smoothing=-1.0)

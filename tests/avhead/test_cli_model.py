@@ -119,6 +119,18 @@ def test_invert_other_rate_and_a_wav(synthetic_corpus, synthetic_model_file, tmp
     assert len(rows) == int(len(y) / sr * 30)
 
 
+def test_invert_smoothed(synthetic_corpus, synthetic_model_file, tmp_path):
+    utt = synthetic_corpus.split("test")[0]
+    tables = {}
+    for smooth in ("0", "2"):
+        out = tmp_path / f"p{smooth}.csv"
+        assert main(["-q", "invert", str(utt.audio_path), "--model", str(synthetic_model_file),
+                     "-o", str(out), "--smooth", smooth]) == 0  # fmt: skip
+        tables[smooth] = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1:]
+    rough = np.abs(np.diff(tables["0"], axis=0)).sum()
+    assert np.abs(np.diff(tables["2"], axis=0)).sum() < 0.8 * rough
+
+
 def make_version_2(model_file, target):
     header, arrays = read_npz(model_file, fmt="avhead-model", version=1, error=ModelError, what="m")
     header = {k: v for k, v in header.items() if k not in ("format", "version")}
@@ -135,6 +147,7 @@ def make_version_2(model_file, target):
         ("not_audio", ["not.wav"]),
         ("empty_audio", ["empty (0 bytes)"]),
         ("bad_fps", ["--fps must be a positive number"]),
+        ("bad_smoothing", ["smoothing must be a number of frames >= 0, got -0.5"]),
     ],
 )
 def test_invert_bad_input(
@@ -161,6 +174,8 @@ def test_invert_bad_input(
         audio.write_bytes(b"")
     elif case == "bad_fps":
         extra = ["--fps", "0"]
+    elif case == "bad_smoothing":
+        extra = ["--smooth", "-0.5"]
     out = tmp_path / "result" / "params.csv"
     assert main(["-q", "invert", str(audio), "--model", str(model), "-o", str(out), *extra]) == 2
     assert_one_line_error(capsys, *fragments)

@@ -5,7 +5,13 @@ from scipy.stats import multivariate_normal
 from avhead.errors import ConfigError
 from avhead.hmm import AVHMM, HMMParams
 from avhead.hmm.emissions import GaussianEmissions
-from avhead.inversion import invert_visual, joint_log_likelihood, mmse_visual, viterbi_visual
+from avhead.inversion import (
+    invert_visual,
+    joint_log_likelihood,
+    mmse_visual,
+    smooth_trajectory,
+    viterbi_visual,
+)
 
 N_AUDIO, N_VISUAL = 6, 2
 
@@ -204,3 +210,36 @@ def test_bad_audio(rng):
         mmse_visual(np.full((4, N_AUDIO), np.nan), params, n_visual=N_VISUAL)
     with pytest.raises(ConfigError, match="expected audio features of shape"):
         viterbi_visual(np.zeros((0, N_AUDIO)), params, n_visual=N_VISUAL)
+
+
+def test_smoothing_a_trajectory(rng):
+    x = np.zeros((60, 2))
+    x[30:, 0] = 1.0  # a step
+    x[:, 1] = 0.5  # a constant
+    y = smooth_trajectory(x, sigma=2.0)
+    assert y.shape == x.shape
+    np.testing.assert_allclose(y[:, 1], 0.5)
+    assert np.all(np.diff(y[:, 0]) >= -1e-15)  # still monotone, now gradual
+    assert 0.0 < y[29, 0] < 0.5 < y[30, 0] < 1.0
+    np.testing.assert_allclose(y[[0, -1], 0], [0.0, 1.0], atol=1e-6)  # edges repeat
+    noise = rng.normal(size=(400, 2))
+    assert smooth_trajectory(noise, sigma=1.0).std() < 0.7 * noise.std()
+    same = smooth_trajectory(x, sigma=0)
+    np.testing.assert_array_equal(same, x)
+    assert same is not x
+
+
+@pytest.mark.parametrize(
+    ("x", "sigma", "match"),
+    [
+        (np.zeros((5, 2)), -1.0, "smoothing must be a number of frames >= 0, got -1.0"),
+        (np.zeros((5, 2)), float("nan"), "smoothing must be a number of frames >= 0"),
+        (np.zeros((5, 2)), "2", "smoothing must be a number of frames >= 0, got '2'"),
+        (np.zeros((5, 2)), True, "smoothing must be a number"),
+        (np.zeros(5), 1.0, r"expected visual trajectories of shape \(n_frames >= 1, n_visual\)"),
+        (np.zeros((0, 2)), 1.0, "expected visual trajectories"),
+    ],
+)
+def test_smoothing_bad_arguments(x, sigma, match):
+    with pytest.raises(ConfigError, match=match):
+        smooth_trajectory(x, sigma=sigma)

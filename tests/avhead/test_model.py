@@ -86,8 +86,22 @@ def test_visual_from_audio_frame_count(rng):
     np.testing.assert_allclose(model.visual_from_features(o_a), v)
 
 
+def test_smoothing_the_estimate(rng):
+    from avhead.inversion import smooth_trajectory
+
+    model = random_model(rng)
+    o_a = model.audio_standardization.invert(rng.normal(size=(40, model.n_audio)))
+    for method in ("hmmi", "mmse", "viterbi"):
+        raw = model.visual_from_features(o_a, method=method)
+        smooth = model.visual_from_features(o_a, method=method, smoothing=1.5)
+        np.testing.assert_allclose(smooth, smooth_trajectory(raw, sigma=1.5), atol=1e-12)
+        assert np.abs(np.diff(smooth, axis=0)).sum() < np.abs(np.diff(raw, axis=0)).sum()
+
+
 def test_bad_conversion_arguments(rng):
     model = random_model(rng)
+    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0, got -2"):
+        model.visual_from_features(np.zeros((5, model.n_audio)), smoothing=-2)
     with pytest.raises(ConfigError, match="method must be one of"):
         model.visual_from_features(np.zeros((5, model.n_audio)), method="lookup")
     with pytest.raises(ConfigError, match="columns"):

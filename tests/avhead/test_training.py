@@ -6,7 +6,13 @@ import pytest
 from avhead.corpus.format import CorpusWriter
 from avhead.errors import ConfigError, CorpusError
 from avhead.features import FeatureConfig
-from avhead.training import corpus_features, train_model, visual_columns
+from avhead.training import (
+    UtteranceFeatures,
+    corpus_features,
+    fit_speech_model,
+    train_model,
+    visual_columns,
+)
 
 
 def test_trained_model_describes_the_corpus(synthetic_corpus, synthetic_model):
@@ -85,3 +91,50 @@ def test_utterance_shorter_than_the_context(tmp_path, rng):
         )
     model = train_model(tmp_path / "c", n_states=2, n_mixtures=2, n_iter=3)
     assert np.all(np.isfinite(model.hmm.means))
+
+
+def test_fit_from_features_is_train_model(synthetic_corpus):
+    """Precomputed features give the same model as training from the corpus."""
+    config = FeatureConfig(context=1)
+    feats = corpus_features(synthetic_corpus, split="train", config=config)
+    kwargs = {
+        "n_states": 3,
+        "n_mixtures": 2,
+        "n_iter": 4,
+        "covariance_floor": 0.1,
+        "random_state": 3,
+    }
+    a = train_model(synthetic_corpus, config=config, **kwargs)
+    b = fit_speech_model(
+        feats,
+        config=config,
+        visual_names=synthetic_corpus.visual_names,
+        fps=synthetic_corpus.fps,
+        metadata={"note": "from features"},
+        **kwargs,
+    )
+    assert a.hmm.allclose(b.hmm, rtol=1e-12)
+    assert a.audio_standardization == b.audio_standardization
+    assert b.metadata["note"] == "from features" and b.metadata["covariance_floor"] == 0.1
+    assert b.metadata["utterances"] == [f.id for f in feats]
+    assert a.metadata["split"] == "train" and a.metadata["transition_floor"] == 1e-5
+
+
+def test_fit_from_features_bad_input(synthetic_corpus):
+    config = FeatureConfig(context=1)
+    feats = corpus_features(synthetic_corpus, split="test", config=config)
+    common = {
+        "visual_names": synthetic_corpus.visual_names,
+        "fps": 25.0,
+        "n_states": 2,
+        "n_mixtures": 1,
+    }
+    with pytest.raises(CorpusError, match="no training utterances"):
+        fit_speech_model([], config=config, **common)
+    with pytest.raises(ConfigError, match="config must be a FeatureConfig"):
+        fit_speech_model(feats, config=None, **common)
+    with pytest.raises(ConfigError, match=r"expected audio features of shape \(n_frames, 77\)"):
+        fit_speech_model(feats, config=FeatureConfig(context=3), **common)
+    short = [UtteranceFeatures(feats[0].id, feats[0].audio, feats[0].visual[:, :2]), *feats[1:]]
+    with pytest.raises(ConfigError, match=rf"utterance '{feats[0].id}': expected visual"):
+        fit_speech_model(short, config=config, **common)
