@@ -29,9 +29,13 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
     ("track", "avhead.cli.track"),
+    ("corpus", "avhead.cli.corpus"),
     ("train", "avhead.cli.train"),
     ("invert", "avhead.cli.invert"),
     ("evaluate", "analysis.cli.evaluate"),
+    ("sweep", "analysis.cli.sweep"),
+    ("fit", "avhead.cli.fit"),
+    ("animate", "avhead.cli.animate"),
 )
 
 _log = logging.getLogger("avhead")
