@@ -12,9 +12,9 @@ smoothed afterwards (a Gaussian of 0.5-2 frames; not in the paper). The candidat
 one thing at a time from the paper's configuration (N = 28, M = 5, t_c = 3, full
 covariances, 11 MFCCs): the covariance floor, N, M, t_c, EM iterations, the transition
 floor, diagonal covariances, smoothing of the training targets, and a few audio-feature
-settings beyond the paper (labelled). Results go to ``benchmarks/results/paper_tuning.json``
-and ``.md``; per-fold predictions are cached under ``/work/cache/paper/cv`` so that an
-interrupted run resumes.
+settings beyond the paper (labelled), then those that helped, combined. Results go to
+``benchmarks/results/paper_tuning.json`` and ``.md``; per-fold predictions are cached
+under ``/work/cache/paper/cv`` so that an interrupted run resumes.
 """
 
 from __future__ import annotations
@@ -155,6 +155,31 @@ def candidates(floor: float) -> list[Candidate]:
         out.append(
             Candidate(name, "audio features", f"{note} ({fl})", cfg, base, beyond_paper=True)
         )
+    return out
+
+
+def combined_candidates(floor: float) -> list[Candidate]:
+    """Stage 3: the audio-feature changes that helped in stage 2, combined (beyond the paper)."""
+    base = Hyper(covariance_floor=floor)
+    fl = f"floor {floor:g}"
+    out = []
+    for name, note, cfg, hyper in (
+        (
+            "mfcc13-window60ms",
+            "13 MFCCs, 60 ms window",
+            FeatureConfig(n_mfcc=13, window_s=0.06),
+            base,
+        ),
+        ("mfcc16", "16 MFCCs", FeatureConfig(n_mfcc=16), base),
+        ("mfcc20-mels40", "20 MFCCs, 40 mel bands", FeatureConfig(n_mfcc=20, n_mels=40), base),
+        (
+            "mfcc16-window60ms",
+            "16 MFCCs, 60 ms window",
+            FeatureConfig(n_mfcc=16, window_s=0.06),
+            base,
+        ),
+    ):
+        out.append(Candidate(name, "combined", f"{note} ({fl})", cfg, hyper, beyond_paper=True))
     return out
 
 
@@ -336,6 +361,7 @@ def main(argv=None) -> int:
         floor = max(stage1, key=mmse_acc)["hyper"]["covariance_floor"] if stage1 else 0.5
     print(f"stage 2 from covariance floor {floor:g}", flush=True)
     run(candidates(floor))
+    run(combined_candidates(floor))
     if args.only:
         return 0
     best = max(range(len(docs)), key=lambda i: mmse_acc(docs[i]))
