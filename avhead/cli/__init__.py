@@ -36,6 +36,12 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sweep", "analysis.cli.sweep"),
     ("fit", "avhead.cli.fit"),
     ("animate", "avhead.cli.animate"),
+    ("report", "analysis.cli.report"),
+    ("check", "analysis.cli.check"),
+    ("protocol", "perceptual.cli.protocol"),
+    ("stimuli", "perceptual.cli.stimuli"),
+    ("experiment", "perceptual.cli.experiment"),
+    ("demo", "analysis.cli.demo"),
 )
 
 _log = logging.getLogger("avhead")

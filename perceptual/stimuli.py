@@ -1,0 +1,402 @@
+"""The stimulus generator: one blinded mp4 per token x condition x SNR, and the manifest.
+
+:func:`~perceptual.stimulus_plan.plan_build` turns a protocol into a :class:`BuildPlan`
+(tokens, clip ids, noise seeds, measured levels, the one gain that keeps every clip below the
+peak limit) without rendering anything; :func:`build_stimuli` renders the clips that are not
+there yet (in parallel, one task per token: the token is decoded once and each condition's
+frames are made once, then encoded with each SNR's audio), writes the reference noise and the
+manifest. See ``docs/stimuli.md``.
+
+Each condition is one function from a :class:`TokenContext` to the frames of the whole clip
+(:data:`perceptual.conditions.CONDITION_FRAMES`): the noise lead, the token, the noise lag. All
+four conditions of a (token, SNR) share the same audio samples, so they differ only in what is
+seen.
+
+Re-running a build skips finished clips (clips are written atomically, so a file that exists is
+complete); a build killed midway and restarted produces the same bytes, because everything is
+seeded and the encoder is bit-exact (:class:`avhead.video.VideoWriter`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from avhead.errors import StimulusError
+from perceptual.conditions import CONDITION_FRAMES, TokenContext
+from perceptual.protocol import Protocol, load_protocol
+from perceptual.stimulus_plan import BuildPlan, ClipPlan, TokenPlan, _mix, plan_build
+from perceptual.stimulus_set import (
+    CLIPS_DIR,
+    MANIFEST_CSV,
+    MANIFEST_JSON,
+    REFERENCE_NOISE,
+    StimulusSet,
+    StimulusSetWriter,
+    load_stimulus_set,
+    sha256_file,
+)
+
+__all__ = [
+    "ClipPlan",
+    "TokenPlan",
+    "BuildPlan",
+    "BuildResult",
+    "TokenContext",
+    "CONDITION_FRAMES",
+    "plan_build",
+    "build_stimuli",
+    "load_stimulus_set",
+    "StimulusSet",
+]
+
+_log = logging.getLogger(__name__)
+REFERENCE_NOISE_S = 10.0
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering one token's clips (runs in a worker process)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _TokenJob:
+    protocol_path: str | None
+    protocol_text: str
+    protocol_sha256: str
+    tplan: TokenPlan
+    clips: tuple[ClipPlan, ...]
+    spectrum: tuple[np.ndarray, np.ndarray] | None
+    gain_db: float
+    out_dir: str
+    model_path: str | None
+    head: str
+
+
+def _worker_init() -> None:
+    """Worker set-up: one OpenCV thread per worker, and die with the parent (Linux).
+
+    Without the parent-death signal, workers of a build killed with SIGKILL would go on
+    rendering the tasks already queued to them.
+    """
+    import signal
+    import sys
+
+    import cv2
+
+    cv2.setNumThreads(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
+    from avhead.video import VideoWriter
+    from perceptual.protocol import parse_protocol
+    from perceptual.tokens import load_token_media
+
+    protocol = parse_protocol(
+        job.protocol_text,
+        path=Path(job.protocol_path) if job.protocol_path else None,
+        sha256=job.protocol_sha256,
+    )
+    out = protocol.output
+    media = load_token_media(job.tplan.token, fps=out.fps, sample_rate=out.sample_rate)
+    ctx = TokenContext(
+        protocol=protocol,
+        plan=job.tplan,
+        media=media,
+        model_path=Path(job.model_path) if job.model_path else None,
+        head=job.head,
+    )
+    frames_by_condition: dict[str, np.ndarray] = {}
+    audio_by_seed: dict[tuple[float, int], np.ndarray] = {}
+    gain = 10.0 ** (job.gain_db / 20.0)
+    notes: dict[str, dict[str, Any]] = {}
+    for clip in job.clips:
+        if clip.condition not in frames_by_condition:
+            frames_by_condition[clip.condition] = CONDITION_FRAMES[clip.condition](ctx)
+        key = (clip.snr_db, clip.noise_seed)
+        if key not in audio_by_seed:
+            m = _mix(protocol, media.audio, job.tplan, clip.snr_db, clip.noise_seed, job.spectrum)
+            audio_by_seed[key] = (m.mixture * gain).astype(np.float32)
+        frames = frames_by_condition[clip.condition]
+        path = Path(job.out_dir) / clip.file
+        with VideoWriter(
+            path,
+            fps=out.fps,
+            size=(out.width, out.height),
+            audio=audio_by_seed[key],
+            sample_rate=out.sample_rate,
+            crf=out.crf,
+            audio_bitrate=out.audio_bitrate,
+        ) as writer:
+            for frame in frames:
+                writer.write(frame)
+        notes[clip.id] = dict(ctx.info.get(clip.condition, {}))
+    return notes
+
+
+# --------------------------------------------------------------------------------------------
+# The build
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    root: Path
+    n_clips: int
+    n_rendered: int
+    n_skipped: int
+    gain_db: float
+
+
+BUILD_STATE = ".build.json"
+
+
+def build_stimuli(
+    protocol: Protocol | str | Path,
+    out_dir: str | Path,
+    *,
+    model: str | Path | None = None,
+    head: str | None = None,
+    jobs: int | None = None,
+) -> BuildResult:
+    """Build (or complete) the stimulus set of ``protocol`` in ``out_dir``.
+
+    Parameters
+    ----------
+    protocol : Protocol or path
+    out_dir : path
+        The stimulus-set folder; an existing set of the same protocol is completed (finished
+        clips are kept), a folder holding another protocol's set is refused.
+    model, head
+        Override the protocol's ``[model] path`` and ``[head] name``.
+    jobs : int, optional
+        Worker processes (default: the number of cores; 1 renders in this process).
+    """
+    from avhead import __version__
+    from avhead._atomic import atomic_write_text
+    from avhead._progress import progress
+
+    if not isinstance(protocol, Protocol):
+        protocol = load_protocol(protocol)
+    root = Path(out_dir)
+    _check_folder(root, protocol)
+    plan = plan_build(protocol, model=model, head=head)
+    model_path = None
+    if protocol.needs_model:
+        model_path = str(
+            Path(model) if model is not None else protocol.resolve_path(protocol.model.path)
+        )
+    clips_dir = root / CLIPS_DIR
+    clips_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(
+        root / BUILD_STATE,
+        json.dumps({"protocol": protocol.name, "protocol_sha256": protocol.sha256}) + "\n",
+    )
+    planned = {c.id for c in plan.clips}
+    for stale in sorted(clips_dir.iterdir()):
+        # left-overs: temporary files of a killed build, clips of an earlier plan
+        if stale.name.startswith(".") or stale.stem not in planned:
+            _log.info("removing %s (not part of this plan)", stale.name)
+            if stale.is_file():
+                stale.unlink()
+    # clips the previous manifest knows but whose bytes changed are rendered again
+    if (root / MANIFEST_JSON).is_file():
+        with contextlib.suppress(StimulusError):
+            previous = load_stimulus_set(root, check_files=False)
+            for clip in previous.clips:
+                if clip.path.is_file() and (
+                    clip.path.stat().st_size != clip.size_bytes
+                    or sha256_file(clip.path) != clip.sha256
+                ):
+                    _log.warning(
+                        "%s was altered since the last build: rendering it again", clip.file
+                    )
+                    clip.path.unlink()
+    # the manifest is rewritten at the end; until then it must not describe a partial set
+    for name in (MANIFEST_JSON, MANIFEST_CSV):
+        with contextlib.suppress(FileNotFoundError):
+            (root / name).unlink()
+
+    todo: dict[str, list[ClipPlan]] = {}
+    for clip in plan.clips:
+        if not (root / clip.file).is_file():
+            todo.setdefault(clip.token.id, []).append(clip)
+    n_todo = sum(len(v) for v in todo.values())
+    n_skip = len(plan.clips) - n_todo
+    if n_skip:
+        _log.info("%d of %d clips already built: skipped", n_skip, len(plan.clips))
+    tplans = {tp.token.id: tp for tp in plan.tokens}
+    job_list = [
+        _TokenJob(
+            protocol_path=str(protocol.path) if protocol.path else None,
+            protocol_text=protocol.text,
+            protocol_sha256=protocol.sha256,
+            tplan=tplans[tid],
+            clips=tuple(sorted(clips, key=lambda c: (c.condition, c.snr_db, c.id))),
+            spectrum=plan.spectrum,
+            gain_db=plan.gain_db,
+            out_dir=str(root),
+            model_path=model_path,
+            head=plan.head,
+        )
+        for tid, clips in sorted(todo.items())
+    ]
+    jobs = jobs or os.cpu_count() or 1
+    notes: dict[str, dict[str, Any]] = {}
+    bar = progress(total=n_todo, desc="rendering clips", unit="clip")
+    try:
+        if jobs == 1 or len(job_list) <= 1:
+            for job in job_list:
+                notes.update(_render_token(job))
+                bar.update(len(job.clips))
+        else:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                max_workers=jobs, mp_context=ctx, initializer=_worker_init
+            ) as pool:
+                futures = {pool.submit(_render_token, job): job for job in job_list}
+                for fut in as_completed(futures):
+                    notes.update(fut.result())
+                    bar.update(len(futures[fut].clips))
+    finally:
+        bar.close()
+
+    ref = _write_reference_noise(plan, root)
+    rows = []
+    for clip in plan.clips:
+        path = root / clip.file
+        tp = tplans[clip.token.id]
+        row = {
+            "id": clip.id,
+            "file": clip.file,
+            "sha256": sha256_file(path),
+            "size_bytes": path.stat().st_size,
+            "duration_s": round(tp.n_frames / protocol.output.fps, 6),
+            "n_frames": tp.n_frames,
+            "role": clip.role,
+            "condition": clip.condition,
+            "snr_db": clip.snr_db,
+            "label": clip.token.label,
+            "token": clip.token.id,
+            "measured_snr_db": round(clip.measured_snr_db, 4),
+            "whole_clip_snr_db": round(clip.whole_clip_snr_db, 4),
+            "speech_level_dbfs": round(clip.speech_level_dbfs, 4),
+            "noise_level_dbfs": round(clip.noise_level_dbfs, 4),
+            "gain_db": round(plan.gain_db, 4),
+            "noise_seed": clip.noise_seed,
+            "source": str(clip.token.video.name),
+            "source_start_s": clip.token.start_s,
+            "source_end_s": clip.token.end_s,
+            "lead_frames": tp.lead_frames,
+            "token_frames": tp.token_frames,
+            "lag_frames": tp.lag_frames,
+        }
+        row.update(notes.get(clip.id, {}))
+        rows.append(row)
+    header = {
+        "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": protocol.text},
+        "model_sha256": plan.model_sha256,
+        "head": plan.head,
+        "head_sha256": plan.head_sha256,
+        "seeds": {
+            "protocol": protocol.seed,
+            "noise": "sha256('avhead-noise|seed|token|snr')[:8] per (token, SNR), see noise_seed",
+            "practice": [protocol.seed, 11],
+            "token_choice": [protocol.seed, 7],
+        },
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "avhead_version": __version__,
+        "reference_noise": ref,
+        "plan": {
+            "n_main": plan.n_main,
+            "n_practice": plan.n_practice,
+            "n_tokens": len({c.token.id for c in plan.clips if c.role == "main"}),
+            "conditions": list(protocol.conditions),
+            "snrs_db": list(protocol.snrs_db),
+            "gain_db": plan.gain_db,
+            "max_peak_dbfs": plan.max_peak_dbfs,
+            "training_check": plan.training_origin or "no model used",
+            "dropped_training_tokens": plan.dropped_training_tokens,
+            "noise": {
+                "type": protocol.noise.type,
+                "snr_reference": protocol.noise.snr_reference,
+                "level_reference": protocol.noise.level_reference,
+                "level_dbfs": protocol.noise.level_dbfs,
+            },
+        },
+    }
+    StimulusSetWriter(root, header).write(rows)
+    atomic_write_text(
+        root / BUILD_STATE,
+        json.dumps(
+            {"protocol": protocol.name, "protocol_sha256": protocol.sha256, "complete": True}
+        )
+        + "\n",
+    )
+    return BuildResult(
+        root=root,
+        n_clips=len(plan.clips),
+        n_rendered=n_todo,
+        n_skipped=n_skip,
+        gain_db=plan.gain_db,
+    )
+
+
+def _check_folder(root: Path, protocol: Protocol) -> None:
+    if root.exists() and not root.is_dir():
+        raise StimulusError(f"{root} exists and is not a folder")
+    state = root / BUILD_STATE
+    if state.is_file():
+        try:
+            prev = json.loads(state.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            prev = {}
+        if prev.get("protocol") not in (None, protocol.name):
+            raise StimulusError(
+                f"{root} holds the stimulus set of protocol {prev.get('protocol')!r}, not "
+                f"{protocol.name!r}: build into another folder"
+            )
+    elif root.is_dir() and any(root.iterdir()) and not (root / MANIFEST_JSON).is_file():
+        raise StimulusError(f"{root} is not empty and holds no stimulus set: use a new folder")
+
+
+def _write_reference_noise(plan: BuildPlan, root: Path) -> dict[str, Any]:
+    """Write REFERENCE_NOISE_S seconds of the noise at the (loudest) presentation level."""
+    import soundfile as sf
+
+    from avhead._atomic import atomic_path
+    from perceptual.noise import make_noise, noise_seed, raised_cosine_ramps
+
+    p = plan.protocol
+    rate = p.output.sample_rate
+    level = max(c.noise_level_dbfs for c in plan.clips)
+    n = round(REFERENCE_NOISE_S * rate)
+    noise = make_noise(
+        n,
+        kind=p.noise.type,
+        sample_rate=rate,
+        rng=np.random.default_rng(noise_seed(p.seed, "reference-noise", 0.0)),
+        spectrum=plan.spectrum,
+    )
+    noise *= 10.0 ** (level / 20.0)
+    noise *= raised_cosine_ramps(n, ramp=round(p.noise.ramp_s * rate))
+    path = root / REFERENCE_NOISE
+    with atomic_path(path) as tmp:
+        sf.write(tmp, noise.astype(np.float32), rate, subtype="PCM_24", format="WAV")
+    return {"file": REFERENCE_NOISE, "sha256": sha256_file(path), "level_dbfs": round(level, 4)}
