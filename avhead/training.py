@@ -30,9 +30,17 @@ __all__ = [
     "visual_columns",
     "train_model",
     "fit_speech_model",
+    "DEFAULT_COVARIANCE_FLOOR",
 ]
 
 _log = logging.getLogger(__name__)
+
+#: Default covariance floor of speech-model training, relative to the data variance of each
+#: feature (eigenvalues in standardised coordinates). Chosen by cross-validation on the GRID s1
+#: training split (``benchmarks/paper_tuning.py``, ``docs/model_quality.md``): with the generic
+#: 1e-3 of :class:`avhead.hmm.AVHMM` the paper's N = 28, M = 5, t_c = 3 full-covariance model
+#: over-fits 15,000 frames (CV ACC 0.33); with 1.0 it reaches 0.83.
+DEFAULT_COVARIANCE_FLOOR = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +96,7 @@ def train_model(
     covariance: str = "full",
     n_iter: int = 30,
     tol: float = 1e-4,
-    covariance_floor: float = 1e-3,
+    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR,
     transition_floor: float = 1e-5,
     split: str = "train",
     random_state=0,
@@ -105,7 +113,10 @@ def train_model(
         Audio feature configuration (default ``FeatureConfig()``: 11 MFCCs, context ±3).
     covariance : {"full", "diag"}
     n_iter, tol, covariance_floor, transition_floor, random_state
-        Passed to :class:`avhead.hmm.AVHMM`.
+        Passed to :class:`avhead.hmm.AVHMM`. The covariance floor defaults to
+        :data:`DEFAULT_COVARIANCE_FLOOR` (1.0 x the data variance), not the estimator's
+        generic 1e-3: on a corpus of minutes of speech a full-covariance model with 77 audio
+        dimensions otherwise over-fits.
     split : str
         The corpus split to train on.
     verbose : bool
@@ -152,7 +163,7 @@ def fit_speech_model(
     covariance: str = "full",
     n_iter: int = 30,
     tol: float = 1e-4,
-    covariance_floor: float = 1e-3,
+    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR,
     transition_floor: float = 1e-5,
     random_state=0,
     verbose: bool = False,

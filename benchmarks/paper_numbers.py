@@ -7,18 +7,21 @@ the corpus's ``train`` split and scores them on its ``test`` split, which nothin
 reads (choices were made by ``benchmarks/paper_tuning.py`` on the training split):
 
 - ``paper``: N = 28, M = 5, t_c = 3, full covariances, the paper's audio features, with the
-  covariance floor chosen by cross-validation (``FLOOR``); k-means seeds 0, 1, 2;
-- ``paper-floor1e-3``: the same with the former default floor 1e-3 (over-fitted);
-- ``diag``: diagonal covariances, for contrast (floors ``FLOOR`` and 1e-3);
+  covariance floor chosen by cross-validation; k-means seeds 0, 1, 2;
+- ``paper-floor1e-3``: the same with the estimator's generic floor 1e-3 (over-fitted);
+- ``diag``: diagonal covariances, for contrast (the chosen floor and 1e-3);
+- ``best-...``: the best candidate of the cross-validation (audio features beyond the paper);
 - ``paper-no-lost``: ``paper`` without the training clips that have lost tracker frames;
 
 each with HMM inversion from the random start (the paper's) and from the conditional start,
-MMSE and Viterbi, and the MMSE estimate smoothed by a Gaussian of ``SMOOTH`` frames (not in
-the paper). AMSE (eq. 6) and ACC (eq. 7) per parameter and overall, aggregated as the mean
-over utterances of per-utterance values (eqs. 6-7 per utterance; the headline), pooled over
-all test frames, and over groups of 3 consecutive test utterances concatenated (as the
-paper's Fig. 5 shows 3 sentences). ``--noperson-corpus`` adds the same model trained and
-scored on a corpus tracked without the person model.
+MMSE and Viterbi, and the MMSE estimate smoothed by a Gaussian (not in the paper). The floor,
+the best candidate and the smoothing width are read from
+``benchmarks/results/paper_tuning.json`` (run ``paper_tuning.py`` first). AMSE (eq. 6) and
+ACC (eq. 7) per parameter and overall, aggregated as the mean over utterances of
+per-utterance values (eqs. 6-7 per utterance; the headline), pooled over all test frames,
+and over groups of 3 consecutive test utterances concatenated (as the paper's Fig. 5 shows 3
+sentences). ``--noperson-corpus`` adds the same model trained and scored on a corpus tracked
+without the person model.
 
 Writes ``benchmarks/results/paper_numbers.json`` and ``.md`` and the Fig. 5-style figure
 ``docs/images/fig5.png`` (waveform and the 4 parameters, true and estimated, for 3 held-out
@@ -56,30 +59,53 @@ from avhead.model import SpeechModel
 
 _log = logging.getLogger("paper_numbers")
 
-#: covariance floor of the paper's configuration, chosen by benchmarks/paper_tuning.py
-FLOOR = 1.0
-#: Gaussian smoothing (frames) of the "smoothed" rows, chosen by benchmarks/paper_tuning.py
-SMOOTH = 1.0
+TUNING = ROOT / "benchmarks/results/paper_tuning.json"
 SEEDS = (0, 1, 2)
-METHODS = (
-    ("hmmi", "random", 0.0, "HMMI, random start (paper)"),
-    ("hmmi", "conditional", 0.0, "HMMI, conditional start"),
-    ("mmse", "conditional", 0.0, "MMSE"),
-    ("viterbi", "conditional", 0.0, "Viterbi"),
-    ("mmse", "conditional", SMOOTH, f"MMSE + smoothing {SMOOTH:g} frame (+)"),
-)
 FIG_UTTERANCES = 3
 
 
-def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    from scipy.ndimage import gaussian_filter1d
+def tuned() -> dict:
+    """The choices made by ``paper_tuning.py`` (cross-validation on the training split)."""
+    if not TUNING.is_file():
+        raise SystemExit(f"{TUNING} is missing: run benchmarks/paper_tuning.py first")
+    doc = json.loads(TUNING.read_text())
+    best = doc["candidates"][doc["best_index"]]
 
-    return x if sigma <= 0 else gaussian_filter1d(x, sigma, axis=0, mode="nearest")
+    def sigma(cand):
+        res = cand["results"]["mmse/conditional"]
+        return float(max(res, key=lambda k: res[k]["acc"]))
+
+    paper = next(
+        c
+        for c in doc["candidates"]
+        if c["group"] == "floor" and c["hyper"]["covariance_floor"] == doc["chosen_floor"]
+    )
+    return {
+        "floor": float(doc["chosen_floor"]),
+        "paper_smoothing": sigma(paper),
+        "best_name": best["name"],
+        "best_note": best["note"],
+        "best_features": FeatureConfig.from_dict(best["features"]),
+        "best_hyper": Hyper(**best["hyper"]),
+        "best_smoothing": sigma(best),
+        "best_cv": best["results"]["mmse/conditional"],
+    }
+
+
+def methods(sigma: float) -> tuple:
+    return (
+        ("hmmi", "random", 0.0, "HMMI, random start (paper)"),
+        ("hmmi", "conditional", 0.0, "HMMI, conditional start"),
+        ("mmse", "conditional", 0.0, "MMSE"),
+        ("viterbi", "conditional", 0.0, "Viterbi"),
+        ("mmse", "conditional", sigma, f"MMSE + smoothing {sigma:g} frame (+)"),
+    )
 
 
 def estimates(model: SpeechModel, feats, method: str, init: str, sigma: float):
     return [
-        _smooth(model.visual_from_features(f.audio, method=method, init=init), sigma) for f in feats
+        model.visual_from_features(f.audio, method=method, init=init, smoothing=sigma)
+        for f in feats
     ]
 
 
@@ -95,6 +121,8 @@ def scores(true: list[np.ndarray], est: list[np.ndarray], names) -> dict:
         for i in range(0, len(true) - 2, 3)
     ]
     gt, ge = [g[0] for g in groups], [g[1] for g in groups]
+    # diagnostic (not eq. 6): the estimate shifted to the true mean of each utterance
+    shifted = [e - e.mean(axis=0) + t.mean(axis=0) for t, e in zip(true, est, strict=True)]
     return {
         "mean": {
             "acc": float(acc(true, est)),
@@ -102,6 +130,8 @@ def scores(true: list[np.ndarray], est: list[np.ndarray], names) -> dict:
             "acc_per_parameter": named(acc(true, est, per_parameter=True)),
             "amse_per_parameter": named(amse(true, est, per_parameter=True)),
             "acc_sem": float(np.std(np.nanmean(per_utt_acc, axis=1)) / np.sqrt(len(true))),
+            "amse_offset_removed": float(amse(true, shifted)),
+            "amse_offset_removed_per_parameter": named(amse(true, shifted, per_parameter=True)),
         },
         "pooled": {
             "acc": float(acc(true, est, aggregate="pooled")),
@@ -117,11 +147,11 @@ def scores(true: list[np.ndarray], est: list[np.ndarray], names) -> dict:
     }
 
 
-def evaluate_all(name, model, store, test_ids, extra=None) -> dict:
+def evaluate_all(name, model, store, test_ids, smoothing, extra=None) -> dict:
     feats = store.get(model.feature_config, test_ids)
     true = [f.visual for f in feats]
     rows = {}
-    for method, init, sigma, label in METHODS:
+    for method, init, sigma, label in methods(smoothing):
         tic = time.perf_counter()
         est = estimates(model, feats, method, init, sigma)
         key = f"{method}/{init}" + (f"/smooth{sigma:g}" if sigma else "")
@@ -183,7 +213,10 @@ def markdown(doc: dict) -> str:
     for m in doc["models"]:
         label = (
             f"{m['name']} (N={m['n_states']}, M={m['n_mixtures']}, t_c={m['context']}, "
-            f"{m['covariance']}, floor {m['covariance_floor']:g}, seed {m['random_state']})"
+            f"{m['covariance']}, floor {m['covariance_floor']:g}, seed {m['random_state']}"
+            + (f"; {m['beyond_paper']} (+)" if m.get("beyond_paper") else "")
+            + (f"; {m['n_test']} test utterances" if m.get("n_test") else "")
+            + ")"
         )
         for r in m["results"].values():
             mean, pooled, tri = r["mean"], r["pooled"], r["triples"]
@@ -210,98 +243,145 @@ def markdown(doc: dict) -> str:
                 + " |"
             )
             label = ""
-    if doc.get("seed_spread"):
-        s = doc["seed_spread"]
-        lines += [
-            "",
-            f"Seeds {s['seeds']} of `paper` (k-means start), MMSE: ACC {s['acc_mean']:.3f} "
-            f"± {s['acc_sd']:.3f}, AMSE {s['amse_mean']:.3f} ± {s['amse_sd']:.3f} (mean ± sd "
-            f"over seeds); standard error of the mean ACC over test utterances "
-            f"{s['acc_sem']:.3f}.",
-        ]
+    s = doc["seed_spread"]
+    lines += ["", f"Seeds {s['seeds']} of `paper` (k-means start; mean ± sd over seeds):", ""]
+    for key in ("hmmi/random", "hmmi/conditional", "mmse/conditional"):
+        v = s[key]
+        lines.append(
+            f"- {key}: ACC {v['acc_mean']:.3f} ± {v['acc_sd']:.3f}, "
+            f"AMSE {v['amse_mean']:.3f} ± {v['amse_sd']:.3f}"
+        )
+    lines += [
+        "",
+        f"Standard error of the mean ACC over the {doc['n_test']} test utterances (MMSE, seed "
+        f"0): {s['acc_sem_mmse']:.3f}.",
+        "",
+        "Diagnostic (not eq. 6): AMSE after shifting each utterance's estimate to that "
+        "utterance's true mean, i.e. without the per-utterance offset:",
+        "",
+        "| model | method | AMSE | without offset | " + " | ".join(names) + " |",
+        "|---|---|---:|---:|" + "---:|" * len(names),
+    ]
+    for m in doc["models"]:
+        label = m["name"]
+        for r in m["results"].values():
+            mean = r["mean"]
+            lines.append(
+                f"| {label} | {r['label']} | {mean['amse']:.3f} | "
+                f"{mean['amse_offset_removed']:.3f} | "
+                + " | ".join(f"{mean['amse_offset_removed_per_parameter'][n]:.3f}" for n in names)
+                + " |"
+            )
+            label = ""
     return "\n".join(lines) + "\n"
 
 
-def figure(model: SpeechModel, corpus: Corpus, ids: list[str], out: Path, method) -> dict:
+def figure(corpus: Corpus, ids: list[str], out: Path, curves: list[dict]) -> dict:
+    """Fig. 5 of the paper: the speech on top, the 4 parameters (true and estimated) below.
+
+    ``curves``: dicts with ``model``, ``method``, ``init``, ``smoothing``, ``label``,
+    ``color`` and ``style``, one estimated line each.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from avhead.features.io import resample
     from avhead.training import utterance_features
 
-    waves, true, est, bounds = [], [], [], [0.0]
     sr_out = 11025
+    waves, true, bounds = [], [], [0.0]
+    est: list[list[np.ndarray]] = [[] for _ in curves]
     for utt_id in ids:
         utt = corpus[utt_id]
         y, sr = utt.load_audio()
-        from avhead.features.io import resample
-
         y = resample(y, orig_sr=sr, target_sr=sr_out) if sr != sr_out else y
         n = round(utt.n_frames / corpus.fps * sr_out)
         waves.append(np.pad(y, (0, max(0, n - len(y))))[:n])
-        f = utterance_features(utt, config=model.feature_config)
-        true.append(f.visual)
-        est.append(estimates(model, [f], *method[:3])[0])
+        for c, curve in enumerate(curves):
+            f = utterance_features(utt, config=curve["model"].feature_config)
+            if c == 0:
+                true.append(f.visual)
+            est[c].append(
+                estimates(curve["model"], [f], curve["method"], curve["init"], curve["smoothing"])[
+                    0
+                ]
+            )
         bounds.append(bounds[-1] + utt.n_frames / corpus.fps)
     wave = np.concatenate(waves)
-    t_true, t_est = np.concatenate(true), np.concatenate(est)
-    t = (np.arange(len(t_true)) + 0.5) / corpus.fps
+    t_true = np.concatenate(true)
+    t = (np.arange(len(t_true)) + 0.5) / corpus.fps  # frame centres
     labels = {
-        "AUV0": "AUV0 upper lip raiser",
-        "AUV11": "AUV11 jaw drop",
-        "AUV2": "AUV2 lip stretcher",
-        "AUV14": "AUV14 lip corner depressor",
+        "AUV0": "AUV0\nupper lip raiser",
+        "AUV11": "AUV11\njaw drop",
+        "AUV2": "AUV2\nlip stretcher",
+        "AUV14": "AUV14\nlip corner depr.",
     }
-    fig, axes = plt.subplots(5, 1, figsize=(9.0, 8.0), sharex=True)
+    names = corpus.visual_names
+    fig, axes = plt.subplots(
+        5, 1, figsize=(9.0, 8.5), sharex=True, gridspec_kw={"height_ratios": [0.8, 1, 1, 1, 1]}
+    )
     axes[0].plot(np.arange(len(wave)) / sr_out, wave, color="0.3", lw=0.4)
     axes[0].set_ylabel("speech")
     axes[0].set_yticks([])
-    per = [utterance_scores(a, b)[1] for a, b in zip(true, est, strict=True)]
     for i, utt_id in enumerate(ids):
         axes[0].text(
             (bounds[i] + bounds[i + 1]) / 2,
-            1.02,
+            1.03,
             f"{utt_id}: " + " ".join(w.word for w in corpus[utt_id].words),
             transform=axes[0].get_xaxis_transform(),
             ha="center",
             va="bottom",
             fontsize=8,
         )
+    scores_per_curve = []
+    for c in range(len(curves)):
+        per = [utterance_scores(a, b)[1] for a, b in zip(true, est[c], strict=True)]
+        scores_per_curve.append(per)
     for r, ax in enumerate(axes[1:]):
-        name = model.visual_names[r]
-        ax.plot(t, t_true[:, r], color="black", lw=1.6, label="true (tracked)")
-        ax.plot(t, t_est[:, r], color="tab:red", lw=1.2, label="estimated from speech")
-        ax.set_ylabel(labels.get(name, name), fontsize=8)
+        ax.plot(t, t_true[:, r], color="black", lw=1.8, label="true (tracked)")
+        for c, curve in enumerate(curves):
+            ax.plot(
+                t,
+                np.concatenate(est[c])[:, r],
+                curve["style"],
+                color=curve["color"],
+                lw=1.1,
+                label=curve["label"],
+            )
+        ax.set_ylabel(labels.get(names[r], names[r]), fontsize=8)
         ax.grid(alpha=0.3)
-        accs = ", ".join(f"{p[r]:.2f}" for p in per)
-        ax.text(
-            0.995,
-            0.96,
-            f"ACC per sentence {accs}",
-            transform=ax.transAxes,
-            ha="right",
-            va="top",
-            fontsize=7,
-            color="0.25",
+        text = "   ".join(
+            f"ACC {curve['short']}: " + ", ".join(f"{p[r]:.2f}" for p in scores_per_curve[c])
+            for c, curve in enumerate(curves)
         )
+        ax.set_title(text, fontsize=7, loc="right", pad=2, color="0.25")
     for ax in axes:
         for b in bounds[1:-1]:
-            ax.axvline(b, color="0.6", lw=0.8, ls=":")
+            ax.axvline(b, color="0.5", lw=0.8, ls=":")
     axes[-1].set_xlabel("time (s)")
-    handles, names = axes[1].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    handles, hlabels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, hlabels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(
-        f"Held-out GRID s1 sentences {', '.join(ids)}: {method[3] if len(method) > 3 else ''}",
+        f"Held-out GRID s1 test sentences {', '.join(ids)} (the first three test ids), "
+        "end to end; N = 28, M = 5, t_c = 3",
         fontsize=9,
     )
-    fig.tight_layout(rect=(0, 0.03, 1, 0.97))
+    fig.tight_layout(rect=(0, 0.035, 1, 0.98))
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=72)
+    fig.savefig(out, dpi=80)
     plt.close(fig)
     return {
         "file": str(out.relative_to(ROOT)) if out.is_relative_to(ROOT) else str(out),
         "utterances": ids,
+        "curves": [
+            {
+                "label": curve["label"],
+                "acc_per_sentence": [float(np.nanmean(p)) for p in scores_per_curve[c]],
+            }
+            for c, curve in enumerate(curves)
+        ],
     }
 
 
@@ -311,43 +391,77 @@ def main(argv=None) -> int:
     ap.add_argument("--models", default=str(DEFAULT_MODELS), help="model cache folder")
     ap.add_argument("--retrain", action="store_true", help="ignore cached models")
     ap.add_argument(
-        "--noperson-corpus", help="a corpus of the same clips tracked without a person model"
+        "--noperson-corpus",
+        help="the same clips tracked without a person model (avhead corpus build ... "
+        "--person none), same split",
     )
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/paper_numbers"))
     ap.add_argument("--figure", default=str(ROOT / "docs/images/fig5.png"))
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     logging.getLogger("avhead").setLevel(logging.WARNING)
+    choice = tuned()
     corpus = Corpus.open(args.corpus)
     store = FeatureStore(corpus)
     train, test = split_ids(corpus, "train"), split_ids(corpus, "test")
     models_dir = Path(args.models)
     paper_cfg = FeatureConfig()
-    paper = Hyper(covariance_floor=FLOOR)
-    runs = [("paper", train, paper_cfg, replace(paper, random_state=s), {}) for s in SEEDS]
+    floor, sigma = choice["floor"], choice["paper_smoothing"]
+    paper = Hyper(covariance_floor=floor)
+    # (name, training ids, features, hyper-parameters, smoothing of the (+) row, extra)
+    runs = [("paper", train, paper_cfg, replace(paper, random_state=s), sigma, {}) for s in SEEDS]
     runs += [
-        ("paper-floor1e-3", train, paper_cfg, Hyper(covariance_floor=1e-3), {}),
-        ("diag", train, paper_cfg, Hyper(covariance="diag", covariance_floor=FLOOR), {}),
-        ("diag-floor1e-3", train, paper_cfg, Hyper(covariance="diag", covariance_floor=1e-3), {}),
+        ("paper-floor1e-3", train, paper_cfg, Hyper(covariance_floor=1e-3), sigma, {}),
+        ("diag", train, paper_cfg, Hyper(covariance="diag", covariance_floor=floor), sigma, {}),
+        (
+            "diag-floor1e-3",
+            train,
+            paper_cfg,
+            Hyper(covariance="diag", covariance_floor=1e-3),
+            sigma,
+            {},
+        ),
+        (
+            f"best-{choice['best_name']}",
+            train,
+            choice["best_features"],
+            choice["best_hyper"],
+            choice["best_smoothing"],
+            {"beyond_paper": choice["best_note"]},
+        ),
     ]
-    lost = lost_clips(corpus, train)
-    if lost:
-        kept = [i for i in train if i not in lost]
-        runs.append(("paper-no-lost", kept, paper_cfg, paper, {"left_out": lost}))
-    docs = []
-    fitted = {}
-    for name, ids, cfg, hyper, extra in runs:
+    lost_train, lost_test = lost_clips(corpus, train), lost_clips(corpus, test)
+    if lost_train:
+        kept = [i for i in train if i not in lost_train]
+        runs.append(("paper-no-lost", kept, paper_cfg, paper, sigma, {"left_out": lost_train}))
+    docs, fitted = [], {}
+    for name, ids, cfg, hyper, smoothing, extra in runs:
         model = get_model(name, store, ids, cfg, hyper, models_dir=models_dir, retrain=args.retrain)
         fitted[(name, hyper.random_state)] = model
-        doc = evaluate_all(name, model, store, test, extra)
+        doc = evaluate_all(name, model, store, test, smoothing, extra)
         docs.append(doc)
         mm = doc["results"]["mmse/conditional"]["mean"]
         print(
-            f"{name:18s} seed {hyper.random_state}: MMSE ACC {mm['acc']:.3f} AMSE {mm['amse']:.3f}",
+            f"{name:24s} seed {hyper.random_state}: MMSE ACC {mm['acc']:.3f} AMSE {mm['amse']:.3f}",
             flush=True,
+        )
+    model0 = fitted[("paper", 0)]
+    if lost_test:
+        clean = [i for i in test if i not in lost_test]
+        docs.append(
+            evaluate_all(
+                "paper, test without lost-frame clips",
+                model0,
+                store,
+                clean,
+                sigma,
+                {"left_out_of_test": lost_test, "n_test": len(clean)},
+            )
         )
     if args.noperson_corpus:
         other = Corpus.open(args.noperson_corpus)
+        if split_ids(other, "test") != test:
+            raise SystemExit(f"{other.root} has another test split than {corpus.root}")
         ostore = FeatureStore(other)
         model = get_model(
             "paper-noperson",
@@ -363,13 +477,22 @@ def main(argv=None) -> int:
                 "paper-noperson",
                 model,
                 ostore,
-                split_ids(other, "test"),
-                {"corpus": str(other.root)},
+                test,
+                sigma,
+                {"corpus": str(other.root), "person_model": "none (per-clip first frame)"},
             )
         )
     seed_docs = [d for d in docs if d["name"] == "paper"]
-    accs = [d["results"]["mmse/conditional"]["mean"]["acc"] for d in seed_docs]
-    amses = [d["results"]["mmse/conditional"]["mean"]["amse"] for d in seed_docs]
+    spread = {}
+    for key in ("hmmi/random", "hmmi/conditional", "mmse/conditional"):
+        accs = [d["results"][key]["mean"]["acc"] for d in seed_docs]
+        amses = [d["results"][key]["mean"]["amse"] for d in seed_docs]
+        spread[key] = {
+            "acc_mean": float(np.mean(accs)),
+            "acc_sd": float(np.std(accs)),
+            "amse_mean": float(np.mean(amses)),
+            "amse_sd": float(np.std(amses)),
+        }
     test_feats = store.get(paper_cfg, test)
     doc = {
         "corpus": str(corpus.root),
@@ -379,35 +502,62 @@ def main(argv=None) -> int:
         "n_test": len(test),
         "n_test_frames": int(sum(len(f.visual) for f in test_feats)),
         "test_ids": test,
-        "floor": FLOOR,
-        "smoothing_frames": SMOOTH,
+        "tuning": {
+            "source": str(TUNING.relative_to(ROOT)),
+            "floor": floor,
+            "paper_smoothing_frames": sigma,
+            "best": choice["best_name"],
+            "best_note": choice["best_note"],
+            "best_smoothing_frames": choice["best_smoothing"],
+            "best_cv_mmse": {
+                k: {"acc": v["acc"], "amse": v["amse"]} for k, v in choice["best_cv"].items()
+            },
+        },
         "aggregations": {
             "mean": "mean over test utterances of per-utterance values (eqs. 6-7 per utterance)",
             "pooled": "eqs. 6-7 once over all test frames",
             "triples": (
                 "mean over groups of 3 consecutive test utterances (sorted ids), concatenated"
             ),
+            "amse_offset_removed": (
+                "diagnostic, not eq. 6: mean per-utterance AMSE after shifting each estimate "
+                "to the true mean of its utterance"
+            ),
         },
         "seed_spread": {
             "seeds": list(SEEDS),
-            "method": "mmse",
-            "acc_mean": float(np.mean(accs)),
-            "acc_sd": float(np.std(accs)),
-            "amse_mean": float(np.mean(amses)),
-            "amse_sd": float(np.std(amses)),
-            "acc_sem": seed_docs[0]["results"]["mmse/conditional"]["mean"]["acc_sem"],
+            "acc_sem_mmse": seed_docs[0]["results"]["mmse/conditional"]["mean"]["acc_sem"],
+            **spread,
         },
         "models": docs,
     }
     if args.figure:
-        fig_ids = test[:FIG_UTTERANCES]
-        doc["figure"] = figure(
-            fitted[("paper", 0)],
-            corpus,
-            fig_ids,
-            Path(args.figure),
-            ("mmse", "conditional", SMOOTH, f"MMSE + smoothing {SMOOTH:g} frame"),
-        )
+        best_name = f"best-{choice['best_name']}"
+        best_sigma = choice["best_smoothing"]
+        curves = [
+            {
+                "model": model0,
+                "method": "hmmi",
+                "init": "random",
+                "smoothing": 0.0,
+                "label": "paper's method: HMMI, random start",
+                "short": "HMMI-random",
+                "color": "tab:red",
+                "style": "-",
+            },
+            {
+                "model": fitted[(best_name, choice["best_hyper"].random_state)],
+                "method": "mmse",
+                "init": "conditional",
+                "smoothing": best_sigma,
+                "label": f"best (+): {choice['best_note'].split(' (')[0]}, MMSE, "
+                f"smoothed σ = {best_sigma:g} frame",
+                "short": "best",
+                "color": "tab:blue",
+                "style": "--",
+            },
+        ]
+        doc["figure"] = figure(corpus, test[:FIG_UTTERANCES], Path(args.figure), curves)
     base = Path(args.out)
     atomic_write_text(base.with_suffix(".json"), json.dumps(doc, indent=1) + "\n")
     md = markdown(doc)

@@ -247,12 +247,7 @@ def score(true: list[np.ndarray], est: list[np.ndarray]) -> dict:
         "amse_pooled": float(amse(true, est, aggregate="pooled")),
         "acc_per_parameter": [float(v) for v in acc(true, est, per_parameter=True)],
         "amse_per_parameter": [float(v) for v in amse(true, est, per_parameter=True)],
-        "acc_per_utterance": [float(np.nanmean(v)) for v in map(_utt_acc, true, est)],
     }
-
-
-def _utt_acc(t, e):
-    return acc(t, e, per_parameter=True)
 
 
 def run_candidate(cand: Candidate, store: FeatureStore, ids: list[str]) -> dict:
@@ -382,7 +377,7 @@ def main(argv=None) -> int:
         "candidates": docs,
     }
     base = Path(args.out)
-    atomic_write_text(base.with_suffix(".json"), json.dumps(out, indent=1) + "\n")
+    atomic_write_text(base.with_suffix(".json"), json.dumps(out, indent=None) + "\n")
     atomic_write_text(base.with_suffix(".md"), markdown(out))
     print(f"wrote {base.with_suffix('.json')} and .md")
     return 0

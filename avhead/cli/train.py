@@ -63,8 +63,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--covariance-floor",
         type=float,
-        default=1e-3,
-        help="eigenvalue floor relative to the data variance (default 1e-3)",
+        default=1.0,
+        help="eigenvalue floor relative to the data variance (default 1.0, chosen by "
+        "cross-validation on GRID s1; smaller values over-fit minutes of speech)",
+    )
+    p.add_argument(
+        "--transition-floor",
+        type=float,
+        default=1e-5,
+        help="lower bound of initial and transition probabilities (default 1e-5)",
     )
     p.add_argument("--split", default="train", help="corpus split to train on (default train)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the k-means start")
@@ -98,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         n_iter=args.iterations,
         tol=args.tol,
         covariance_floor=args.covariance_floor,
+        transition_floor=args.transition_floor,
         split=args.split,
         random_state=args.seed,
         verbose=True,

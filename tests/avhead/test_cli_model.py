@@ -34,7 +34,15 @@ def test_train(synthetic_corpus, tmp_path, capsys):
     model = load_model(out)
     assert model.hmm.n_states == 3 and model.hmm.n_mixtures == 1 and model.n_audio == 33
     assert len(model.metadata["em"]["history"]) <= 4
+    assert model.metadata["covariance_floor"] == 1.0  # the speech-model default
+    assert model.metadata["transition_floor"] == 1e-5
     assert leftovers(tmp_path) == ["talker.avhmm"]
+    other = tmp_path / "floors.avhmm"
+    assert main(["-q", "train", "--corpus", str(synthetic_corpus.root), "--states", "3",
+                 "--mixtures", "1", "--context", "0", "--iterations", "2", "--covariance-floor",
+                 "0.01", "--transition-floor", "0", "-o", str(other)]) == 0  # fmt: skip
+    meta = load_model(other).metadata
+    assert meta["covariance_floor"] == 0.01 and meta["transition_floor"] == 0.0
 
 
 def test_train_reports_progress_per_iteration(synthetic_corpus, tmp_path, capsys):
@@ -62,6 +70,10 @@ def test_train_reports_progress_per_iteration(synthetic_corpus, tmp_path, capsys
         (
             ["--corpus", "{corpus}", "--covariance-floor", "0"],
             ["covariance_floor must be a positive"],
+        ),
+        (
+            ["--corpus", "{corpus}", "--states", "4", "--transition-floor", "0.5"],
+            ["transition_floor must be in [0, 1/n_states) = [0, 0.25), got 0.5"],
         ),
     ],
 )

@@ -138,3 +138,21 @@ def test_fit_from_features_bad_input(synthetic_corpus):
     short = [UtteranceFeatures(feats[0].id, feats[0].audio, feats[0].visual[:, :2]), *feats[1:]]
     with pytest.raises(ConfigError, match=rf"utterance '{feats[0].id}': expected visual"):
         fit_speech_model(short, config=config, **common)
+
+
+def test_default_floor_regularises_an_oversized_model(synthetic_corpus):
+    """The speech-model default floor (1.0) against the estimator's generic 1e-3: an
+    over-sized full-covariance model (24 Gaussians of dimension 81 for 12 short utterances)
+    over-fits with the small floor and generalises with the default."""
+    from analysis.model_eval import evaluate_model
+    from avhead.training import DEFAULT_COVARIANCE_FLOOR
+
+    assert DEFAULT_COVARIANCE_FLOOR == 1.0
+    config = FeatureConfig(context=3)
+    kwargs = {"n_states": 8, "n_mixtures": 3, "config": config, "n_iter": 15}
+    regularised = train_model(synthetic_corpus, **kwargs)
+    overfitted = train_model(synthetic_corpus, covariance_floor=1e-3, **kwargs)
+    assert regularised.metadata["covariance_floor"] == DEFAULT_COVARIANCE_FLOOR
+    good = evaluate_model(regularised, synthetic_corpus, method="mmse")
+    bad = evaluate_model(overfitted, synthetic_corpus, method="mmse")
+    assert good.acc > 0.9 and good.acc > bad.acc + 0.03 and good.amse < bad.amse
