@@ -34,7 +34,15 @@ def test_train(synthetic_corpus, tmp_path, capsys):
     model = load_model(out)
     assert model.hmm.n_states == 3 and model.hmm.n_mixtures == 1 and model.n_audio == 33
     assert len(model.metadata["em"]["history"]) <= 4
+    assert model.metadata["covariance_floor"] == 1.0  # the speech-model default
+    assert model.metadata["transition_floor"] == 1e-5
     assert leftovers(tmp_path) == ["talker.avhmm"]
+    other = tmp_path / "floors.avhmm"
+    assert main(["-q", "train", "--corpus", str(synthetic_corpus.root), "--states", "3",
+                 "--mixtures", "1", "--context", "0", "--iterations", "2", "--covariance-floor",
+                 "0.01", "--transition-floor", "0", "-o", str(other)]) == 0  # fmt: skip
+    meta = load_model(other).metadata
+    assert meta["covariance_floor"] == 0.01 and meta["transition_floor"] == 0.0
 
 
 def test_train_reports_progress_per_iteration(synthetic_corpus, tmp_path, capsys):
@@ -62,6 +70,10 @@ def test_train_reports_progress_per_iteration(synthetic_corpus, tmp_path, capsys
         (
             ["--corpus", "{corpus}", "--covariance-floor", "0"],
             ["covariance_floor must be a positive"],
+        ),
+        (
+            ["--corpus", "{corpus}", "--states", "4", "--transition-floor", "0.5"],
+            ["transition_floor must be in [0, 1/n_states) = [0, 0.25), got 0.5"],
         ),
     ],
 )
@@ -119,6 +131,18 @@ def test_invert_other_rate_and_a_wav(synthetic_corpus, synthetic_model_file, tmp
     assert len(rows) == int(len(y) / sr * 30)
 
 
+def test_invert_smoothed(synthetic_corpus, synthetic_model_file, tmp_path):
+    utt = synthetic_corpus.split("test")[0]
+    tables = {}
+    for smooth in ("0", "2"):
+        out = tmp_path / f"p{smooth}.csv"
+        assert main(["-q", "invert", str(utt.audio_path), "--model", str(synthetic_model_file),
+                     "-o", str(out), "--smooth", smooth]) == 0  # fmt: skip
+        tables[smooth] = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1:]
+    rough = np.abs(np.diff(tables["0"], axis=0)).sum()
+    assert np.abs(np.diff(tables["2"], axis=0)).sum() < 0.8 * rough
+
+
 def make_version_2(model_file, target):
     header, arrays = read_npz(model_file, fmt="avhead-model", version=1, error=ModelError, what="m")
     header = {k: v for k, v in header.items() if k not in ("format", "version")}
@@ -135,6 +159,7 @@ def make_version_2(model_file, target):
         ("not_audio", ["not.wav"]),
         ("empty_audio", ["empty (0 bytes)"]),
         ("bad_fps", ["--fps must be a positive number"]),
+        ("bad_smoothing", ["smoothing must be a number of frames >= 0, got -0.5"]),
     ],
 )
 def test_invert_bad_input(
@@ -161,6 +186,8 @@ def test_invert_bad_input(
         audio.write_bytes(b"")
     elif case == "bad_fps":
         extra = ["--fps", "0"]
+    elif case == "bad_smoothing":
+        extra = ["--smooth", "-0.5"]
     out = tmp_path / "result" / "params.csv"
     assert main(["-q", "invert", str(audio), "--model", str(model), "-o", str(out), *extra]) == 2
     assert_one_line_error(capsys, *fragments)
