@@ -34,6 +34,7 @@ from typing import Any
 from analysis.sweep_report import plot_heatmap, results_table
 from avhead._atomic import atomic_path, atomic_write_text
 from avhead.errors import AnalysisError, AvheadError, ConfigError
+from avhead.training import DEFAULT_COVARIANCE_FLOOR
 
 __all__ = [
     "SWEEP_FORMAT",
@@ -119,7 +120,7 @@ class SweepSettings:
     init: str = "conditional"
     n_iter: int = 30
     tol: float = 1e-4
-    covariance_floor: float = 1e-3
+    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR
     random_state: int = 0
     train_split: str = "train"
     test_split: str = "test"
@@ -138,6 +139,10 @@ class SweepSettings:
             raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
         if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
             raise ConfigError(f"n_iter must be a positive integer, got {self.n_iter!r}")
+        if not (isinstance(self.covariance_floor, int | float) and self.covariance_floor > 0):
+            raise ConfigError(
+                f"covariance_floor must be a positive number, got {self.covariance_floor!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)

@@ -72,6 +72,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--n-iter", type=int, default=30, help="EM iterations at most (30)")
     parser.add_argument("--seed", type=int, default=0, help="random state of training (0)")
     parser.add_argument(
+        "--covariance-floor",
+        type=float,
+        default=None,
+        metavar="F",
+        help="covariance eigenvalue floor relative to the data variance "
+        "(default: avhead train's, 1.0)",
+    )
+    parser.add_argument(
         "--scheduler",
         metavar="tcp://HOST:PORT",
         default=None,
@@ -106,8 +114,13 @@ def run(args) -> int:
     if args.scheduler is not None and args.workers is not None:
         raise ConfigError("--workers sizes the local cluster; it cannot be used with --scheduler")
     points = sweep_grid(args.states, args.mixtures, args.context, args.covariance)
+    floor = {} if args.covariance_floor is None else {"covariance_floor": args.covariance_floor}
     settings = SweepSettings(
-        methods=tuple(args.methods), init=args.init, n_iter=args.n_iter, random_state=args.seed
+        methods=tuple(args.methods),
+        init=args.init,
+        n_iter=args.n_iter,
+        random_state=args.seed,
+        **floor,
     )
     report = run_sweep(
         args.corpus,

@@ -19,6 +19,7 @@ from analysis.sweep import (
 )
 from avhead.cli import main
 from avhead.errors import AnalysisError, ConfigError, CorpusError
+from avhead.training import DEFAULT_COVARIANCE_FLOOR
 
 ROOT = Path(__file__).resolve().parents[2]
 SETTINGS = SweepSettings(n_iter=3)
@@ -72,6 +73,9 @@ def test_sweep_grid():
         SweepSettings(methods=("hmmi", "best"))
     with pytest.raises(ConfigError, match="init must be one of"):
         SweepSettings(init="zeros")
+    with pytest.raises(ConfigError, match="covariance_floor must be a positive number, got 0"):
+        SweepSettings(covariance_floor=0)
+    assert SweepSettings().covariance_floor == DEFAULT_COVARIANCE_FLOOR
 
 
 def test_tiny_sweep_on_a_local_cluster(tiny_corpus, tmp_path):
