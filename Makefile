@@ -26,7 +26,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test lint format deps venv bench clean
+.PHONY: all demo test check-model lint format deps venv bench clean
 
 all: test
 
@@ -53,6 +53,23 @@ format: $(STAMP)
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
 test: lint
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
+	@$(MAKE) --no-print-directory check-model
+
+# The model-quality regression check on GRID s1 (needs the reference data): build the corpus
+# (face tracking), train the README's model (N=28, M=5, t_c=3) and compare its held-out AMSE/ACC
+# with the committed baseline; fails on a regression beyond the tolerance (avhead check).
+CHECK_DIR ?= .cache/model-check
+BASELINE ?= benchmarks/results/s1_baseline.json
+check-model: $(STAMP)
+	@if [ -z "$$AVHEAD_DATA" ]; then \
+	  echo "model regression check skipped: AVHEAD_DATA is not set (the GRID s1 data is needed)"; \
+	  exit 0; fi; \
+	set -e; \
+	echo "model regression check: GRID s1 corpus, N=28 M=5 t_c=3 model, against $(BASELINE)"; \
+	$(PY) -m avhead -q corpus build grid --speaker s1 -o $(CHECK_DIR)/corpus; \
+	$(PY) -m avhead -q train --corpus $(CHECK_DIR)/corpus -o $(CHECK_DIR)/model.avhmm; \
+	$(PY) -m avhead check --model $(CHECK_DIR)/model.avhmm --corpus $(CHECK_DIR)/corpus \
+	  --baseline $(BASELINE)
 
 demo: $(STAMP)
 	$(PY) -m avhead demo $(DEMO_ARGS)

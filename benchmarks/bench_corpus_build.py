@@ -3,7 +3,7 @@
 Run (nice'd: the machine is shared; the build uses every core it is given)::
 
     AVHEAD_DATA=../shared/data nice -n 10 python benchmarks/bench_corpus_build.py \\
-        --output /work/cache/corpus-s1 [--jobs 2] [--limit N]
+        --output corpus-s1 [--jobs 2] [--limit N]
 
 The output folder must not hold a corpus yet (a continued build would not time the tracking).
 Prints a table and writes benchmarks/results/corpus_build.json (unless --no-write). The load

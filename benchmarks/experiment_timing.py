@@ -15,7 +15,7 @@ every trial it records
 Prints a table and writes ``benchmarks/results/experiment_timing.json``. Run with ``nice``;
 figures measured while other jobs share the machine are pessimistic::
 
-    QT_QPA_PLATFORM=offscreen AVHEAD_DATA=/work/shared/data \\
+    QT_QPA_PLATFORM=offscreen AVHEAD_DATA=../shared/data \\
         nice -n 10 python benchmarks/experiment_timing.py [--stimuli DIR] [--no-preload]
 """
 

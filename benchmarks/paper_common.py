@@ -1,6 +1,6 @@
 """Shared pieces of ``paper_numbers.py`` and ``paper_tuning.py``: features, splits, model cache.
 
-Not a benchmark itself. Models are cached under ``--models`` (default ``/work/cache/models``)
+Not a benchmark itself. Models are cached under ``--models`` (default ``.cache/models``)
 by a key that hashes everything they depend on (training utterance ids and their files'
 sizes and modification times, the feature configuration, the HMM hyper-parameters and the
 code version), so re-running a script reuses them and any change retrains.
@@ -30,7 +30,7 @@ from avhead.model import SpeechModel, load_model  # noqa: E402
 from avhead.training import UtteranceFeatures, fit_speech_model, utterance_features  # noqa: E402
 
 _log = logging.getLogger("paper")
-DEFAULT_MODELS = Path("/work/cache/models")
+DEFAULT_MODELS = ROOT / ".cache" / "models"
 PAPER = {"amse": 0.47, "acc": 0.81}
 
 

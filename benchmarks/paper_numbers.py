@@ -1,8 +1,8 @@
 """The paper's model-quality figures (AMSE, ACC; section 6.1, Fig. 5) on GRID speaker s1.
 
-    nice -n 10 python benchmarks/paper_numbers.py --corpus /work/cache/corpus-s1
+    nice -n 10 python benchmarks/paper_numbers.py --corpus corpus-s1
 
-Trains (or reuses, from ``--models``, default ``/work/cache/models``) the AV-HMMs below on
+Trains (or reuses, from ``--models``, default ``.cache/models``) the AV-HMMs below on
 the corpus's ``train`` split and scores them on its ``test`` split, which nothing else
 reads (choices were made by ``benchmarks/paper_tuning.py`` on the training split):
 
@@ -387,7 +387,7 @@ def figure(corpus: Corpus, ids: list[str], out: Path, curves: list[dict]) -> dic
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--corpus", default="/work/cache/corpus-s1")
+    ap.add_argument("--corpus", required=True, help="the GRID s1 corpus folder")
     ap.add_argument("--models", default=str(DEFAULT_MODELS), help="model cache folder")
     ap.add_argument("--retrain", action="store_true", help="ignore cached models")
     ap.add_argument(

@@ -1,6 +1,6 @@
 """Choices for the paper's model on GRID s1, made by cross-validation on the TRAINING split only.
 
-    nice -n 10 python benchmarks/paper_tuning.py --corpus /work/cache/corpus-s1 [--only NAME ...]
+    nice -n 10 python benchmarks/paper_tuning.py --corpus corpus-s1 [--only NAME ...]
 
 The training utterances of the corpus are cut into 5 folds by hashing their ids; every
 candidate configuration is trained on 4 folds and scored on the fifth, 5 times, so that
@@ -14,7 +14,7 @@ covariances, 11 MFCCs): the covariance floor, N, M, t_c, EM iterations, the tran
 floor, diagonal covariances, smoothing of the training targets, and a few audio-feature
 settings beyond the paper (labelled), then those that helped, combined. Results go to
 ``benchmarks/results/paper_tuning.json`` and ``.md``; per-fold predictions are cached
-under ``/work/cache/paper/cv`` so that an interrupted run resumes.
+under ``.cache/paper-cv`` so that an interrupted run resumes.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ _log = logging.getLogger("paper_tuning")
 N_FOLDS = 5
 METHODS = (("hmmi", "random"), ("hmmi", "conditional"), ("mmse", "conditional"), ("viterbi", ""))
 SMOOTHING = (0.0, 0.5, 1.0, 1.5, 2.0)
-CACHE = Path("/work/cache/paper/cv")
+CACHE = ROOT / ".cache" / "paper-cv"
 
 
 @dataclass(frozen=True)
@@ -317,7 +317,7 @@ def markdown(doc: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--corpus", default="/work/cache/corpus-s1")
+    ap.add_argument("--corpus", required=True, help="the GRID s1 corpus folder")
     ap.add_argument("--only", nargs="*", help="run only these candidates (by name)")
     ap.add_argument("--floor", type=float, help="floor of stage 2 (default: the best of stage 1)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/paper_tuning"))
