@@ -12,6 +12,10 @@ every trial it records
 - click -> durable: from the synthetic mouse click (press and release) to the return of the
   commit of its response (WAL + synchronous=FULL), and the commit alone.
 
+As the floor under the commit time it also measures, in the same run and the same directory,
+the disk's own latency: ``--disk-syncs`` small writes to a preallocated file, each followed by
+``fdatasync``, 10 ms apart (what one durable response needs at least, without SQLite).
+
 Prints a table and writes ``benchmarks/results/experiment_timing.json``. Run with ``nice``;
 figures measured while other jobs share the machine are pessimistic::
 
@@ -59,7 +63,30 @@ def _quantiles(values: list[float]) -> dict[str, float]:
     }
 
 
-def run(stimuli: Path, protocol: Path | None, *, response_ms: int, preload: bool, limit: int):
+def disk_sync_ms(directory: Path, n: int) -> list[float]:
+    """Latency (ms) of ``n`` 600-byte writes, each made durable by ``fdatasync``, 10 ms apart."""
+    path = directory / "fdatasync.bin"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC)
+    try:
+        os.posix_fallocate(fd, 0, n * 4096)
+        os.fsync(fd)
+        out = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            os.pwrite(fd, b"r" * 600, i * 4096)
+            os.fdatasync(fd)
+            out.append((time.perf_counter() - t0) * 1000.0)
+            time.sleep(0.01)
+        return out
+    finally:
+        os.close(fd)
+        path.unlink()
+
+
+def run(
+    stimuli: Path, protocol: Path | None, *, response_ms: int, preload: bool, limit: int,
+    disk_syncs: int,
+):  # fmt: skip
     from PySide6.QtCore import Qt
     from PySide6.QtTest import QTest
 
@@ -129,6 +156,7 @@ def run(stimuli: Path, protocol: Path | None, *, response_ms: int, preload: bool
         n += 1
         _wait_until(lambda: window.phase not in ("feedback", "iti"), 10.0)
     elapsed = time.perf_counter() - t_start
+    disk_ms = disk_sync_ms(Path(tmp.name), disk_syncs) if disk_syncs else []
     frame = store.to_dataframe()
     commit_ms = list(window.session.commit_ms)
     loads = [r.load_wait_ms for r in window.reports]
@@ -143,7 +171,10 @@ def run(stimuli: Path, protocol: Path | None, *, response_ms: int, preload: bool
         "av_offset_ms": _quantiles(list(frame["av_offset_ms"].dropna())),
         "load_wait_ms": _quantiles(loads),
         "click_to_durable_ms": _quantiles(click_ms),
+        "click_to_durable_all_ms": [round(x, 2) for x in click_ms],
         "commit_ms": _quantiles(commit_ms),
+        "disk_fdatasync_ms": _quantiles(disk_ms),
+        "disk_fdatasync_over_20ms": sum(x > 20 for x in disk_ms),
         "onset_over_100ms": int((frame["clip_onset_ms"] > 100).sum()),
         "click_over_20ms": sum(x > 20 for x in click_ms),
     }
@@ -156,6 +187,9 @@ def main() -> None:
     parser.add_argument("--response-ms", type=int, default=300)
     parser.add_argument("--no-preload", action="store_true")
     parser.add_argument("--limit", type=int, default=10_000, help="at most this many trials")
+    parser.add_argument(
+        "--disk-syncs", type=int, default=2000, help="fdatasyncs in the disk baseline (0: none)"
+    )
     parser.add_argument(
         "--output", type=Path, default=ROOT / "benchmarks/results/experiment_timing.json"
     )
@@ -172,7 +206,7 @@ def main() -> None:
     load_before = os.getloadavg()
     result = run(
         args.stimuli, args.protocol, response_ms=args.response_ms,
-        preload=not args.no_preload, limit=args.limit,
+        preload=not args.no_preload, limit=args.limit, disk_syncs=args.disk_syncs,
     )  # fmt: skip
     result["preload"] = not args.no_preload
     result["load_average_before"] = load_before
@@ -185,6 +219,7 @@ def main() -> None:
         ("load wait at onset (ms)", result["load_wait_ms"]),
         ("click -> durable (ms)", result["click_to_durable_ms"]),
         ("commit only (ms)", result["commit_ms"]),
+        ("disk fdatasync alone (ms)", result["disk_fdatasync_ms"]),
     ]
     after = result["load_average_after"][0]
     print(f"{result['trials']} trials in {result['elapsed_s']:.0f} s, preload={result['preload']}, "
@@ -195,7 +230,9 @@ def main() -> None:
             print(f"{name:26s} {q['n']:4d} {q['min']:8.2f} {q['median']:8.2f} {q['p90']:8.2f} "
                   f"{q['p99']:8.2f} {q['max']:8.2f}")  # fmt: skip
     late, slow = result["onset_over_100ms"], result["click_over_20ms"]
-    print(f"onsets > 100 ms: {late}; clicks > 20 ms: {slow}")
+    disk = result["disk_fdatasync_ms"].get("n", 0)
+    print(f"onsets > 100 ms: {late}; clicks > 20 ms: {slow} of {result['trials']}; "
+          f"bare fdatasyncs > 20 ms: {result['disk_fdatasync_over_20ms']} of {disk}")  # fmt: skip
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     print(f"-> {args.output}")
