@@ -216,6 +216,8 @@ def plot_fig5(evaluation, corpus, *, utterances: Sequence[str] | None = None, ma
         ax.set_ylabel(name, fontsize=9)
         ax.tick_params(labelsize=8)
         ax.grid(True, alpha=0.25)
+        low, high = ax.get_ylim()  # headroom so that the curves stay clear of the label and legend
+        ax.set_ylim(low, high + 0.25 * (high - low))
         ax.text(
             0.005,
             0.96,
@@ -224,7 +226,8 @@ def plot_fig5(evaluation, corpus, *, utterances: Sequence[str] | None = None, ma
             fontsize=8,
             va="top",
             color="0.25",
-            bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 1.5},
+            bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none", "pad": 1.5},
+            zorder=5,
         )
     for ax in axes:
         for b in bounds[1:-1]:
