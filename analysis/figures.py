@@ -216,6 +216,7 @@ def plot_confusions(matrices: Mapping[str, pd.DataFrame], *, title: str, ipa: bo
     panel = 0.36 * size + 1.0
     fig = new_figure(panel * ncols + 1.2, panel * nrows + 0.6)
     grid = fig.subplots(nrows, ncols, squeeze=False)
+    fig.get_layout_engine().set(hspace=0.06)  # keeps a lower panel's title off the upper ticks
     axes = list(grid.ravel())
     for ax in axes[n:]:
         ax.set_visible(False)
