@@ -118,23 +118,32 @@ def plot_utterance_distribution(evaluation):
             showfliers=False,
             medianprops={"color": "red"},
         )
+        # AMSE has no upper bound: one utterance with a nearly still parameter (tiny variance in
+        # eq. 6) would squash every box, so such values are drawn as triangles at the top.
+        top = None
+        if metric == "amse":
+            top = max([1.0, *(4.0 * float(np.median(d)) for d in data if len(d))])
+        n_clipped = 0
         for k, values in enumerate(data):
-            ax.scatter(
-                k + rng.uniform(-0.15, 0.15, len(values)),
-                values,
-                s=9,
-                color="0.35",
-                alpha=0.6,
-                zorder=3,
-            )
+            jitter = k + rng.uniform(-0.15, 0.15, len(values))
+            above = values > top if top is not None else np.zeros(len(values), bool)
+            n_clipped += int(above.sum())
+            ax.scatter(jitter[~above], values[~above], s=9, color="0.35", alpha=0.6, zorder=3)
+            if above.any():
+                ax.scatter(
+                    jitter[above], np.full(above.sum(), top), s=22, marker="^", color="0.2",
+                    zorder=3,
+                )  # fmt: skip
         ax.set_xticks(range(len(names)), names, fontsize=8)
+        if n_clipped:
+            label += f"\n({n_clipped} values above {top:.2g} drawn as ▲ at the top)"
         ax.set_title(label, fontsize=10)
         ax.grid(True, axis="y", alpha=0.3)
         finite = [float(d.min()) for d in data if len(d)]
         if metric == "acc":
             ax.set_ylim(max(-1.0, min(finite, default=0.0) - 0.05), 1.02)
         else:
-            ax.set_ylim(bottom=0)
+            ax.set_ylim(0, top * 1.04)
     fig.suptitle(
         f"Per-utterance scores, {len(evaluation.utterance_ids)} utterances of split "
         f"{evaluation.split!r} ({evaluation.method})",

@@ -166,3 +166,22 @@ def test_training_overlap_is_flagged(tmp_path, synthetic_model_file, synthetic_c
     )
     assert "were used to train the model" in (out / "report.html").read_text()
     assert len(json.loads((out / "report.json").read_text())["training_overlap"]) == 12
+
+
+def test_utterance_distribution_keeps_outliers_from_squashing_the_boxes(evaluation):
+    import dataclasses
+
+    from analysis.model_report import plot_utterance_distribution
+
+    fig = plot_utterance_distribution(evaluation)
+    amse_axis = fig.axes[0]
+    assert "drawn as" not in amse_axis.get_title()
+    top = amse_axis.get_ylim()[1]
+    assert top >= np.nanmax(evaluation.amse_per_utterance) >= 0
+
+    amse = evaluation.amse_per_utterance.copy()
+    amse[0, 1] = 50.0 * np.nanmax(amse)  # one utterance with a nearly still parameter
+    fig = plot_utterance_distribution(dataclasses.replace(evaluation, amse_per_utterance=amse))
+    amse_axis = fig.axes[0]
+    assert "values above" in amse_axis.get_title()
+    assert amse_axis.get_ylim()[1] < amse[0, 1] / 5
