@@ -120,13 +120,13 @@ def plot_utterance_distribution(evaluation):
         )
         # AMSE has no upper bound: one utterance with a nearly still parameter (tiny variance in
         # eq. 6) would squash every box, so such values are drawn as triangles at the top.
-        top = None
+        top = np.inf
         if metric == "amse":
             top = max([1.0, *(4.0 * float(np.median(d)) for d in data if len(d))])
         n_clipped = 0
         for k, values in enumerate(data):
             jitter = k + rng.uniform(-0.15, 0.15, len(values))
-            above = values > top if top is not None else np.zeros(len(values), bool)
+            above = values > top
             n_clipped += int(above.sum())
             ax.scatter(jitter[~above], values[~above], s=9, color="0.35", alpha=0.6, zorder=3)
             if above.any():

@@ -41,6 +41,10 @@ os.environ.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+#: The issue's targets: clip onset after trial onset, and click to durable response.
+ONSET_TARGET_MS = 100.0
+DURABLE_TARGET_MS = 20.0
+
 
 def _quantiles(values: list[float]) -> dict[str, float]:
     values = sorted(v for v in values if v is not None)
@@ -174,9 +178,9 @@ def run(
         "click_to_durable_all_ms": [round(x, 2) for x in click_ms],
         "commit_ms": _quantiles(commit_ms),
         "disk_fdatasync_ms": _quantiles(disk_ms),
-        "disk_fdatasync_over_20ms": sum(x > 20 for x in disk_ms),
-        "onset_over_100ms": int((frame["clip_onset_ms"] > 100).sum()),
-        "click_over_20ms": sum(x > 20 for x in click_ms),
+        "disk_fdatasync_over_20ms": sum(x > DURABLE_TARGET_MS for x in disk_ms),
+        "onset_over_100ms": int((frame["clip_onset_ms"] > ONSET_TARGET_MS).sum()),
+        "click_over_20ms": sum(x > DURABLE_TARGET_MS for x in click_ms),
     }
 
 

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -8,6 +9,7 @@ from analysis.model_report import (
     metrics_table,
     per_utterance_table,
     plot_fig5,
+    plot_utterance_distribution,
     write_model_report,
 )
 from avhead.cli import main
@@ -169,10 +171,6 @@ def test_training_overlap_is_flagged(tmp_path, synthetic_model_file, synthetic_c
 
 
 def test_utterance_distribution_keeps_outliers_from_squashing_the_boxes(evaluation):
-    import dataclasses
-
-    from analysis.model_report import plot_utterance_distribution
-
     fig = plot_utterance_distribution(evaluation)
     amse_axis = fig.axes[0]
     assert "drawn as" not in amse_axis.get_title()
