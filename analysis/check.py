@@ -22,6 +22,7 @@ from typing import Any
 from avhead import __version__
 from avhead._atomic import atomic_write_text
 from avhead.errors import AnalysisError
+from avhead.validation import check_number, read_versioned_json
 
 __all__ = [
     "BASELINE_FORMAT",
@@ -74,17 +75,13 @@ def load_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise AnalysisError(f"baseline {path} does not exist (create it with --update-baseline)")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AnalysisError(f"baseline {path} is not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise AnalysisError(f"baseline {path}: expected format {BASELINE_FORMAT!r}, got {found!r}")
-    if data.get("version") != BASELINE_VERSION:
-        raise AnalysisError(
-            f"baseline {path}: expected version {BASELINE_VERSION}, got {data.get('version')!r}"
-        )
+    data = read_versioned_json(
+        path,
+        format=BASELINE_FORMAT,
+        version=BASELINE_VERSION,
+        what="baseline",
+        error=AnalysisError,
+    )
     for key in (
         *SETTINGS,
         "visual_names",
@@ -188,10 +185,9 @@ def compare(
         when the evaluation's split, method, init or visual parameters differ from the
         baseline's (the numbers would not be comparable), or a tolerance is negative.
     """
-    if not (isinstance(tolerance, int | float) and tolerance >= 0):
-        raise AnalysisError(f"tolerance must be a number >= 0, got {tolerance!r}")
-    if parameter_tolerance is not None and not parameter_tolerance >= 0:
-        raise AnalysisError(f"parameter tolerance must be >= 0, got {parameter_tolerance!r}")
+    check_number("tolerance", tolerance, minimum=0)
+    if parameter_tolerance is not None:
+        check_number("parameter_tolerance", parameter_tolerance, minimum=0)
     current = evaluation.to_dict()
     for key in SETTINGS:
         if baseline[key] != current[key]:

@@ -22,6 +22,7 @@ import pandas as pd
 from analysis.phonetics import FEATURES, phonetic_table
 from analysis.responses import CONDITIONS, Responses
 from avhead.errors import AnalysisError
+from avhead.validation import check_option
 
 __all__ = [
     "LEVELS",
@@ -74,8 +75,7 @@ def transmitted_information(counts) -> tuple[float, float, float]:
 def _level_columns(responses: Responses, level: str) -> tuple[pd.Series, pd.Series, list[str]]:
     trials = responses.trials
     labels = responses.labels
-    if level not in LEVELS:
-        raise AnalysisError(f"level must be one of {', '.join(LEVELS)}, got {level!r}")
+    check_option("level", level, LEVELS)
     if level == "syllable":
         return trials["stimulus_label"], trials["response"], list(labels.labels)
     if not labels.splits:

@@ -36,6 +36,7 @@ from pathlib import Path
 
 from avhead._atomic import atomic_write_text
 from avhead.errors import AvheadError, ConfigError, DataError
+from avhead.validation import sha256_file
 
 __all__ = ["DemoConfig", "SMALL", "run_demo", "REPO_PROTOCOLS"]
 
@@ -161,7 +162,7 @@ def _cli(argv: Sequence[str], *, ok: tuple[int, ...] = (0,)) -> int:
 
 
 def _file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+    return sha256_file(path) if path.is_file() else "missing"
 
 
 def _grid_subset(clips: Sequence[str], folder: Path) -> Path:

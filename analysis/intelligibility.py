@@ -21,6 +21,7 @@ from scipy import stats
 
 from analysis.responses import CONDITIONS, Responses
 from avhead.errors import AnalysisError
+from avhead.validation import check_option
 
 __all__ = [
     "SCORINGS",
@@ -48,8 +49,7 @@ SYMBOLS = {
 
 
 def _correct_column(responses: Responses, scoring: str) -> str:
-    if scoring not in SCORINGS:
-        raise AnalysisError(f"scoring must be one of {', '.join(SCORINGS)}, got {scoring!r}")
+    check_option("scoring", scoring, SCORINGS)
     if scoring == "consonant":
         if "correct_consonant" not in responses.trials.columns:
             raise AnalysisError(

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from avhead.errors import AnalysisError
+from avhead.validation import check_option
 
 __all__ = ["amse", "acc", "utterance_scores", "AGGREGATIONS"]
 
@@ -100,8 +101,7 @@ def _nanmean(a: np.ndarray, axis=None):
 
 
 def _score(true, estimated, which: int, per_parameter: bool, aggregate: str):
-    if aggregate not in AGGREGATIONS:
-        raise AnalysisError(f"aggregate must be one of {AGGREGATIONS}, got {aggregate!r}")
+    check_option("aggregate", aggregate, AGGREGATIONS)
     if _is_set(true):
         if not _is_set(estimated) or len(true) != len(estimated):
             raise AnalysisError(

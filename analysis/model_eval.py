@@ -28,6 +28,7 @@ from avhead.errors import AnalysisError
 from avhead.inversion import smooth_trajectory
 from avhead.model import METHODS, SpeechModel, load_model
 from avhead.training import UtteranceFeatures, utterance_features, visual_columns
+from avhead.validation import check_option
 
 __all__ = ["Trajectory", "ModelEvaluation", "evaluate_model", "evaluate_features"]
 
@@ -243,8 +244,7 @@ def evaluate_model(
         model = load_model(model)
     if not isinstance(corpus, Corpus):
         corpus = Corpus.open(corpus)
-    if method not in METHODS:
-        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
+    check_option("method", method, METHODS)
     columns = visual_columns(corpus, model.visual_names)
     utts = corpus.split(split)
     if show_progress:
@@ -306,8 +306,7 @@ def evaluate_features(
     ModelEvaluation
         Its ``utterance_ids`` is empty when ``feats`` was.
     """
-    if method not in METHODS:
-        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
+    check_option("method", method, METHODS)
     smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # a bad value fails before the work
     ids, amse_rows, acc_rows, trajectories = [], [], [], []
     for f in feats:

@@ -18,7 +18,6 @@ vs estimated below).
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import html
 import json
 import os
@@ -29,10 +28,10 @@ import numpy as np
 import pandas as pd
 
 from analysis import tables
-from analysis._folder import atomic_folder
 from avhead import __version__
 from avhead._atomic import atomic_write_text
 from avhead.errors import AnalysisError
+from avhead.validation import atomic_folder, sha256_file
 
 __all__ = [
     "MODEL_REPORT_FORMAT",
@@ -276,11 +275,7 @@ def _sha256(path: str) -> str | None:
     p = Path(path)
     if not p.is_file():
         return None
-    h = hashlib.sha256()
-    with open(p, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return sha256_file(p)
 
 
 def write_model_report(
@@ -315,7 +310,7 @@ def write_model_report(
         f"{evaluation.n_frames} frames. AMSE, ACC: mean over utterances of per-utterance values; "
         "AMSE*, ACC*: pooled over all frames"
     )
-    with atomic_folder(out_dir, marker=MARKER) as tmp:
+    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
         fmt = {"parameter": str}
         atomic_write_text(tmp / "metrics.md", tables.to_markdown(table, decimals=4, formatters=fmt))
         atomic_write_text(

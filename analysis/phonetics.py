@@ -18,6 +18,7 @@ from importlib import resources
 from types import MappingProxyType
 
 from avhead.errors import AnalysisError
+from avhead.validation import check_format
 
 __all__ = [
     "PhoneticTable",
@@ -76,11 +77,7 @@ def _freeze(mapping: Mapping) -> Mapping:
 
 
 def _parse_table(data: Mapping[str, object], source: str) -> PhoneticTable:
-    if data.get("format") != "avhead-phonetics" or data.get("version") != 1:
-        raise AnalysisError(
-            f"{source}: expected format 'avhead-phonetics' version 1, "
-            f"got {data.get('format')!r} version {data.get('version')!r}"
-        )
+    check_format(data, format="avhead-phonetics", version=1, where=source, error=AnalysisError)
     features = {name: tuple(values) for name, values in dict(data.get("features", {})).items()}
     for name in FEATURES:
         if name not in features:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
-import hashlib
 import html
 import json
 import logging
@@ -41,7 +40,6 @@ import numpy as np
 import pandas as pd
 
 from analysis import tables
-from analysis._folder import atomic_folder
 from analysis.confusion import confusion_matrices, feature_scores
 from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
 from analysis.manifest import Manifest, check_responses
@@ -51,6 +49,7 @@ from analysis.stats import RegressionResult, cluster_logit, gee_logit
 from avhead import __version__
 from avhead._atomic import atomic_write_text
 from avhead.errors import AnalysisError
+from avhead.validation import atomic_folder, sha256_file
 
 __all__ = ["ResponseAnalysis", "analyse_responses", "write_response_report", "MARKER"]
 
@@ -332,14 +331,6 @@ def _ci_name(scores: IntelligibilityScores) -> str:
     return "expanded BCa" if scores.expanded else "BCa"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _records(frame: pd.DataFrame) -> list[dict]:
     return json.loads(frame.to_json(orient="records", double_precision=15))
 
@@ -359,7 +350,7 @@ def write_response_report(
     main = analysis.scores["syllable"]
     body: list[str] = []
     files: list[str] = []
-    with atomic_folder(out_dir, marker=MARKER) as tmp:
+    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
         # ---- tables
         table1_variants = []
         for stem, scoring, synthetic, caption in (
@@ -565,7 +556,7 @@ def write_response_report(
             "created": created,
             "avhead_version": __version__,
             "source": str(responses.source),
-            "source_sha256": _sha256(Path(input_path)) if input_path else None,
+            "source_sha256": sha256_file(Path(input_path)) if input_path else None,
             "manifest": str(analysis.manifest.path) if analysis.manifest else None,
             "n_participants": n_p,
             "n_trials": len(trials),

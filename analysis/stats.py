@@ -48,6 +48,7 @@ from analysis.intelligibility import SCORINGS
 from analysis.responses import Responses
 from avhead._threads import single_threaded
 from avhead.errors import AnalysisError
+from avhead.validation import check_option
 
 __all__ = ["RegressionResult", "cluster_logit", "gee_logit", "CONTRASTS"]
 
@@ -100,8 +101,7 @@ def _snr_name(snr: float) -> str:
 
 
 def _design(responses: Responses, scoring: str):
-    if scoring not in SCORINGS:
-        raise AnalysisError(f"scoring must be one of {', '.join(SCORINGS)}, got {scoring!r}")
+    check_option("scoring", scoring, SCORINGS)
     trials = responses.trials
     column = "correct" if scoring == "syllable" else "correct_consonant"
     if column not in trials.columns:

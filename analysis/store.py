@@ -19,6 +19,7 @@ import pandas as pd
 
 from analysis.phonetics import LabelSet
 from avhead.errors import AnalysisError
+from avhead.validation import check_option
 
 __all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
 
@@ -70,8 +71,8 @@ def read_store(
         protocol or response labels, or it mixes human and simulated sessions.
     """
     path = Path(path)
-    if kind is not None and kind not in KINDS:
-        raise AnalysisError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    if kind is not None:
+        check_option("kind", kind, KINDS)
     con = _connect(path)
     try:
         try:

@@ -35,6 +35,13 @@ from analysis.sweep_report import plot_heatmap, results_table
 from avhead._atomic import atomic_path, atomic_write_text
 from avhead.errors import AnalysisError, AvheadError, ConfigError
 from avhead.training import DEFAULT_COVARIANCE_FLOOR
+from avhead.validation import (
+    check_int,
+    check_number,
+    check_option,
+    read_versioned_json,
+    sha256_file,
+)
 
 __all__ = [
     "SWEEP_FORMAT",
@@ -135,14 +142,9 @@ class SweepSettings:
             raise ConfigError(f"methods must be among {METHODS}, got {bad or list(self.methods)}")
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"methods has duplicates: {list(self.methods)}")
-        if self.init not in INIT_METHODS:
-            raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
-        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
-            raise ConfigError(f"n_iter must be a positive integer, got {self.n_iter!r}")
-        if not (isinstance(self.covariance_floor, int | float) and self.covariance_floor > 0):
-            raise ConfigError(
-                f"covariance_floor must be a positive number, got {self.covariance_floor!r}"
-            )
+        check_option("init", self.init, INIT_METHODS)
+        check_int("n_iter", self.n_iter, minimum=1)
+        check_number("covariance_floor", self.covariance_floor, above=0)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -295,7 +297,7 @@ class SweepReport:
 def _manifest_sha256(corpus_root: Path) -> str:
     from avhead.corpus.format import MANIFEST_NAME
 
-    return hashlib.sha256((corpus_root / MANIFEST_NAME).read_bytes()).hexdigest()
+    return sha256_file(corpus_root / MANIFEST_NAME)
 
 
 def _check_output(
@@ -314,15 +316,13 @@ def _check_output(
     if output.exists() and not output.is_dir():
         raise AnalysisError(f"sweep output {output} exists and is not a folder")
     if spec_path.is_file():
-        try:
-            old = json.loads(spec_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise AnalysisError(f"{spec_path}: not a readable sweep description ({exc})") from exc
-        if old.get("format") != SWEEP_FORMAT or old.get("version") != SWEEP_VERSION:
-            raise AnalysisError(
-                f"{spec_path}: expected format {SWEEP_FORMAT!r} version {SWEEP_VERSION}, found "
-                f"{old.get('format')!r} version {old.get('version')!r}"
-            )
+        old = read_versioned_json(
+            spec_path,
+            format=SWEEP_FORMAT,
+            version=SWEEP_VERSION,
+            what="sweep description",
+            error=AnalysisError,
+        )
         for key in ("corpus", "corpus_manifest_sha256", "settings"):
             if old.get(key) != spec[key]:
                 raise AnalysisError(
@@ -358,8 +358,7 @@ def local_cluster(n_workers: int | None = None):
     from avhead.corpus.build import default_jobs
 
     n = default_jobs() if n_workers is None else n_workers
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"workers must be a positive integer, got {n!r}")
+    check_int("workers", n, minimum=1)
     return LocalCluster(
         n_workers=n,
         threads_per_worker=1,

@@ -35,6 +35,7 @@ from avhead._atomic import atomic_write_text
 from avhead.candide import Candide, Pose, load_candide, rotation_matrix
 from avhead.errors import CalibrationError
 from avhead.head import ROLES, Head
+from avhead.validation import check_format
 
 __all__ = [
     "FORMAT",
@@ -164,14 +165,14 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, data: Mapping, *, source: str = "calibration") -> Calibration:
-        if not isinstance(data, Mapping) or data.get("format") != FORMAT:
-            found = data.get("format") if isinstance(data, Mapping) else type(data).__name__
-            raise CalibrationError(f"{source}: expected format {FORMAT!r}, got {found!r}")
-        if data.get("version") != VERSION:
-            raise CalibrationError(
-                f"{source}: calibration format version {data.get('version')!r} is not "
-                f"supported (this avhead reads version {VERSION})"
-            )
+        check_format(
+            data,
+            format=FORMAT,
+            version=VERSION,
+            where=source,
+            what="calibration",
+            error=CalibrationError,
+        )
         try:
             pose = data["pose"]
             rotation = tuple(float(a) for a in pose["rotation"])

@@ -14,7 +14,6 @@ laid out like the data folder.
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import logging
 import os
@@ -25,6 +24,7 @@ from pathlib import Path
 from urllib.parse import quote, urlparse
 
 from avhead.errors import DataError
+from avhead.validation import check_format, sha256_file
 
 __all__ = [
     "DATA_ENV",
@@ -154,12 +154,14 @@ def registry() -> Registry:
 
 
 def _parse_registry(raw: object, where: str) -> Registry:
-    if not isinstance(raw, dict) or raw.get("format") != REGISTRY_FORMAT:
-        raise DataError(f"{where}: expected format {REGISTRY_FORMAT!r}")
-    if raw.get("version") != REGISTRY_VERSION:
-        raise DataError(
-            f"{where}: expected registry version {REGISTRY_VERSION}, found {raw.get('version')!r}"
-        )
+    check_format(
+        raw,
+        format=REGISTRY_FORMAT,
+        version=REGISTRY_VERSION,
+        where=where,
+        what="registry",
+        error=DataError,
+    )
     try:
         datasets = {name: Dataset(name=name, **meta) for name, meta in raw["datasets"].items()}
         files = tuple(
@@ -183,13 +185,7 @@ def _parse_registry(raw: object, where: str) -> Registry:
 
 
 def _sha256(path: Path, *, on_bytes: Callable[[int], object] | None = None) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-            if on_bytes is not None:
-                on_bytes(len(block))
-    return digest.hexdigest()
+    return sha256_file(path, on_bytes=on_bytes)
 
 
 def file_status(

@@ -463,9 +463,9 @@ def _check_roles(roles: Mapping[str, str], names: Sequence[str], source: str) ->
 
 
 def _sha256(path: Path) -> str:
-    import hashlib
+    from avhead.validation import sha256_file
 
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return sha256_file(path)
 
 
 def _load_image(texture, flip: bool) -> np.ndarray:

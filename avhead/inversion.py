@@ -39,6 +39,7 @@ from avhead.hmm.baum_welch import mixture_posteriors
 from avhead.hmm.emissions import LOG_2PI, Frame, GaussianEmissions, QuadraticForms
 from avhead.hmm.forward_backward import forward_backward, viterbi
 from avhead.hmm.params import HMMParams
+from avhead.validation import check_int, check_number
 
 __all__ = [
     "invert_visual",
@@ -242,8 +243,7 @@ def invert_visual(
         Only with ``return_history=True``.
     """
     o_a, n_audio = _check(o_a, params, n_visual)
-    if not isinstance(n_iter, int | np.integer) or n_iter < 1:
-        raise ConfigError(f"n_iter must be a positive integer, got {n_iter!r}")
+    check_int("n_iter", n_iter, minimum=1)
     prep = _prepare(params, n_audio)
     terms = _audio_terms(prep, o_a)
     shift_v, scale_v = prep.frame.shift[n_audio:], prep.frame.scale[n_audio:]
@@ -332,10 +332,7 @@ def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
     """
     from scipy.ndimage import gaussian_filter1d
 
-    if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.number):
-        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
-    if not (np.isfinite(sigma) and sigma >= 0):
-        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
+    check_number("smoothing", sigma, minimum=0)
     o_v = np.asarray(o_v, dtype=np.float64)
     if o_v.ndim != 2 or o_v.shape[0] == 0:
         raise ConfigError(

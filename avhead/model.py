@@ -26,6 +26,7 @@ from avhead._npzfile import read_npz, write_npz
 from avhead.errors import ConfigError, ModelError
 from avhead.features import FeatureConfig, Standardization, audio_features
 from avhead.hmm.params import HMMParams
+from avhead.validation import check_option
 
 __all__ = ["SpeechModel", "load_model", "METHODS", "MODEL_FORMAT", "MODEL_VERSION", "SUFFIX"]
 
@@ -133,8 +134,7 @@ class SpeechModel:
             viterbi_visual,
         )
 
-        if method not in METHODS:
-            raise ConfigError(f"method must be one of {METHODS}, got {method!r}")
+        check_option("method", method, METHODS)
         smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # validate before the work
         x_a = self.audio_standardization.apply(o_a)
         if x_a.ndim != 2:

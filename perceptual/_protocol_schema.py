@@ -12,7 +12,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from perceptual._validate import Validator, kind_name
+from avhead.validation import Validator, kind_name
 from perceptual.protocol import (
     AUDIO_ONLY_SHOWS,
     CONDITIONS,

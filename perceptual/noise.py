@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avhead.errors import AudioError, ConfigError
+from avhead.validation import check_int, check_option
 
 __all__ = [
     "P56_MARGIN_DB",
@@ -199,8 +200,7 @@ def make_noise(
     -------
     ndarray, shape (n_samples,)
     """
-    if n_samples < 1:
-        raise ConfigError(f"make_noise: n_samples must be >= 1, got {n_samples}")
+    check_int("make_noise: n_samples", n_samples, minimum=1)
     white = rng.standard_normal(n_samples)
     if kind == "white":
         out = white
@@ -318,12 +318,8 @@ def mix_at_snr(
             f"mix_at_snr: span must satisfy 0 <= start < stop <= {speech.size}, "
             f"got ({start}, {stop})"
         )
-    if snr_reference not in ("active_level", "rms"):
-        raise ConfigError(f"snr_reference must be active_level or rms, got {snr_reference!r}")
-    if level_reference not in ("noise", "speech", "mixture"):
-        raise ConfigError(
-            f"level_reference must be noise, speech or mixture, got {level_reference!r}"
-        )
+    check_option("snr_reference", snr_reference, ("active_level", "rms"))
+    check_option("level_reference", level_reference, ("noise", "speech", "mixture"))
 
     def speech_level(x: np.ndarray) -> float:
         token = x[start:stop]

@@ -37,6 +37,7 @@ import numpy as np
 
 from avhead._progress import progress
 from avhead.errors import ConfigError
+from avhead.validation import check_int
 from perceptual.session import Session, open_session
 from perceptual.store import ResponseStore, utc_now
 from perceptual.trials import Trial
@@ -143,8 +144,7 @@ class ObserverModel:
         self, condition: str, snr_db: float | None, *, n_labels: int, shift_db: float = 0.0
     ) -> float:
         """Probability of a correct answer (a clean clip, ``snr_db=None``, counts as +inf dB)."""
-        if n_labels < 2:
-            raise ConfigError(f"n_labels must be >= 2, got {n_labels}")
+        check_int("n_labels", n_labels, minimum=2)
         guess = 1.0 / n_labels
         if snr_db is None:
             return 1.0 - self.lapse * (1.0 - guess)
@@ -254,8 +254,7 @@ def make_panel(
     n: int, *, model: ObserverModel | None = None, seed: int = 0, prefix: str = "sim-"
 ) -> list[SimulatedParticipant]:
     """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits."""
-    if int(n) != n or n < 1:
-        raise ConfigError(f"the number of simulated participants must be >= 1, got {n!r}")
+    check_int("the number of simulated participants", n, minimum=1)
     model = model or ObserverModel()
     width = max(2, len(str(n)))
     seeds = np.random.SeedSequence(seed).spawn(int(n))

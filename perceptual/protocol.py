@@ -13,7 +13,6 @@ folder holding the protocol file, an absolute path is used as is.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -21,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from avhead.errors import ProtocolError
+from avhead.validation import sha256_bytes, sha256_text
 
 __all__ = [
     "CONDITIONS",
@@ -258,7 +258,7 @@ def load_protocol(path: str | Path) -> Protocol:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ProtocolError(f"{path}: not UTF-8 text ({exc})") from exc
-    return parse_protocol(text, path=path, sha256=hashlib.sha256(data).hexdigest())
+    return parse_protocol(text, path=path, sha256=sha256_bytes(data))
 
 
 def parse_protocol(text: str, *, path: Path | None = None, sha256: str | None = None) -> Protocol:
@@ -269,11 +269,11 @@ def parse_protocol(text: str, *, path: Path | None = None, sha256: str | None = 
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{where}: not valid TOML: {exc}") from exc
     if sha256 is None:
-        sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        sha256 = sha256_text(text)
+    from avhead.validation import Validator
     from perceptual._protocol_schema import build_protocol
-    from perceptual._validate import Validator
 
-    v = Validator(where)
+    v = Validator(where, error=ProtocolError)
     protocol = build_protocol(raw, v, path=path, sha256=sha256, text=text)
     v.raise_if_errors()
     return protocol

@@ -13,7 +13,6 @@ and the crash test, so all three share one notion of "the next trial":
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from avhead.errors import StoreError
+from avhead.validation import sha256_file
 from perceptual.store import Response, ResponseStore, SessionRecord, utc_now
 from perceptual.trials import Trial, participant_seed, plan_session
 
@@ -219,7 +219,7 @@ def manifest_sha256(folder: str | Path) -> str:
     """sha256 of a stimulus set's ``manifest.json`` bytes: the identity the store records."""
     path = Path(folder) / "manifest.json"
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return sha256_file(path)
     except OSError as exc:
         raise StoreError(f"cannot read the stimulus manifest {path}: {exc}") from exc
 

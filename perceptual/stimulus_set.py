@@ -21,7 +21,6 @@ manifest (atomically) for the generator in :mod:`perceptual.stimuli`.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -33,6 +32,7 @@ from typing import Any
 
 from avhead._atomic import atomic_write_text
 from avhead.errors import StimulusError
+from avhead.validation import read_versioned_json, sha256_file
 
 __all__ = [
     "STIMULI_FORMAT",
@@ -81,15 +81,6 @@ CSV_COLUMNS = (
 )
 # size_bytes is written by the generator; a hand-made manifest may omit it (no size check then)
 _REQUIRED = ("id", "file", "sha256", "role", "condition", "snr_db", "label", "token")
-
-
-def sha256_file(path: str | Path, *, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -277,18 +268,13 @@ def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> Stimul
             f"{root} is not a stimulus set: expected a manifest {MANIFEST_JSON} in it "
             "(build one with 'avhead stimuli build PROTOCOL -o FOLDER')"
         )
-    try:
-        meta = json.loads(manifest.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise StimulusError(f"{manifest}: not valid JSON ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != STIMULI_FORMAT:
-        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise StimulusError(f"{manifest}: expected format {STIMULI_FORMAT!r}, found {found!r}")
-    if meta.get("version") != STIMULI_VERSION:
-        raise StimulusError(
-            f"{manifest}: expected stimulus-set format version {STIMULI_VERSION}, "
-            f"found {meta.get('version')!r}"
-        )
+    meta = read_versioned_json(
+        manifest,
+        format=STIMULI_FORMAT,
+        version=STIMULI_VERSION,
+        what="stimulus-set",
+        error=StimulusError,
+    )
     protocol = meta.get("protocol")
     if not isinstance(protocol, dict) or not all(
         isinstance(protocol.get(k), str) for k in ("name", "sha256", "text")

@@ -40,6 +40,7 @@ from typing import Any
 from avhead import __version__
 from avhead._atomic import atomic_path
 from avhead.errors import StoreError
+from avhead.validation import check_option
 from perceptual.trials import Trial
 
 __all__ = [
@@ -366,8 +367,7 @@ class ResponseStore:
         Raises :class:`StoreError` when ``participant`` already has a session in this store.
         """
         validate_participant_id(participant)
-        if kind not in KINDS:
-            raise StoreError(f"session kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        check_option("session kind", kind, KINDS)
         if not trials:
             raise StoreError("cannot create a session with an empty trial list")
         labels = tuple(str(x) for x in response_labels)
@@ -502,8 +502,7 @@ class ResponseStore:
 
     def set_status(self, session: str, status: str, *, detail: str = "") -> None:
         """Set the session status and log it as an event (one transaction)."""
-        if status not in STATUSES:
-            raise StoreError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
+        check_option("status", status, STATUSES)
         now = utc_now()
         with self._transaction() as con:
             ended = None if status == "running" else now
@@ -561,8 +560,7 @@ class ResponseStore:
                 f"response {response!r} is not one of the session's labels "
                 f"({', '.join(record.response_labels)})"
             )
-        if input not in INPUTS:
-            raise StoreError(f"input must be one of {', '.join(INPUTS)}, got {input!r}")
+        check_option("input", input, INPUTS)
         if not (rt_ms >= 0):  # also rejects NaN
             raise StoreError(f"reaction time must be >= 0 ms, got {rt_ms!r}")
         row = self._con.execute(

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from avhead.errors import StimulusError
+from avhead.validation import check_option
 
 __all__ = [
     "Token",
@@ -207,7 +208,7 @@ def folder_tokens(
             raise StimulusError('labelling = "csv" needs a CSV file (tokens.csv)')
         tokens = _csv_tokens(folder, Path(csv_path), allowed)
     else:
-        raise StimulusError(f"labelling must be 'filename' or 'csv', got {labelling!r}")
+        check_option("labelling", labelling, ("filename", "csv"))
     return tokens
 
 

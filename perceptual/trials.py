@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import StimulusError
+from avhead.validation import check_int, check_option
 
 __all__ = [
     "Trial",
@@ -137,17 +138,13 @@ def plan_trials(
     -------
     list of Trial, length practice_trials + repetitions * n_main_clips
     """
-    if randomisation not in RANDOMISATIONS:
-        raise ConfigError(
-            f"randomisation must be one of {', '.join(RANDOMISATIONS)}, got {randomisation!r}"
-        )
+    check_option("randomisation", randomisation, RANDOMISATIONS)
     for name, value, low in (
         ("repetitions", repetitions, 1),
         ("practice_trials", practice_trials, 0),
         ("break_every", break_every, 0),
     ):
-        if int(value) != value or value < low:
-            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        check_int(name, value, minimum=low)
     for clip in clips:
         if clip.role not in ROLES:
             raise StimulusError(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.validation import check_number
 
 __all__ = ["add_parser", "run"]
 
@@ -77,10 +78,9 @@ def run(args: argparse.Namespace) -> int:
     from analysis.model_report import _sha256, model_training_utterances, training_overlap
     from avhead.errors import AnalysisError
 
-    if args.tolerance < 0 or (
-        args.parameter_tolerance is not None and args.parameter_tolerance < 0
-    ):
-        raise AnalysisError("tolerances must be >= 0")
+    check_number("--tolerance", args.tolerance, minimum=0)
+    if args.parameter_tolerance is not None:
+        check_number("--parameter-tolerance", args.parameter_tolerance, minimum=0)
     baseline_path = Path(args.baseline)
     baseline = None
     if baseline_path.exists() or not args.update_baseline:

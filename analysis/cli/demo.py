@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from avhead.cli import common_options
+from avhead.validation import check_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -54,12 +55,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.demo import config_from_args, run_demo
-    from avhead.errors import ConfigError
 
-    if args.jobs is not None and args.jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.participants is not None and args.participants < 1:
-        raise ConfigError(f"--participants must be >= 1, got {args.participants}")
+    if args.jobs is not None:
+        check_int("--jobs", args.jobs, minimum=1)
+    if args.participants is not None:
+        check_int("--participants", args.participants, minimum=1)
     config = config_from_args(
         args.output,
         small=args.small,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.validation import check_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -49,8 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from avhead.errors import ConfigError
     from avhead.model import load_model
 
-    if args.iterations < 1:
-        raise ConfigError(f"--iterations must be >= 1, got {args.iterations}")
+    check_int("--iterations", args.iterations, minimum=1)
     if args.json and Path(args.json).is_dir():
         raise ConfigError(f"--json {args.json} is a folder: expected a file name")
     model = load_model(args.model)

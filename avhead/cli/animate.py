@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.validation import check_number
 
 __all__ = ["add_parser", "run", "parse_size"]
 
@@ -92,8 +93,8 @@ def run(args) -> int:
         raise ConfigError(f"output {out} is a folder: expected an .mp4 file name")
     if out.suffix.lower() != ".mp4":
         raise ConfigError(f"output {out}: expected an .mp4 file name")
-    if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
-        raise ConfigError(f"--fps must be a positive number, got {args.fps}")
+    if args.fps is not None:
+        check_number("--fps", args.fps, above=0)
     audio = rate = None
     if args.speech is not None:
         from avhead.features import load_audio

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.validation import check_int, check_number
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -62,10 +63,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.is_dir():
         raise ConfigError(f"output {out} is a folder: expected a CSV file name")
-    if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
-        raise ConfigError(f"--fps must be a positive number, got {args.fps}")
-    if args.iterations < 1:
-        raise ConfigError(f"--iterations must be >= 1, got {args.iterations}")
+    if args.fps is not None:
+        check_number("--fps", args.fps, above=0)
+    check_int("--iterations", args.iterations, minimum=1)
     model = load_model(args.model)
     y, sr = load_audio(args.audio)
     fps = model.fps if args.fps is None else args.fps

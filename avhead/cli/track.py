@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.validation import check_int
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -66,8 +67,7 @@ def run(args: argparse.Namespace) -> int:
     if args.texture_width is not None:
         changes["texture_width"] = args.texture_width
     config = dataclasses.replace(TrackerConfig(), **changes)
-    if args.overlay_scale < 1 or args.overlay_scale > 8:
-        raise ConfigError(f"--overlay-scale must be in 1..8, got {args.overlay_scale}")
+    check_int("--overlay-scale", args.overlay_scale, minimum=1, maximum=8)
     if args.overlay is not None and Path(args.overlay).suffix.lower() != ".mp4":
         raise ConfigError(f"--overlay must name an .mp4 file, got {args.overlay!r}")
     person = PersonModel.load(args.person) if args.person else None

@@ -51,6 +51,7 @@ from avhead.corpus.format import MANIFEST_NAME, CorpusWriter
 from avhead.corpus.sources import ClipSource, check_sources
 from avhead.corpus.split import SplitSpec
 from avhead.errors import AvheadError, ConfigError, CorpusError
+from avhead.validation import check_int, check_number
 
 __all__ = [
     "DEFAULT_MAX_LOST",
@@ -355,14 +356,10 @@ def build_corpus(
     split = split if split is not None else SplitSpec()
     split.check_ids(s.id for s in sources)
     jobs = default_jobs() if jobs is None else jobs
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
-    if not (isinstance(max_lost, int | float) and 0.0 <= max_lost <= 1.0):
-        raise ConfigError(f"max_lost must be a fraction in [0, 1], got {max_lost!r}")
-    if sample_rate is not None and (
-        isinstance(sample_rate, bool) or not isinstance(sample_rate, int) or sample_rate < 1000
-    ):
-        raise ConfigError(f"sample_rate must be an integer >= 1000 Hz, got {sample_rate!r}")
+    check_int("jobs", jobs, minimum=1)
+    check_number("max_lost", max_lost, minimum=0, maximum=1)
+    if sample_rate is not None:
+        check_int("sample_rate", sample_rate, minimum=1000)
     root = Path(root)
     if root.exists() and not root.is_dir():
         raise CorpusError(f"output {root} exists and is not a folder")

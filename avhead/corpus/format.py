@@ -41,6 +41,7 @@ import numpy as np
 
 from avhead._atomic import atomic_path, atomic_write_text
 from avhead.errors import CorpusError
+from avhead.validation import read_versioned_json
 
 __all__ = [
     "CORPUS_FORMAT",
@@ -167,20 +168,13 @@ class Corpus:
             raise CorpusError(f"corpus folder {root} does not exist")
         if not manifest_path.is_file():
             raise CorpusError(f"{root} is not a corpus: expected a manifest {MANIFEST_NAME} in it")
-        try:
-            meta = json.loads(manifest_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise CorpusError(f"{manifest_path}: not valid JSON ({exc})") from exc
-        if not isinstance(meta, dict) or meta.get("format") != CORPUS_FORMAT:
-            raise CorpusError(
-                f"{manifest_path}: expected format {CORPUS_FORMAT!r}, "
-                f"found {meta.get('format') if isinstance(meta, dict) else meta!r}"
-            )
-        if meta.get("version") != CORPUS_VERSION:
-            raise CorpusError(
-                f"{manifest_path}: expected corpus format version {CORPUS_VERSION}, "
-                f"found {meta.get('version')!r}"
-            )
+        meta = read_versioned_json(
+            manifest_path,
+            format=CORPUS_FORMAT,
+            version=CORPUS_VERSION,
+            what="corpus",
+            error=CorpusError,
+        )
         fps = meta.get("fps")
         if not isinstance(fps, int | float) or not math.isfinite(fps) or fps <= 0:
             raise CorpusError(

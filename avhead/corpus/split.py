@@ -20,13 +20,13 @@ in which utterances are processed (and so of the number of jobs and of resumed b
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from avhead.errors import ConfigError, CorpusError
+from avhead.errors import CorpusError
+from avhead.validation import check_int, check_number, check_option
 
 __all__ = ["SplitSpec", "SPLIT_METHODS", "hash_unit", "read_id_list", "TRAIN", "TEST"]
 
@@ -67,14 +67,9 @@ class SplitSpec:
 
     def __post_init__(self) -> None:
         f = self.test_fraction
-        if isinstance(f, bool) or not isinstance(f, int | float) or not math.isfinite(f):
-            raise ConfigError(f"test_fraction must be a number in [0, 1), got {f!r}")
-        if not 0.0 <= f < 1.0:
-            raise ConfigError(f"test_fraction must be in [0, 1), got {f!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ConfigError(f"split seed must be an integer, got {self.seed!r}")
-        if self.rule not in SPLIT_METHODS:
-            raise ConfigError(f"split method must be one of {SPLIT_METHODS}, got {self.rule!r}")
+        check_number("test_fraction", f, minimum=0, below=1)
+        check_int("split seed", self.seed)
+        check_option("split method", self.rule, SPLIT_METHODS)
         if self.test_ids is not None:
             object.__setattr__(self, "test_ids", frozenset(str(i) for i in self.test_ids))
 

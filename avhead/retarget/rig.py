@@ -30,6 +30,7 @@ from avhead.calibration import Calibration, candide_vertices
 from avhead.candide import MOUTH_UNITS, Candide, load_candide
 from avhead.errors import CalibrationError, ConfigError
 from avhead.head import Head, load_head
+from avhead.validation import check_format
 
 __all__ = ["RIG_FORMAT", "RIG_VERSION", "Rig", "build_rig", "load_rig", "prepare_head"]
 
@@ -213,15 +214,14 @@ def load_rig(path: str | Path, *, head: Head | None = None, candide: Candide | N
             }
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise CalibrationError(f"cannot read rig file {path}: {exc}") from exc
-    if meta.get("format") != RIG_FORMAT:
-        raise CalibrationError(
-            f"{path}: expected format {RIG_FORMAT!r}, got {meta.get('format')!r}"
-        )
-    if meta.get("version") != RIG_VERSION:
-        raise CalibrationError(
-            f"{path}: rig format version {meta.get('version')!r} is not supported "
-            f"(this avhead reads version {RIG_VERSION})"
-        )
+    check_format(
+        meta,
+        format=RIG_FORMAT,
+        version=RIG_VERSION,
+        where=path,
+        what="rig",
+        error=CalibrationError,
+    )
     calibration = Calibration.from_dict(json.loads(cal_text), source=str(path))
     candide = candide or load_candide()
     head = head or load_head(calibration.head)

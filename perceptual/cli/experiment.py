@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from avhead.validation import check_int
+
 __all__ = ["add_parser", "run"]
 
 
@@ -183,13 +185,12 @@ def _simulate(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from avhead._atomic import atomic_path
-    from avhead.errors import ConfigError, StoreError
+    from avhead.errors import StoreError
     from perceptual.experiment import load_experiment
     from perceptual.observer import simulate_experiment
     from perceptual.store import ResponseStore
 
-    if args.participants < 1:
-        raise ConfigError(f"--participants must be >= 1, got {args.participants}")
+    check_int("--participants", args.participants, minimum=1)
     exp = load_experiment(args.stimuli, args.protocol)
     out = Path(args.output)
     log = logging.getLogger("avhead.experiment")

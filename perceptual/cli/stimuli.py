@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from avhead.validation import check_int
+
 __all__ = ["add_parser", "run_build", "run_verify"]
 
 
@@ -55,11 +57,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from avhead.errors import ConfigError
     from perceptual.stimuli import build_stimuli
 
-    if args.jobs is not None and args.jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.jobs is not None:
+        check_int("--jobs", args.jobs, minimum=1)
     result = build_stimuli(
         args.protocol, args.output, model=args.model, head=args.head, jobs=args.jobs
     )

@@ -5,7 +5,7 @@ import pytest
 from analysis.check import baseline_from_evaluation, compare, load_baseline, write_baseline
 from analysis.model_eval import evaluate_model
 from avhead.cli import main
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_settings_must_match(evaluation):
         compare(evaluation, {**base, "method": "mmse"})
     with pytest.raises(AnalysisError, match="visual parameters"):
         compare(evaluation, {**base, "visual_names": ["a", "b", "c", "d"]})
-    with pytest.raises(AnalysisError, match="tolerance must be"):
+    with pytest.raises(ConfigError, match="tolerance must be"):
         compare(evaluation, base, tolerance=-1)
 
 
@@ -82,8 +82,8 @@ def test_baseline_file(tmp_path, evaluation):
     assert load_baseline(path)["acc"] == pytest.approx(evaluation.acc)
     for content, message in (
         ("{", "not valid JSON"),
-        ('{"format": "x"}', "expected format 'avhead-model-baseline'"),
-        ('{"format": "avhead-model-baseline", "version": 9}', "expected version 1"),
+        ('{"format": "x"}', "expected baseline format 'avhead-model-baseline'"),
+        ('{"format": "avhead-model-baseline", "version": 9}', "expected baseline format version 1"),
         ('{"format": "avhead-model-baseline", "version": 1}', "lacks 'split'"),
     ):
         path.write_text(content)

@@ -9,7 +9,7 @@ from analysis.confusion import (
     transmitted_information,
 )
 from analysis.responses import responses_from_frame
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 
 def test_identity_transmits_everything():
@@ -108,7 +108,7 @@ def test_feature_scores_shape(responses):
 
 
 def test_bad_level_and_condition(responses):
-    with pytest.raises(AnalysisError, match="level must be one of"):
+    with pytest.raises(ConfigError, match="level must be one of"):
         confusion_matrix(responses, level="tone")
     with pytest.raises(AnalysisError, match="unknown condition 'video'"):
         confusion_matrix(responses, condition="video")

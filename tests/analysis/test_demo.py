@@ -34,7 +34,7 @@ def test_reduced_protocol_keeps_only_the_chosen_labels(tmp_path):
 
 def test_bad_options_exit_2(tmp_path, capsys):
     assert main(["demo", "-o", str(tmp_path), "--jobs", "0"]) == 2
-    assert "--jobs must be >= 1, got 0" in capsys.readouterr().err
+    assert "--jobs must be an integer >= 1, got 0" in capsys.readouterr().err
     assert main(["demo", "-o", str(tmp_path), "--protocol", str(tmp_path / "none.toml")]) == 2
     assert "none.toml not found" in capsys.readouterr().err
 

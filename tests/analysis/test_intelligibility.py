@@ -10,7 +10,7 @@ from analysis.intelligibility import (
 )
 from analysis.responses import responses_from_frame
 from analysis.simulate import simulate_responses
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 # The paper's Table 1 (section 6.2): C_A, C_N, C_S and its printed C_V column.
 PAPER = np.array(
@@ -160,7 +160,7 @@ def test_missing_condition_has_no_cv():
 
 
 def test_bad_arguments(responses):
-    with pytest.raises(AnalysisError, match="scoring must be one of"):
+    with pytest.raises(ConfigError, match="scoring must be one of"):
         intelligibility_scores(responses, scoring="word")
     with pytest.raises(AnalysisError, match="confidence must be in"):
         intelligibility_scores(responses, confidence=95)

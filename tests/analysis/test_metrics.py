@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from analysis.metrics import acc, amse, utterance_scores
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 # utterance 1, parameter 1: true 0 1 2 3 (mean 1.5, population variance 1.25),
 #   estimate 0 1 2 5 (errors 0 0 0 2, MSE 1) -> AMSE 1 / 1.25 = 0.8;
@@ -113,5 +113,5 @@ def test_bad_input(true, est, match):
 
 
 def test_bad_aggregate():
-    with pytest.raises(AnalysisError, match="aggregate must be one of"):
+    with pytest.raises(ConfigError, match="aggregate must be one of"):
         acc(U1_TRUE, U1_EST, aggregate="median")

@@ -6,7 +6,7 @@ import pytest
 from analysis.metrics import acc, amse
 from analysis.model_eval import evaluate_model
 from avhead.corpus.format import Corpus, CorpusWriter
-from avhead.errors import AnalysisError, CorpusError
+from avhead.errors import AnalysisError, ConfigError, CorpusError
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_methods_and_model_file(synthetic_model_file, synthetic_corpus):
 
 
 def test_bad_requests(synthetic_model, synthetic_corpus, tmp_path, rng):
-    with pytest.raises(AnalysisError, match="method must be one of"):
+    with pytest.raises(ConfigError, match="method must be one of"):
         evaluate_model(synthetic_model, synthetic_corpus, method="best")
     with pytest.raises(CorpusError, match="no utterance in split 'dev'"):
         evaluate_model(synthetic_model, synthetic_corpus, split="dev")
@@ -118,7 +118,7 @@ def test_evaluate_features_bad_input(synthetic_model, synthetic_corpus):
     bad = [UtteranceFeatures("x", feats[0].audio, feats[0].visual[:-1])]
     with pytest.raises(AnalysisError, match=r"utterance 'x': expected true visual parameters"):
         evaluate_features(synthetic_model, bad, fps=25.0)
-    with pytest.raises(AnalysisError, match="method must be one of"):
+    with pytest.raises(ConfigError, match="method must be one of"):
         evaluate_features(synthetic_model, feats, fps=25.0, method="oracle")
-    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0"):
+    with pytest.raises(ConfigError, match="smoothing must be a number >= 0"):
         evaluate_features(synthetic_model, feats, fps=25.0, smoothing=-1.0)

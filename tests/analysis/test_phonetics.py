@@ -90,7 +90,7 @@ def test_unknown_feature():
 
 
 def test_table_format_checked():
-    with pytest.raises(AnalysisError, match="expected format 'avhead-phonetics' version 1"):
+    with pytest.raises(AnalysisError, match="expected format 'avhead-phonetics'"):
         _parse_table({"format": "other", "version": 1}, "x.toml")
 
 

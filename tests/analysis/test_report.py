@@ -90,7 +90,7 @@ def test_refuses_foreign_folder(tmp_path, analysis_result):
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("precious")
-    with pytest.raises(AnalysisError, match="not a report this command wrote"):
+    with pytest.raises(AnalysisError, match="not a folder this command wrote"):
         write_response_report(analysis_result, foreign)
     assert (foreign / "thesis.tex").read_text() == "precious"
     afile = tmp_path / "file"

@@ -5,7 +5,7 @@ from scipy.special import logit
 from analysis.responses import responses_from_frame
 from analysis.simulate import simulate_responses
 from analysis.stats import cluster_logit, gee_logit
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 
 @pytest.mark.parametrize("fit", [cluster_logit, gee_logit])
@@ -70,7 +70,7 @@ def test_needs_participants():
 
 
 def test_bad_scoring(responses):
-    with pytest.raises(AnalysisError, match="scoring must be one of"):
+    with pytest.raises(ConfigError, match="scoring must be one of"):
         cluster_logit(responses, scoring="vowel")
 
 

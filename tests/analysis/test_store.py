@@ -7,7 +7,7 @@ import pytest
 
 from analysis.responses import load_responses
 from avhead.cli import main
-from avhead.errors import AnalysisError
+from avhead.errors import AnalysisError, ConfigError
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -201,7 +201,7 @@ def test_mixed_kinds(tmp_path, small):
         load_responses(path)
     assert load_responses(path, kind="simulated").participants == ("P02",)
     assert len(load_responses(path, kind="human").participants) == 3
-    with pytest.raises(AnalysisError, match="kind must be one of"):
+    with pytest.raises(ConfigError, match="kind must be one of"):
         load_responses(path, kind="robot")
 
 

@@ -58,8 +58,8 @@ def test_json_round_trip_is_identical(tmp_path):
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
-        (lambda d: d.update(format="other"), "expected format 'avhead-calibration'"),
-        (lambda d: d.update(version=99), "version 99 is not supported"),
+        (lambda d: d.update(format="other"), "expected calibration format 'avhead-calibration'"),
+        (lambda d: d.update(version=99), "expected calibration format version 1, found 99"),
         (lambda d: d["pose"].pop("scale"), "malformed field"),
         (lambda d: d["pose"].update(rotation=[1, 2]), "rotation and translation need 3"),
         (lambda d: d["pose"].update(scale=-1), "scale must be positive"),
@@ -90,7 +90,7 @@ def test_unreadable_files(tmp_path):
     with pytest.raises(CalibrationError, match="not valid JSON"):
         load_calibration(bad)
     bad.write_text("[1, 2]")
-    with pytest.raises(CalibrationError, match="expected format"):
+    with pytest.raises(CalibrationError, match="expected calibration format"):
         load_calibration(bad)
 
 

@@ -99,7 +99,7 @@ def test_animate_silent_with_fps(files, tmp_path):
     [
         (["--size", "640x"], "--size must look like 640x480"),
         (["--size", "641x480"], "must be even"),
-        (["--fps", "-1"], "--fps must be a positive number"),
+        (["--fps", "-1"], "--fps must be a number > 0"),
         (["--params", "MISSING"], "cannot read parameter file"),
         (["--model", "m.avhmm"], "--model needs the SPEECH file"),
         (["--calibration", "MISSINGCAL"], "cannot read calibration file"),

@@ -94,7 +94,7 @@ def test_strict_exit_code_with_a_failed_clip(videos, tmp_path, fake_tracker, cap
         ),
         (
             ["build", "videos", "{videos}", "-o", "{tmp}/c", "--test-fraction", "1"],
-            r"test_fraction must be in \[0, 1\), got 1\.0",
+            r"test_fraction must be a number in \[0, 1\), got 1\.0",
         ),
         (["info", "{tmp}/c"], r"corpus folder .*c does not exist"),
     ],

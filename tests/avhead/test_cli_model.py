@@ -158,8 +158,8 @@ def make_version_2(model_file, target):
         ("missing_audio", ["audio file", "does not exist"]),
         ("not_audio", ["not.wav"]),
         ("empty_audio", ["empty (0 bytes)"]),
-        ("bad_fps", ["--fps must be a positive number"]),
-        ("bad_smoothing", ["smoothing must be a number of frames >= 0, got -0.5"]),
+        ("bad_fps", ["--fps must be a number > 0"]),
+        ("bad_smoothing", ["smoothing must be a number >= 0, got -0.5"]),
     ],
 )
 def test_invert_bad_input(

@@ -266,11 +266,11 @@ def test_mixed_frame_rates_refused(videos, tmp_path):
 def test_bad_parameters(videos, tmp_path):
     sources = video_sources(videos)
     common = {"tracker": fake_track, "tracker_config": FakeConfig()}
-    with pytest.raises(ConfigError, match="jobs must be a positive integer, got 0"):
+    with pytest.raises(ConfigError, match="jobs must be an integer >= 1, got 0"):
         build_corpus(sources, tmp_path / "c", jobs=0, **common)
-    with pytest.raises(ConfigError, match=r"max_lost must be a fraction in \[0, 1\], got 2"):
+    with pytest.raises(ConfigError, match=r"max_lost must be a number in \[0, 1\], got 2"):
         build_corpus(sources, tmp_path / "c", max_lost=2, **common)
-    with pytest.raises(ConfigError, match=r"sample_rate must be an integer >= 1000 Hz, got 8\.5"):
+    with pytest.raises(ConfigError, match=r"sample_rate must be an integer >= 1000, got 8\.5"):
         build_corpus(sources, tmp_path / "c", sample_rate=8.5, **common)
     with pytest.raises(CorpusError, match="no clips to build a corpus from"):
         build_corpus([], tmp_path / "c", **common)

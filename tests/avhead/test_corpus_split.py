@@ -80,13 +80,13 @@ def test_list_split_and_description(tmp_path):
 
 
 def test_bad_split_parameters(tmp_path):
-    with pytest.raises(ConfigError, match=r"test_fraction must be in \[0, 1\), got 1\.5"):
+    with pytest.raises(ConfigError, match=r"test_fraction must be a number in \[0, 1\), got 1\.5"):
         SplitSpec(test_fraction=1.5)
     with pytest.raises(ConfigError, match=r"test_fraction must be a number in \[0, 1\), got 'a'"):
         SplitSpec(test_fraction="a")
     with pytest.raises(ConfigError, match=r"split seed must be an integer, got 1\.5"):
         SplitSpec(seed=1.5)
-    with pytest.raises(ConfigError, match=r"split method must be one of \('rank', 'hash'\)"):
+    with pytest.raises(ConfigError, match=r"split method must be one of rank, hash, got 'random'"):
         SplitSpec(rule="random")
     with pytest.raises(CorpusError, match=r"test list .*nope\.txt does not exist"):
         read_id_list(tmp_path / "nope.txt")

@@ -100,7 +100,7 @@ def test_smoothing_the_estimate(rng):
 
 def test_bad_conversion_arguments(rng):
     model = random_model(rng)
-    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0, got -2"):
+    with pytest.raises(ConfigError, match="smoothing must be a number >= 0, got -2"):
         model.visual_from_features(np.zeros((5, model.n_audio)), smoothing=-2)
     with pytest.raises(ConfigError, match="method must be one of"):
         model.visual_from_features(np.zeros((5, model.n_audio)), method="lookup")

@@ -209,7 +209,7 @@ def test_rig_file_errors(rigs, synth, tmp_path, candide):
     meta["version"] = 7
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "v7.npz", **arrays)
-    with pytest.raises(CalibrationError, match="rig format version 7 is not supported"):
+    with pytest.raises(CalibrationError, match="expected rig format version 1, found 7"):
         load_rig(tmp_path / "v7.npz", head=synth)
 
 

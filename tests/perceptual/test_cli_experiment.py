@@ -104,7 +104,7 @@ def test_simulate_refuses_to_overwrite_or_duplicate_ids(stimuli, tmp_path, capsy
         assert store.participants() == ["sim-01", "sim-02", "extra-01"]
     assert main(["experiment", "simulate", str(folder), "--participants", "0", "-o",
                  str(tmp_path / "x.sqlite")]) == 2  # fmt: skip
-    assert "--participants must be >= 1" in _error(capsys)
+    assert "--participants must be an integer >= 1" in _error(capsys)
 
 
 def _damage_missing(folder, protocol):

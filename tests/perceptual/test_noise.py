@@ -207,7 +207,7 @@ def test_spectrum_bad_input():
         long_term_spectrum([], sample_rate=SR)
     with pytest.raises(AudioError, match="silent"):
         long_term_spectrum([np.zeros(2000)], sample_rate=SR)
-    with pytest.raises(ConfigError, match="n_samples must be >= 1"):
+    with pytest.raises(ConfigError, match="n_samples must be an integer >= 1"):
         make_noise(0, kind="white", sample_rate=SR, rng=np.random.default_rng(0))
 
 

@@ -175,8 +175,11 @@ def test_simulated_session_goes_through_the_real_store(tmp_path):
         (lambda: ObserverModel(within_class={"natural": 1.5}), r"within_class\['natural'\]"),
         (lambda: ObserverModel(rt_tau_ms=-5), "rt_tau_ms must be >= 0"),
         (lambda: ObserverModel().curve("whispered"), "no psychometric curve for condition"),
-        (lambda: ObserverModel().p_correct("natural", 0.0, n_labels=1), "n_labels must be >= 2"),
-        (lambda: make_panel(0), "number of simulated participants must be >= 1"),
+        (
+            lambda: ObserverModel().p_correct("natural", 0.0, n_labels=1),
+            "n_labels must be an integer >= 2",
+        ),
+        (lambda: make_panel(0), "number of simulated participants must be an integer >= 1"),
         (lambda: LabelSpace(["ba"]), "at least 2 labels"),
     ],
 )

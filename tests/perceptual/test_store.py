@@ -8,7 +8,7 @@ import stat
 import pandas as pd
 import pytest
 
-from avhead.errors import StoreError
+from avhead.errors import ConfigError, StoreError
 from perceptual.store import (
     CSV_COLUMNS,
     ResponseStore,
@@ -163,7 +163,7 @@ def test_bad_responses_are_refused(tmp_path, kwargs, message):
         rec = _session(store)
         args = {"trial": 0, "response": "ba", "rt_ms": 10.0, "input": "mouse"} | kwargs
         trial = args.pop("trial")
-        with pytest.raises(StoreError, match=message):
+        with pytest.raises((StoreError, ConfigError), match=message):
             store.record_response(rec.session, trial, trial_onset_utc="t", **args)
         assert store.n_answered(rec.session) == 0
 
@@ -181,7 +181,7 @@ def test_a_trial_cannot_be_answered_twice(tmp_path):
 
 def test_bad_sessions_are_refused(tmp_path):
     with ResponseStore(tmp_path / "r.sqlite") as store:
-        with pytest.raises(StoreError, match="session kind must be one of"):
+        with pytest.raises(ConfigError, match="session kind must be one of"):
             _session(store, kind="robot")
         with pytest.raises(StoreError, match="empty trial list"):
             store.create_session(
@@ -195,7 +195,7 @@ def test_bad_sessions_are_refused(tmp_path):
                 stimuli_sha256="b", stimuli_path="/", seed=0, randomisation="full",
                 response_labels=["ba"],
             )  # fmt: skip
-        with pytest.raises(StoreError, match="status must be one of"):
+        with pytest.raises(ConfigError, match="status must be one of"):
             store.set_status("s-x", "paused")
         with pytest.raises(StoreError, match="no session s-x"):
             store.set_status("s-x", "completed")
