@@ -61,6 +61,7 @@ def baseline_from_evaluation(evaluation, *, model_sha256: str | None = None) -> 
         "visual_names": d["visual_names"],
         "n_utterances": d["n_utterances"],
         "n_frames": d["n_frames"],
+        "utterances": sorted(str(u) for u in evaluation.utterance_ids),
         "aggregation": d["aggregation"],
         "amse": d["amse"],
         "acc": d["acc"],
@@ -170,6 +171,32 @@ def _status(metric: str, base: float | None, cur: float | None, tol: float | Non
     return "ok"
 
 
+def _check_same_utterances(evaluation, baseline: dict[str, Any], current: dict[str, Any]) -> None:
+    """Refuse a baseline computed on other utterances (another corpus, or a redrawn split)."""
+    where = f"corpus {baseline.get('corpus')!r} split {baseline.get('split')!r}"
+    ours = sorted(str(u) for u in evaluation.utterance_ids)
+    theirs = baseline.get("utterances")
+    if isinstance(theirs, list):
+        if sorted(map(str, theirs)) != ours:
+            only_base = sorted(set(map(str, theirs)) - set(ours))
+            only_now = sorted(set(ours) - set(map(str, theirs)))
+            raise AnalysisError(
+                f"the baseline was computed on other utterances ({where}: {len(theirs)}; now "
+                f"{len(ours)}, {len(only_base)} of the baseline's missing, e.g. "
+                f"{', '.join(only_base[:3]) or '-'}; {len(only_now)} new, e.g. "
+                f"{', '.join(only_now[:3]) or '-'}): another corpus or split is not comparable; "
+                "use --update-baseline"
+            )
+        return
+    for key in ("n_utterances", "n_frames"):
+        if key in baseline and baseline[key] != current[key]:
+            raise AnalysisError(
+                f"the baseline was computed on {baseline[key]} {key.removeprefix('n_')} "
+                f"({where}), this evaluation on {current[key]}: another corpus or split is not "
+                "comparable; use --update-baseline"
+            )
+
+
 def compare(
     evaluation,
     baseline: dict[str, Any],
@@ -195,6 +222,7 @@ def compare(
                 f"the baseline was computed with {key} {baseline[key]!r}, this evaluation uses "
                 f"{current[key]!r}; use the same settings or --update-baseline"
             )
+    _check_same_utterances(evaluation, baseline, current)
     if list(baseline["visual_names"]) != list(current["visual_names"]):
         raise AnalysisError(
             f"the baseline has visual parameters {', '.join(baseline['visual_names'])}, the "

@@ -253,6 +253,8 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
     from avhead.data import DATA_ENV, data_dir
 
     out = Path(config.output).resolve()
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"demo output {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     if not config.protocol.is_file():
         raise ConfigError(

@@ -8,7 +8,6 @@ the clips need not be present.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ import pandas as pd
 
 from analysis.responses import CONDITIONS, Responses
 from avhead.errors import AnalysisError
+from avhead.validation import json_digest, read_versioned_json, sha256_file
 
 __all__ = ["Manifest", "load_manifest", "check_responses", "manifest_labels"]
 
@@ -43,6 +43,8 @@ class Manifest:
     clips: pd.DataFrame
     model_sha256: str = ""
     head: str = ""
+    digest: str = ""  # sha256 of its canonical form: the seal, what a session records
+    digests: frozenset[str] = frozenset()  # that and the file's sha256 (stores of older avheads)
 
     @property
     def main_clips(self) -> pd.DataFrame:
@@ -56,17 +58,16 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
         path = path / "manifest.json"
     if not path.is_file():
         raise AnalysisError(f"manifest {path} does not exist")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AnalysisError(f"manifest {path} is not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != "avhead-stimuli":
+    data = read_versioned_json(
+        path, format="avhead-stimuli", version=1, what="manifest", error=AnalysisError
+    )
+    digest = json_digest(data, exclude=("seal",))
+    seal = data.get("seal")
+    if isinstance(seal, dict) and seal.get("sha256") != digest:
         raise AnalysisError(
-            f"manifest {path}: expected format 'avhead-stimuli', got "
-            f"{data.get('format') if isinstance(data, dict) else type(data).__name__!r}"
+            f"manifest {path} was altered after the stimuli were built: its seal is "
+            f"{str(seal.get('sha256'))[:12]}..., its content hashes to {digest[:12]}..."
         )
-    if data.get("version") != 1:
-        raise AnalysisError(f"manifest {path}: expected version 1, got {data.get('version')!r}")
     clips = data.get("clips")
     if not isinstance(clips, list) or not clips:
         raise AnalysisError(f"manifest {path}: 'clips' must be a non-empty list")
@@ -113,6 +114,8 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
         clips=table,
         model_sha256=str(data.get("model_sha256", "")),
         head=str(data.get("head", "")),
+        digest=digest,
+        digests=frozenset((digest, sha256_file(path))),
     )
 
 
@@ -127,6 +130,7 @@ def check_responses(responses: Responses, manifest: Manifest) -> list[str]:
     """
     notes: list[str] = []
     trials = responses.trials
+    _check_session_digests(responses, manifest)
     main = manifest.main_clips.set_index("id")
     if "stimulus_id" in trials.columns and (trials["stimulus_id"] != "").any():
         ids = trials["stimulus_id"]
@@ -174,6 +178,22 @@ def check_responses(responses: Responses, manifest: Manifest) -> list[str]:
         ]
         notes.append("measured SNR of the main clips: " + "; ".join(parts))
     return notes
+
+
+def _check_session_digests(responses: Responses, manifest: Manifest) -> None:
+    """Refuse responses whose sessions ran with another stimulus manifest than ``manifest``."""
+    trials = responses.trials
+    if "stimuli_sha256" not in trials.columns:
+        return
+    recorded = {str(d).strip() for d in trials["stimuli_sha256"]} - {"", "nan", "None"}
+    foreign = sorted(recorded - manifest.digests)
+    if foreign:
+        raise AnalysisError(
+            f"{responses.source}: the sessions ran with the stimulus manifest sha256 "
+            f"{foreign[0][:12]}..., the manifest {manifest.path} given is "
+            f"{manifest.digest[:12]}...: these responses were not collected with this "
+            "stimulus set (or it was altered since)"
+        )
 
 
 def manifest_labels(manifest: Manifest):

@@ -245,6 +245,12 @@ def evaluate_model(
     if not isinstance(corpus, Corpus):
         corpus = Corpus.open(corpus)
     check_option("method", method, METHODS)
+    if abs(float(model.fps) - float(corpus.fps)) > 1e-6:
+        raise AnalysisError(
+            f"corpus {corpus.root} is at {corpus.fps:g} fps (its manifest), the model "
+            f"{model_path or 'given'} at {model.fps:g} fps: evaluate on a corpus of the model's "
+            "frame rate"
+        )
     columns = visual_columns(corpus, model.visual_names)
     utts = corpus.split(split)
     if show_progress:

@@ -214,6 +214,7 @@ h1{font-size:1.6em}
 h2{font-size:1.25em;border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:2em}
 h3{font-size:1.05em}
 table.avhead{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
+p.simulated{background:#fde2e1;border:2px solid #b3261e;padding:.6em;font-size:1.1em}
 table.avhead caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:.3em}
 table.avhead th,table.avhead td{border-bottom:1px solid #ddd;padding:.25em .7em;text-align:right}
 table.avhead th:first-child{text-align:left}
@@ -236,6 +237,10 @@ def _html_page(title: str, body: str) -> str:
 def _img(path: Path, alt: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def _title(responses: Responses) -> str:
+    return "Intelligibility report" + (" — SIMULATED participants" if responses.simulated else "")
 
 
 def _p_format(value: object) -> str:
@@ -365,8 +370,10 @@ def write_response_report(
                 continue
             t1 = sc.table1(synthetic=synthetic)
             cap = (
+                f"{'SIMULATED participants, not data. ' if responses.simulated else ''}"
                 "Average intelligibility scores C_A, C_N, C_S and relative visual contribution "
-                f"C_V per SNR ({caption}; {len(responses.participants)} participants)"
+                f"C_V per SNR ({caption}; {len(responses.participants)} "
+                f"{'simulated ' if responses.simulated else ''}participants)"
             )
             files += _write_table_formats(tmp, stem, t1, caption=cap)
             table1_variants.append((stem, cap, t1))
@@ -438,7 +445,13 @@ def write_response_report(
 
         # ---- HTML
         n_p = len(responses.participants)
-        body.append("<h1>Intelligibility report</h1>")
+        body.append(f"<h1>{html.escape(_title(responses))}</h1>")
+        if responses.simulated:
+            body.append(
+                '<p class="simulated"><strong>SIMULATED</strong>: these responses come from '
+                "simulated participants (a model observer), not from people. The numbers test "
+                "the analysis and the set-up; they are not results about intelligibility.</p>"
+            )
         src = html.escape(Path(responses.source).name)
         proto = ""
         if analysis.manifest is not None:
@@ -545,9 +558,7 @@ def write_response_report(
             f'<p class="note">avhead {html.escape(__version__)}, {created}. '
             f"Files: {', '.join(html.escape(f) for f in files)}.</p>"
         )
-        atomic_write_text(
-            tmp / "report.html", _html_page("Intelligibility report", "\n".join(body))
-        )
+        atomic_write_text(tmp / "report.html", _html_page(_title(responses), "\n".join(body)))
         files.append("report.html")
 
         summary = {
@@ -555,6 +566,7 @@ def write_response_report(
             "version": REPORT_VERSION,
             "created": created,
             "avhead_version": __version__,
+            "kind": responses.kind or "unknown",
             "source": str(responses.source),
             "source_sha256": sha256_file(Path(input_path)) if input_path else None,
             "manifest": str(analysis.manifest.path) if analysis.manifest else None,

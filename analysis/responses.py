@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +52,7 @@ OPTIONAL_COLUMNS: tuple[str, ...] = (
     "stimulus_id",
     "role",
     "correct",
+    "stimuli_sha256",
 )
 _ROLES = ("main", "practice")
 _MAX_LISTED = 5
@@ -76,12 +77,21 @@ class Responses:
         Where the responses came from (a file name).
     n_practice : int
         Practice rows dropped.
+    kind : str
+        ``"human"`` or ``"simulated"`` (the store's sessions, a CSV's ``kind`` column), ``""``
+        when the input does not say.
     """
 
     trials: pd.DataFrame
     labels: LabelSet
     source: str
     n_practice: int = 0
+    kind: str = ""  # "human", "simulated", or "" when the input does not say
+
+    @property
+    def simulated(self) -> bool:
+        """True when the responses come from simulated participants (a report must say so)."""
+        return self.kind == "simulated"
 
     @property
     def participants(self) -> tuple[str, ...]:
@@ -202,7 +212,11 @@ def load_responses(
                 raise AnalysisError(f"{path}: no rows of kind {kind!r}")
             frame = frame.loc[keep].reset_index(drop=True)
             where = [w for w, k in zip(where, keep, strict=True) if k]
-    return responses_from_frame(frame, labels=labels, source=str(path), where=where)
+    kinds = set(frame["kind"].astype(str).str.strip()) if "kind" in frame.columns else set()
+    responses = responses_from_frame(frame, labels=labels, source=str(path), where=where)
+    if "simulated" in kinds:  # any simulated row makes the whole report a simulation
+        return replace(responses, kind="simulated")
+    return replace(responses, kind="human" if kinds == {"human"} else "")
 
 
 def _require_text(frame: pd.DataFrame, column: str, where: Sequence[str], source: str) -> pd.Series:

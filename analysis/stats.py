@@ -74,7 +74,9 @@ class RegressionResult:
     method : one-line description of the model and fit
     coefficients : DataFrame, columns ``term, estimate, se, ci_low, ci_high, z, p``
         (log-odds; treatment coding; t reference when ``test`` is F)
-    terms : DataFrame, columns ``term, df, statistic, p`` (Wald chi² or F, see ``test``)
+    terms : DataFrame, columns ``term, df, statistic, p, note`` (Wald chi² or F, see ``test``;
+        statistic and p are NaN, and ``note`` says why, when the test cannot be trusted: a
+        rank-deficient model, or a covariance of lower rank than the tested df)
     contrasts : DataFrame
         columns ``snr_db, contrast, log_odds, se, odds_ratio, ci_low, ci_high, p`` (interval on
         the odds-ratio scale)
@@ -191,7 +193,37 @@ def _term_contrasts(conditions, snrs, ref_c, ref_s, X_cell, cells):
     return terms, pairs
 
 
-def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | None):
+def _design_problem(X: np.ndarray) -> str:
+    """Why the model cannot be tested at all ('' when it can): a rank-deficient design."""
+    rank = int(np.linalg.matrix_rank(X))
+    if rank < X.shape[1]:
+        return (
+            f"the model is rank-deficient (design rank {rank} for {X.shape[1]} coefficients: a "
+            "condition x SNR cell has no trials), so no p-value is reported"
+        )
+    return ""
+
+
+def _tables(
+    beta,
+    cov,
+    names,
+    terms,
+    pairs,
+    *,
+    test: str,
+    df_denominator: int | None,
+    refuse: str = "",
+    clusters: str = "",
+):
+    """Coefficient, term and contrast tables; p-values are NaN where they cannot be trusted.
+
+    ``refuse`` (a reason) withholds every p-value. A term whose covariance has a lower rank than
+    the number of contrasts it tests (too few clusters for the cluster-robust covariance, named
+    by ``clusters``) gets no statistic and no p-value; the reason is in the table's ``note``.
+    Returns the three tables and the notes for the report.
+    """
+    notes: list[str] = [refuse] if refuse else []
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     z = beta / np.where(se > 0, se, np.nan)
     ref = stats.t(df_denominator) if df_denominator else stats.norm()
@@ -204,22 +236,41 @@ def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | 
             "ci_low": beta - zq * se,
             "ci_high": beta + zq * se,
             "z": z,
-            "p": 2 * ref.sf(np.abs(z)),
+            "p": np.nan if refuse else 2 * ref.sf(np.abs(z)),
         }
     )
     term_rows = []
     for term, L in terms.items():
         est = L @ beta
         V = L @ cov @ L.T
+        df = int(L.shape[0])
         rank = int(np.linalg.matrix_rank(V))
+        note = ""
+        if refuse:
+            note = "not tested: rank-deficient model"
+        elif rank < df:
+            note = f"not tested: the covariance of its {df} contrasts has rank {rank}" + (
+                f" ({clusters})" if clusters else ""
+            )
+            notes.append(
+                f"no p-value for the {term} test: the cluster-robust covariance of its {df} "
+                f"tested contrasts has rank {rank}"
+                + (f"; {clusters}" if clusters else "")
+                + ", so a Wald F would rest on a clipped, degenerate covariance"
+            )
+        if note:
+            term_rows.append(
+                {"term": term, "df": df, "statistic": np.nan, "p": np.nan, "note": note}
+            )
+            continue
         chi2 = float(est @ np.linalg.pinv(V) @ est)
         if test == "F":
-            statistic = chi2 / rank
-            p = float(stats.f.sf(statistic, rank, df_denominator))
+            statistic = chi2 / df
+            p = float(stats.f.sf(statistic, df, df_denominator))
         else:
             statistic = chi2
-            p = float(stats.chi2.sf(chi2, rank))
-        term_rows.append({"term": term, "df": rank, "statistic": statistic, "p": p})
+            p = float(stats.chi2.sf(chi2, df))
+        term_rows.append({"term": term, "df": df, "statistic": statistic, "p": p, "note": ""})
     contrast_rows = []
     for (snr, name), L in pairs.items():
         est = float(L @ beta)
@@ -233,10 +284,10 @@ def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | 
                 "odds_ratio": float(np.exp(est)),
                 "ci_low": float(np.exp(est - zq * s)),
                 "ci_high": float(np.exp(est + zq * s)),
-                "p": float(2 * ref.sf(abs(est) / s)) if s > 0 else float("nan"),
+                "p": float(2 * ref.sf(abs(est) / s)) if s > 0 and not refuse else float("nan"),
             }
         )
-    return coefficients, pd.DataFrame(term_rows), pd.DataFrame(contrast_rows)
+    return coefficients, pd.DataFrame(term_rows), pd.DataFrame(contrast_rows), notes
 
 
 @single_threaded  # per-cluster solves: BLAS threads only add hand-off stalls
@@ -278,9 +329,18 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
         cov = (v * np.clip(w, 0, None)) @ v.T
     df_den = min(n_p, n_i) - 1
     terms, pairs = _term_contrasts(conditions, snrs, ref_c, ref_s, X_cell, cells)
-    coefficients, term_table, contrasts = _tables(
-        beta, cov, names, terms, pairs, test="F", df_denominator=df_den
+    coefficients, term_table, contrasts, more = _tables(
+        beta,
+        cov,
+        names,
+        terms,
+        pairs,
+        test="F",
+        df_denominator=df_den,
+        refuse=_design_problem(X),
+        clusters=f"{n_p} participants and {n_i} items give at most {df_den} independent directions",
     )
+    notes += more
     return RegressionResult(
         method=(
             f"logistic regression, {scoring} scoring: correct ~ condition x SNR; standard errors "
@@ -326,9 +386,18 @@ def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionR
     beta = np.asarray(result.params)
     cov = np.asarray(result.cov_params())
     terms, pairs = _term_contrasts(conditions, snrs, ref_c, ref_s, X_cell, cells)
-    coefficients, term_table, contrasts = _tables(
-        beta, cov, names, terms, pairs, test="F", df_denominator=n_clusters - 1
+    coefficients, term_table, contrasts, more = _tables(
+        beta,
+        cov,
+        names,
+        terms,
+        pairs,
+        test="F",
+        df_denominator=n_clusters - 1,
+        refuse=_design_problem(X),
+        clusters=f"{n_clusters} participants give at most {n_clusters - 1} independent directions",
     )
+    notes += more
     return RegressionResult(
         method=(
             f"logistic GEE, {scoring} scoring: correct ~ condition x SNR, clusters = "

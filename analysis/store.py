@@ -28,7 +28,7 @@ STORE_VERSION = "1"
 KINDS = ("human", "simulated")
 
 _SQL = """
-SELECT s.participant, s.session, s.kind, t.trial, t.role, t.condition, t.snr_db,
+SELECT s.participant, s.session, s.kind, s.stimuli_sha256, t.trial, t.role, t.condition, t.snr_db,
        t.stimulus_id, t.token, t.stimulus_label, r.response, r.correct, r.rt_ms
 FROM trials t
 JOIN sessions s ON s.session = t.session
@@ -135,5 +135,5 @@ def read_store(
     where = [
         f"session {s} trial {t}" for s, t in zip(frame["session"], frame["trial"], strict=True)
     ]
-    frame = frame.drop(columns=["kind"]).reset_index(drop=True)
+    frame = frame.reset_index(drop=True)  # "kind" stays: a simulated report says so
     return frame, where, labels

@@ -366,6 +366,7 @@ def local_cluster(n_workers: int | None = None):
         host="127.0.0.1",
         scheduler_port=0,
         dashboard_address="127.0.0.1:0",  # loopback only, any free port (None means :8787)
+        preload=["avhead._workers"],  # workers die with this process, even on SIGKILL
     )
 
 

@@ -52,13 +52,28 @@ def read_npz(
     another format or of another version.
     """
     path = Path(path)
+    if path.is_dir():
+        raise error(f"{what} file {path} is a folder, not a {what} file")
     if not path.is_file():
         raise error(f"{what} file {path} does not exist")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        npz = np.load(path, allow_pickle=False)
+        if not hasattr(npz, "files"):  # a bare .npy array, not an archive
+            arrays = None
+        else:
+            with npz:
+                arrays = {key: npz[key] for key in npz.files}
+    except ValueError as exc:
+        if "pickle" in str(exc):  # numpy suggests allow_pickle=True: never for a user's file
+            raise error(
+                f"{path} is not a readable {what} file: not a numpy archive (avhead never "
+                "loads pickled data)"
+            ) from None
         raise error(f"{path} is not a readable {what} file ({type(exc).__name__}: {exc})") from exc
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise error(f"{path} is not a readable {what} file ({type(exc).__name__}: {exc})") from exc
+    if arrays is None:
+        raise error(f"{path} is not a {what} file: it holds a single numpy array")
     raw = arrays.pop(HEADER_KEY, None)
     if raw is None or raw.dtype.kind != "U" or raw.shape != ():
         raise error(f"{path} is not a {what} file: it has no JSON header")

@@ -412,6 +412,7 @@ def load_head(
     up_axis = up_axis / np.linalg.norm(up_axis)
 
     raw = _read_parts(path)
+    _check_finite(raw, source)
     if texture is not None:
         image = _load_image(texture, flip_texture_v)
         raw = [
@@ -447,6 +448,20 @@ def load_head(
                     "the paper's interpolation needs them"
                 )
     return head_obj
+
+
+def _check_finite(parts: Sequence[Part], source: str) -> None:
+    """Refuse NaN or infinite vertex coordinates, naming the part and the first vertex."""
+    for p in parts:
+        bad = np.flatnonzero(~np.isfinite(np.asarray(p.vertices, dtype=float)).all(axis=1))
+        if bad.size:
+            v = int(bad[0])
+            more = f" (and {bad.size - 1} more)" if bad.size > 1 else ""
+            raise HeadError(
+                f"{source}: part {p.name!r}, vertex {v} is not a finite point "
+                f"{tuple(float(x) for x in p.vertices[v])}{more}; every vertex needs three "
+                "finite coordinates"
+            )
 
 
 def _check_roles(roles: Mapping[str, str], names: Sequence[str], source: str) -> None:

@@ -68,6 +68,7 @@ def utterance_features(
 ) -> UtteranceFeatures:
     """Audio features (``n_frames`` of them) and visual parameters of one utterance."""
     y, sr = utt.load_audio()
+    _check_duration(utt, y.shape[0] / sr)
     audio = audio_features(y, sr=sr, fps=utt.fps, n_frames=utt.n_frames, config=config)
     visual = utt.load_visual().visual
     if columns is not None:
@@ -75,6 +76,29 @@ def utterance_features(
     if not np.all(np.isfinite(visual)):
         raise CorpusError(f"utterance {utt.id!r}: visual parameters hold NaN or infinite values")
     return UtteranceFeatures(utt.id, audio, visual)
+
+
+def _check_duration(utt: Utterance, audio_s: float) -> None:
+    """Refuse an utterance whose frames, at the manifest's fps, do not span its audio."""
+    video_s = utt.n_frames / utt.fps
+    if abs(video_s - audio_s) > max(2.0 / utt.fps, 0.1 * max(video_s, audio_s)):
+        raise CorpusError(
+            f"utterance {utt.id!r}: {utt.n_frames} frames at the manifest's {utt.fps:g} fps "
+            f"last {video_s:.2f} s, but its audio lasts {audio_s:.2f} s: the corpus fps does "
+            "not match its recordings"
+        )
+
+
+def _check_not_constant(visual: np.ndarray, visual_names: Sequence[str]) -> None:
+    """Refuse visual parameters that never change (nothing to learn; NaN scores later)."""
+    spread = np.ptp(visual, axis=0) if len(visual) else np.zeros(len(visual_names))
+    still = [name for name, s in zip(visual_names, spread, strict=True) if not s > 0]
+    if still:
+        raise CorpusError(
+            f"visual parameter(s) {', '.join(still)} are constant over every training frame: "
+            "the model cannot learn them and AMSE / ACC would be undefined (was the face "
+            "tracked? check the corpus with 'avhead corpus info')"
+        )
 
 
 def corpus_features(
@@ -217,6 +241,7 @@ def fit_speech_model(
     lengths = np.array([len(f.audio) for f in feats])
     if not np.all(np.isfinite(visual)):
         raise CorpusError("training visual parameters hold NaN or infinite values")
+    _check_not_constant(visual, visual_names)
     audio_std = Standardization.fit(audio)
     visual_std = Standardization.fit(visual)
     X = np.hstack([audio_std.apply(audio), visual_std.apply(visual)])

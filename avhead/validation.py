@@ -44,6 +44,7 @@ __all__ = [
     "check_format",
     "sha256_file",
     "sha256_bytes",
+    "json_digest",
     "sha256_text",
     "atomic_folder",
     "Validator",
@@ -207,6 +208,18 @@ def sha256_file(
             if on_bytes is not None:
                 on_bytes(len(block))
     return h.hexdigest()
+
+
+def json_digest(data: Mapping[str, Any], *, exclude: Iterable[str] = ()) -> str:
+    """sha256 of a JSON object's canonical form (keys sorted, no spaces, UTF-8).
+
+    Keys in ``exclude`` (at the top level) are left out, e.g. the field that stores the digest.
+    The same object read back from its JSON file gives the same digest.
+    """
+    skip = set(exclude)
+    body = {k: v for k, v in data.items() if k not in skip}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return sha256_text(text)
 
 
 def sha256_bytes(data: bytes) -> str:

@@ -125,7 +125,10 @@ def build_protocol(
     description = v.get(raw, "description", "", "str", "")
     seed = v.get(raw, "seed", "", "int", 0, required=True, minimum=0)
     participants = v.get(raw, "participants", "", "int", 1, minimum=1)
+    n_errors = len(v.errors)
     conditions = v.get(raw, "conditions", "", "str_list", CONDITIONS, check=_check_conditions)
+    # a bad condition list is reported once, not again as what its default would need
+    conditions_ok = len(v.errors) == n_errors
     snrs = v.get(raw, "snrs_db", "", "float_list", (), required=True, check=_check_snrs)
     repetitions = v.get(raw, "repetitions", "", "int", 1, minimum=1)
     randomisation = v.get(raw, "randomisation", "", "str", "full", choices=RANDOMISATIONS)
@@ -197,8 +200,8 @@ def build_protocol(
         path=path,
         text=text,
     )
-    # Cross-field rules.
-    for cond in protocol.conditions:
+    # Cross-field rules (only over a condition list that is itself valid).
+    for cond in protocol.conditions if conditions_ok else ():
         if cond in NEEDS_MODEL and not model.given:
             v.error(
                 f'condition {cond!r} needs an AV-HMM: add [model] path = "..." '
@@ -209,6 +212,8 @@ def build_protocol(
                 f'condition {cond!r} needs a head: add [head] name = "..." '
                 "(a reference-head name or a file)"
             )
+    if not conditions_ok:
+        return protocol
     if "audio_only" in protocol.conditions and show == "still_head" and not head.given:
         v.error('[audio_only] show = "still_head" needs a head: add [head] name = "..."')
     if practice_trials and practice_condition not in protocol.conditions:

@@ -94,6 +94,12 @@ def _one_line(report: Any) -> str:
             parts.append(f"{len(files)} {what} ({shown})")
     if report.count_problem:
         parts.append(report.count_problem)
+    if report.seal_problem:
+        parts.append(report.seal_problem)
+    if report.plan_problems:
+        shown = "; ".join(report.plan_problems[:2])
+        more = len(report.plan_problems) - 2
+        parts.append(f"plan: {shown}" + (f" and {more} more" if more > 0 else ""))
     return (
         f"stimulus set {report.root} does not match its manifest: {'; '.join(parts)} "
         "(run 'avhead stimuli verify' for the full report)"

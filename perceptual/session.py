@@ -188,7 +188,9 @@ def start_session(
         ("protocol", existing.protocol_sha256, protocol_sha256),
         ("stimulus set", existing.stimuli_sha256, stimuli_sha256),
     ):
-        if theirs != ours:
+        if theirs != ours and not (
+            what == "stimulus set" and theirs == _manifest_file_sha256(stimuli_path)
+        ):
             raise StoreError(
                 f"cannot resume participant {participant}: the session was started with another "
                 f"{what} (sha256 {theirs[:12]}..., now {ours[:12]}...)"
@@ -216,12 +218,28 @@ def resume_session(store: ResponseStore, participant: str) -> Session:
 
 
 def manifest_sha256(folder: str | Path) -> str:
-    """sha256 of a stimulus set's ``manifest.json`` bytes: the identity the store records."""
+    """The stimulus set's identity the store records: the sha256 of its manifest's canonical form.
+
+    It equals the seal written at build time (``manifest.json`` field ``seal``), so ``avhead
+    report --manifest`` can tell whether responses were collected with a given set.
+    """
+    import json
+
+    from perceptual.stimulus_set import manifest_digest
+
     path = Path(folder) / "manifest.json"
     try:
-        return sha256_file(path)
-    except OSError as exc:
+        return manifest_digest(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, AttributeError) as exc:
         raise StoreError(f"cannot read the stimulus manifest {path}: {exc}") from exc
+
+
+def _manifest_file_sha256(folder: str | Path) -> str:
+    """sha256 of the manifest's bytes (what stores of older avhead versions recorded)."""
+    try:
+        return sha256_file(Path(folder) / "manifest.json")
+    except OSError:
+        return ""
 
 
 def open_session(

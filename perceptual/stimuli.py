@@ -88,17 +88,12 @@ def _worker_init() -> None:
     Without the parent-death signal, workers of a build killed with SIGKILL would go on
     rendering the tasks already queued to them.
     """
-    import signal
-    import sys
-
     import cv2
 
-    cv2.setNumThreads(1)
-    if sys.platform.startswith("linux"):
-        import ctypes
+    from avhead._workers import die_with_parent
 
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    cv2.setNumThreads(1)
+    die_with_parent()
 
 
 def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
@@ -193,7 +188,7 @@ def build_stimuli(
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
     root = Path(out_dir)
-    _check_folder(root, protocol)
+    previous_state = _check_folder(root, protocol)
     plan = plan_build(protocol, model=model, head=head)
     model_path = None
     if protocol.needs_model:
@@ -202,9 +197,14 @@ def build_stimuli(
         )
     clips_dir = root / CLIPS_DIR
     clips_dir.mkdir(parents=True, exist_ok=True)
+    # the time the set was first built (or SOURCE_DATE_EPOCH): a re-run writes the same manifest
+    created = _created(previous_state, protocol)
     atomic_write_text(
         root / BUILD_STATE,
-        json.dumps({"protocol": protocol.name, "protocol_sha256": protocol.sha256}) + "\n",
+        json.dumps(
+            {"protocol": protocol.name, "protocol_sha256": protocol.sha256, "created": created}
+        )
+        + "\n",
     )
     planned = {c.id for c in plan.clips}
     for stale in sorted(clips_dir.iterdir()):
@@ -213,10 +213,17 @@ def build_stimuli(
             _log.info("removing %s (not part of this plan)", stale.name)
             if stale.is_file():
                 stale.unlink()
+    # what the workers noted about clips already built (face boxes...): kept, so that a re-run
+    # writes the same manifest as a clean build
+    notes: dict[str, dict[str, Any]] = _load_notes(root, planned)
     # clips the previous manifest knows but whose bytes changed are rendered again
     if (root / MANIFEST_JSON).is_file():
         with contextlib.suppress(StimulusError):
-            previous = load_stimulus_set(root, check_files=False)
+            previous = load_stimulus_set(root, check_files=False, check_seal=False)
+            for entry in previous.meta.get("clips", ()):
+                if isinstance(entry, dict) and entry.get("id") in planned:
+                    extra = {k: v for k, v in entry.items() if k not in _ROW_KEYS}
+                    notes.setdefault(str(entry["id"]), extra)
             for clip in previous.clips:
                 if clip.path.is_file() and (
                     clip.path.stat().st_size != clip.size_bytes
@@ -226,6 +233,7 @@ def build_stimuli(
                         "%s was altered since the last build: rendering it again", clip.file
                     )
                     clip.path.unlink()
+                    notes.pop(clip.id, None)
     # the manifest is rewritten at the end; until then it must not describe a partial set
     for name in (MANIFEST_JSON, MANIFEST_CSV):
         with contextlib.suppress(FileNotFoundError):
@@ -256,12 +264,14 @@ def build_stimuli(
         for tid, clips in sorted(todo.items())
     ]
     jobs = jobs or os.cpu_count() or 1
-    notes: dict[str, dict[str, Any]] = {}
+    notes = {k: v for k, v in notes.items() if (root / f"{CLIPS_DIR}/{k}.mp4").is_file()}
+    _save_notes(root, notes)
     bar = progress(total=n_todo, desc="rendering clips", unit="clip")
     try:
         if jobs == 1 or len(job_list) <= 1:
             for job in job_list:
                 notes.update(_render_token(job))
+                _save_notes(root, notes)
                 bar.update(len(job.clips))
         else:
             import multiprocessing
@@ -273,6 +283,7 @@ def build_stimuli(
                 futures = {pool.submit(_render_token, job): job for job in job_list}
                 for fut in as_completed(futures):
                     notes.update(fut.result())
+                    _save_notes(root, notes)
                     bar.update(len(futures[fut].clips))
     finally:
         bar.close()
@@ -307,8 +318,11 @@ def build_stimuli(
             "token_frames": tp.token_frames,
             "lag_frames": tp.lag_frames,
         }
-        row.update(notes.get(clip.id, {}))
+        row.update(sorted(notes.get(clip.id, {}).items()))
         rows.append(row)
+    per_label: dict[str, int] = {}
+    for tok in {c.token.id: c.token for c in plan.clips if c.role == "main"}.values():
+        per_label[tok.label] = per_label.get(tok.label, 0) + 1
     header = {
         "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": protocol.text},
         "model_sha256": plan.model_sha256,
@@ -320,13 +334,14 @@ def build_stimuli(
             "practice": [protocol.seed, 11],
             "token_choice": [protocol.seed, 7],
         },
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "created": created,
         "avhead_version": __version__,
         "reference_noise": ref,
         "plan": {
             "n_main": plan.n_main,
             "n_practice": plan.n_practice,
             "n_tokens": len({c.token.id for c in plan.clips if c.role == "main"}),
+            "tokens_per_label": dict(sorted(per_label.items())),
             "conditions": list(protocol.conditions),
             "snrs_db": list(protocol.snrs_db),
             "gain_db": plan.gain_db,
@@ -345,10 +360,17 @@ def build_stimuli(
     atomic_write_text(
         root / BUILD_STATE,
         json.dumps(
-            {"protocol": protocol.name, "protocol_sha256": protocol.sha256, "complete": True}
+            {
+                "protocol": protocol.name,
+                "protocol_sha256": protocol.sha256,
+                "created": created,
+                "complete": True,
+            }
         )
         + "\n",
     )
+    with contextlib.suppress(FileNotFoundError):
+        (root / BUILD_NOTES).unlink()
     return BuildResult(
         root=root,
         n_clips=len(plan.clips),
@@ -358,10 +380,11 @@ def build_stimuli(
     )
 
 
-def _check_folder(root: Path, protocol: Protocol) -> None:
+def _check_folder(root: Path, protocol: Protocol) -> dict[str, Any]:
     if root.exists() and not root.is_dir():
         raise StimulusError(f"{root} exists and is not a folder")
     state = root / BUILD_STATE
+    prev: dict[str, Any] = {}
     if state.is_file():
         try:
             prev = json.loads(state.read_text(encoding="utf-8"))
@@ -374,6 +397,65 @@ def _check_folder(root: Path, protocol: Protocol) -> None:
             )
     elif root.is_dir() and any(root.iterdir()) and not (root / MANIFEST_JSON).is_file():
         raise StimulusError(f"{root} is not empty and holds no stimulus set: use a new folder")
+    return prev if isinstance(prev, dict) else {}
+
+
+BUILD_NOTES = ".build-notes.json"
+# the row fields build_stimuli computes itself; anything else in a clip entry is a worker's note
+_ROW_KEYS = frozenset(
+    [
+        "id",
+        "file",
+        "sha256",
+        "size_bytes",
+        "duration_s",
+        "n_frames",
+        "role",
+        "condition",
+        "snr_db",
+        "label",
+        "token",
+        "measured_snr_db",
+        "whole_clip_snr_db",
+        "speech_level_dbfs",
+        "noise_level_dbfs",
+        "gain_db",
+        "noise_seed",
+        "source",
+        "source_start_s",
+        "source_end_s",
+        "lead_frames",
+        "token_frames",
+        "lag_frames",
+    ]
+)
+
+
+def _created(previous_state: dict[str, Any], protocol: Protocol) -> str:
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if epoch.isdigit():
+        return datetime.fromtimestamp(int(epoch), UTC).isoformat(timespec="seconds")
+    if previous_state.get("protocol_sha256") == protocol.sha256 and isinstance(
+        previous_state.get("created"), str
+    ):
+        return previous_state["created"]
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def _load_notes(root: Path, planned: set[str]) -> dict[str, dict[str, Any]]:
+    try:
+        raw = json.loads((root / BUILD_NOTES).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(raw, dict):
+        return {}
+    return {k: dict(v) for k, v in raw.items() if k in planned and isinstance(v, dict)}
+
+
+def _save_notes(root: Path, notes: dict[str, dict[str, Any]]) -> None:
+    from avhead._atomic import atomic_write_text
+
+    atomic_write_text(root / BUILD_NOTES, json.dumps(notes, sort_keys=True) + "\n")
 
 
 def _write_reference_noise(plan: BuildPlan, root: Path) -> dict[str, Any]:

@@ -32,7 +32,7 @@ from typing import Any
 
 from avhead._atomic import atomic_write_text
 from avhead.errors import StimulusError
-from avhead.validation import read_versioned_json, sha256_file
+from avhead.validation import json_digest, read_versioned_json, sha256_file
 
 __all__ = [
     "STIMULI_FORMAT",
@@ -48,6 +48,7 @@ __all__ = [
     "VerifyReport",
     "StimulusSetWriter",
     "load_stimulus_set",
+    "manifest_digest",
     "sha256_file",
 ]
 
@@ -127,19 +128,40 @@ class VerifyReport:
     altered: tuple[str, ...] = ()
     unexpected: tuple[str, ...] = ()
     count_problem: str = ""
+    hashes: bool = True
+    seal_problem: str = ""
+    plan_problems: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
-        return not (self.missing or self.altered or self.unexpected or self.count_problem)
+        return not (
+            self.missing
+            or self.altered
+            or self.unexpected
+            or self.count_problem
+            or self.seal_problem
+            or self.plan_problems
+        )
+
+    @property
+    def checked(self) -> str:
+        """What was checked, in words (``--fast`` compares sizes only)."""
+        files = "sizes and sha256" if self.hashes else "sizes only, no sha256"
+        return f"files: {files}; manifest: seal, and clips against the protocol's plan"
 
     def summary(self) -> str:
         """Human-readable lines: one headline, then each problem."""
         if self.ok:
-            return f"{self.root}: OK, {self.n_checked} files verified (sizes and sha256)"
+            return f"{self.root}: OK, {self.n_checked} files verified ({self.checked})"
         lines = [
             f"{self.root}: {len(self.missing)} missing, {len(self.altered)} altered, "
-            f"{len(self.unexpected)} unexpected of {self.n_expected} files"
+            f"{len(self.unexpected)} unexpected of {self.n_expected} files; "
+            f"{len(self.plan_problems) + bool(self.seal_problem)} manifest problems "
+            f"({self.checked})"
         ]
+        if self.seal_problem:
+            lines.append(f"  seal:       {self.seal_problem}")
+        lines += [f"  plan:       {p}" for p in self.plan_problems]
         if self.count_problem:
             lines.append(f"  count: {self.count_problem}")
         lines += [f"  missing:    {f}" for f in self.missing]
@@ -196,8 +218,34 @@ class StimulusSet:
             sha256=self.protocol_sha256,
         )
 
+    @property
+    def seal(self) -> str:
+        """The manifest's recorded seal (sha256 of its canonical form; '' for an unsealed one)."""
+        seal = self.meta.get("seal")
+        return str(seal.get("sha256", "")) if isinstance(seal, Mapping) else ""
+
+    @property
+    def digest(self) -> str:
+        """The sha256 of the manifest's canonical form as it is now (what a session records)."""
+        return manifest_digest(self.meta)
+
+    def seal_problem(self) -> str:
+        """'' when the manifest's seal matches its content, else what is wrong."""
+        if not self.seal:
+            return f"{MANIFEST_JSON} has no seal (built by an older avhead: rebuild the set)"
+        if self.seal != self.digest:
+            return (
+                f"{MANIFEST_JSON} was altered after the build: its seal is {self.seal[:12]}..., "
+                f"its content hashes to {self.digest[:12]}..."
+            )
+        return ""
+
+    def plan_problems(self) -> list[str]:
+        """Clips that disagree with the protocol's plan (cells, conditions, SNRs, practice)."""
+        return _plan_problems(self)
+
     def verify(self, *, hashes: bool = True) -> VerifyReport:
-        """Check counts, presence, sizes and (with ``hashes``) the sha256 of every file."""
+        """Check the seal, the plan, counts, presence, sizes and (``hashes``) every sha256."""
         missing, altered = [], []
         files: list[tuple[str, Path, str, int | None]] = [
             (c.file, c.path, c.sha256, c.size_bytes if c.size_bytes >= 0 else None)
@@ -239,10 +287,85 @@ class StimulusSet:
             altered=tuple(altered),
             unexpected=tuple(unexpected),
             count_problem=count_problem,
+            hashes=hashes,
+            seal_problem=self.seal_problem(),
+            plan_problems=tuple(self.plan_problems()),
         )
 
 
-def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> StimulusSet:
+def manifest_digest(meta: Mapping[str, Any]) -> str:
+    """sha256 of a manifest's canonical form: everything but ``seal``, keys sorted, no spaces."""
+    return json_digest(meta, exclude=("seal",))
+
+
+def _plan_problems(stim: StimulusSet) -> list[str]:
+    from avhead.errors import ProtocolError
+
+    try:
+        protocol = stim.protocol()
+    except ProtocolError as exc:
+        return [f"the protocol stored in the manifest does not parse ({exc})"]
+    problems: list[str] = []
+    conditions, snrs = set(protocol.conditions), set(protocol.snrs_db)
+    labels = set(protocol.response.labels)
+    for clip in stim.clips:
+        if clip.role == "main":
+            if clip.condition not in conditions:
+                problems.append(
+                    f"{clip.file}: condition {clip.condition!r} is not one of the protocol's "
+                    f"({', '.join(protocol.conditions)})"
+                )
+            if clip.snr_db not in snrs:
+                problems.append(
+                    f"{clip.file}: SNR {clip.snr_db:g} dB is not one of the protocol's "
+                    f"({', '.join(f'{s:g}' for s in protocol.snrs_db)} dB)"
+                )
+        if clip.label not in labels:
+            problems.append(f"{clip.file}: label {clip.label!r} is not a response label")
+    # every (label, condition, SNR) cell holds the planned number of clips (one per token)
+    design = [(c, s) for c in protocol.conditions for s in protocol.snrs_db]
+    counts: dict[str, dict[tuple[str, float], int]] = {}
+    token_label: dict[str, set[str]] = {}
+    for clip in stim.main:
+        cell = counts.setdefault(clip.label, {})
+        cell[(clip.condition, clip.snr_db)] = cell.get((clip.condition, clip.snr_db), 0) + 1
+        token_label.setdefault(clip.token, set()).add(clip.label)
+    planned = stim.plan.get("tokens_per_label")
+    planned = dict(planned) if isinstance(planned, Mapping) else {}
+    for lab in sorted(set(counts) | set(planned)):
+        found = [counts.get(lab, {}).get(cell, 0) for cell in design]
+        expected = planned.get(lab)
+        if expected is None:  # a manifest without the per-label plan: the usual count
+            nonzero = [n for n in found if n] or [0]
+            expected = max(set(nonzero), key=nonzero.count)
+        wrong = [
+            f"{c} at {s:g} dB has {n}"
+            for (c, s), n in zip(design, found, strict=True)
+            if n != expected
+        ]
+        if wrong:
+            problems.append(
+                f"label {lab}: expected {expected} clips in each condition x SNR cell, "
+                f"{'; '.join(wrong)}"
+            )
+    for token in sorted(t for t, labs in token_label.items() if len(labs) > 1):
+        problems.append(
+            f"token {token}: its clips carry different labels "
+            f"({', '.join(sorted(token_label[token]))})"
+        )
+    practice_snr = protocol.practice_snr_db if protocol.practice_snr_db is not None else max(snrs)
+    for clip in stim.practice:
+        if clip.condition != protocol.practice_condition or clip.snr_db != practice_snr:
+            problems.append(
+                f"{clip.file}: practice clip in {clip.condition} at {clip.snr_db:g} dB, the "
+                f"protocol plans {protocol.practice_condition} at {practice_snr:g} dB"
+            )
+    return problems
+
+
+def load_stimulus_set(
+    folder: str | Path, *, check_files: bool = True, check_seal: bool = True
+) -> StimulusSet:
     """Open the stimulus set in ``folder``.
 
     Parameters
@@ -252,6 +375,8 @@ def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> Stimul
     check_files : bool
         Check that every clip file exists with the recorded size (no hashing; use
         :meth:`StimulusSet.verify` for that).
+    check_seal : bool
+        Refuse a manifest whose seal does not match its content (altered after the build).
 
     Raises
     ------
@@ -317,6 +442,8 @@ def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> Stimul
         plan=MappingProxyType(dict(meta.get("plan") or {})),
         meta=MappingProxyType(meta),
     )
+    if check_seal and stim.seal and stim.seal != stim.digest:
+        raise StimulusError(f"stimulus set {root}: {stim.seal_problem()}")
     if check_files:
         missing = [c.file for c in clips if not c.path.is_file()]
         wrong = [
@@ -427,6 +554,11 @@ class StimulusSetWriter:
             "version": STIMULI_VERSION,
             **self.header,
             "clips": rows,
+        }
+        manifest.pop("seal", None)
+        manifest["seal"] = {
+            "sha256": manifest_digest(manifest),
+            "covers": "the manifest without 'seal': JSON, keys sorted, separators ',' ':', UTF-8",
         }
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore")

@@ -172,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
     )
     out = write_response_report(analysis, args.output, input_path=args.responses)
     table = analysis.scores["syllable"].table1()
-    print(f"Table 1 ({len(responses.participants)} participants, {len(responses.trials)} trials)")
+    who = "SIMULATED participants" if responses.simulated else "participants"
+    print(f"Table 1 ({len(responses.participants)} {who}, {len(responses.trials)} trials)")
     print(f"{'SNR':>10} {'C_A':>7} {'C_N':>7} {'C_S':>7} {'C_V':>7}")
     for snr, row in table.iterrows():
         cells = " ".join(f"{row[c]:7.4f}" for c in ("C_A", "C_N", "C_S", "C_V"))

@@ -13,6 +13,7 @@ Errors derived from :class:`avhead.errors.AvheadError` become one line on stderr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import sys
@@ -112,12 +113,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     set_quiet(args.quiet)
     try:
         code = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+    except BrokenPipeError:
+        return _broken_pipe()
     except AvheadError as exc:
-        message = " ".join(str(exc).split())  # one line, whatever the exception text holds
-        print(f"avhead: error: {message}", file=sys.stderr)
-        _log.debug("traceback", exc_info=True)
-        return 2
+        return _error(" ".join(str(exc).split()))  # one line, whatever the exception text holds
+    except OSError as exc:  # e.g. a read-only output folder, a full disk
+        return _error(_os_error_text(exc))
     except KeyboardInterrupt:
+        _finish_progress_bars()
         print("avhead: interrupted", file=sys.stderr)
         return 130
     return 0 if code is None else int(code)
+
+
+def _error(message: str) -> int:
+    _finish_progress_bars()
+    print(f"avhead: error: {message}", file=sys.stderr)
+    _log.debug("traceback", exc_info=True)
+    return 2
+
+
+def _os_error_text(exc: OSError) -> str:
+    """One line for an operating-system error: what failed, on which path."""
+    reason = exc.strerror or type(exc).__name__
+    paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+    if not paths:
+        return " ".join(f"{reason}: {exc}".split())
+    hint = ""
+    if isinstance(exc, PermissionError):
+        hint = " (the folder or file is not writable by this user)"
+    return f"{reason}: {' -> '.join(paths)}{hint}"
+
+
+def _broken_pipe() -> int:
+    """The reader of our output went away (``avhead ... | head``): stop quietly, like Unix tools."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail
+    return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by a closed pipe
+
+
+def _finish_progress_bars() -> None:
+    """Close open progress bars so that a message starts on a line of its own."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - a dependency
+        return
+    for bar in list(getattr(tqdm, "_instances", ())):
+        with contextlib.suppress(Exception):
+            bar.close()  # ends the bar's line (or clears it when leave=False)

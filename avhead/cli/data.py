@@ -116,6 +116,12 @@ def _run_check(args, root) -> int:
     from avhead.data import check
 
     result = check(args.datasets, root=root)
+    if not root.is_dir():  # one line, not one per file
+        print(
+            f"FAILED: the data folder {root} does not exist: all {len(result.missing)} files "
+            "missing (run 'avhead data fetch', or pass --data-dir / set AVHEAD_DATA)"
+        )
+        return 1
     for entry in result.missing:
         print(f"missing    {entry.path}")
     for entry, detail in result.corrupted:

@@ -70,6 +70,9 @@ def run(args) -> int:
     if args.interpolation:
         calibration = calibration.with_options(interpolation=args.interpolation)
     if args.auto:
+        from avhead.retarget import prepare_head
+
+        prepare_head(head, calibration, candide)  # the check animate makes: both must agree
         save_calibration(calibration, out)
         print(f"wrote {out}: {calibration.fit.get('method', 'auto')} calibration of {head.source}")
     else:

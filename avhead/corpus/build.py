@@ -200,6 +200,21 @@ def _final_split(assigned: str, lost_fraction: float, max_lost: float) -> str:
     return EXCLUDED if lost_fraction > max_lost else assigned
 
 
+def _readable(utt) -> bool:
+    """An utterance a continued build may keep: its visual track and its audio can be read."""
+    import soundfile as sf
+
+    try:
+        utt.load_visual()
+        info = sf.info(str(utt.audio_path))
+        if info.frames <= 0:
+            raise CorpusError(f"{utt.audio_path} holds no samples")
+    except (CorpusError, RuntimeError, OSError, ValueError) as exc:
+        _log.warning("%s: %s; tracking it again", utt.id, " ".join(str(exc).split()))
+        return False
+    return True
+
+
 def _apply_splits(
     writer: CorpusWriter, assigned: dict[str, str], max_lost: float
 ) -> dict[str, int]:
@@ -406,7 +421,7 @@ def build_corpus(
         _check_resumable(root, corpus.meta.get("source", {}), settings)
         stored_person = corpus.meta.get("source", {}).get("person") or {}
         existing_fps = corpus.fps
-        done = {u.id for u in corpus.utterances}
+        done = {u.id for u in corpus.utterances if _readable(u)}
         previous_failed = {
             f["id"]: {"source": f.get("source", ""), "error": f.get("error", "")}
             for f in corpus.meta.get("failed", [])
@@ -521,6 +536,15 @@ def build_corpus(
             + ")"
         )
     counts = _apply_splits(writer, assigned, max_lost)
+    wants_test = split.test_ids is not None or split.test_fraction > 0
+    if wants_test and not counts.get("test") and any(assigned.get(k) == "test" for k in known):
+        lost_test = sorted(k for k in failed_record if assigned.get(k) == "test")
+        _log.warning(
+            "the test split of %s is empty: its clip(s) %s failed; train on it only with care "
+            "(no held-out utterance to evaluate on)",
+            root,
+            ", ".join(lost_test[:5]) or "(none built)",
+        )
     writer.update_meta(split={**split.describe(), "max_lost": max_lost, "counts": counts})
     n_lost = n_total = 0
     for utt_id in writer.ids:

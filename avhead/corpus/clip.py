@@ -66,7 +66,10 @@ def init_worker() -> None:
     """Worker processes: ignore ^C (the parent handles it), one thread each (one per core)."""
     import signal
 
+    from avhead._workers import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()  # a build killed with SIGKILL leaves no worker behind
     try:
         from threadpoolctl import threadpool_limits
 

@@ -164,6 +164,8 @@ class Corpus:
         """Open and validate the manifest of the corpus in ``root``."""
         root = Path(root)
         manifest_path = root / MANIFEST_NAME
+        if root.exists() and not root.is_dir():
+            raise CorpusError(f"corpus {root} is a file, not a corpus folder")
         if not root.is_dir():
             raise CorpusError(f"corpus folder {root} does not exist")
         if not manifest_path.is_file():

@@ -13,6 +13,7 @@ from avhead.errors import AudioError, ConfigError, VideoError
 __all__ = ["load_audio", "validate_waveform", "resample"]
 
 _log = logging.getLogger(__name__)
+_WARNED_UPSAMPLING: set[tuple[float, float]] = set()  # warned once per process and rate pair
 
 # libsndfile error codes (sndfile.h)
 _SF_ERR_UNRECOGNISED_FORMAT = 1
@@ -193,6 +194,15 @@ def resample(y: np.ndarray, *, orig_sr: float, target_sr: float) -> np.ndarray:
             raise ConfigError(f"{label} must be a positive sample rate, got {value!r}")
     if orig_sr == target_sr:
         return y
+    if orig_sr < target_sr and (orig_sr, target_sr) not in _WARNED_UPSAMPLING:
+        _WARNED_UPSAMPLING.add((orig_sr, target_sr))
+        _log.warning(
+            "audio at %g Hz is upsampled to %g Hz: the band above %g Hz is missing from the "
+            "recording, so its features differ from those of full-band speech",
+            orig_sr,
+            target_sr,
+            orig_sr / 2,
+        )
     return librosa.resample(
         np.asarray(y), orig_sr=orig_sr, target_sr=target_sr, res_type="soxr_hq"
     ).astype(np.asarray(y).dtype, copy=False)

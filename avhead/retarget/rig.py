@@ -151,9 +151,20 @@ def prepare_head(head: Head, calibration: Calibration, candide: Candide) -> tupl
     head = head.with_roles(roles) if roles else head
     points = candide_vertices(calibration, candide)
     rot = calibration.pose.matrix
-    return prepare_mouth(
-        head, points, up=rot[:, 1], forward=rot[:, 2], mode=str(calibration.options["cut_mouth"])
-    )
+    try:
+        return prepare_mouth(
+            head,
+            points,
+            up=rot[:, 1],
+            forward=rot[:, 2],
+            mode=str(calibration.options["cut_mouth"]),
+        )
+    except CalibrationError as exc:
+        raise CalibrationError(
+            f"head {head.source}: cannot prepare its mouth for animation ({exc}); a head needs "
+            "a face whose lips lie under the Candide-3 mouth: an open mouth, or a lip line of at "
+            "least 3 vertices between the mouth corners"
+        ) from None
 
 
 def build_rig(

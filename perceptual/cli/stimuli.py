@@ -46,12 +46,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     verify = sub.add_parser(
         "verify",
         parents=[common_options()],
-        help="check a stimulus set: counts, sizes and sha256 of every file",
-        description="Report missing, altered and unexpected files of a stimulus set "
-        "(exit code 1 when any).",
+        help="check a stimulus set: its seal, its clips against the protocol, every file",
+        description="Check the manifest's seal, every clip against the protocol's plan "
+        "(conditions, SNRs, one clip per token x condition x SNR, practice clips) and report "
+        "missing, altered and unexpected files (exit code 1 when anything is wrong).",
     )
     verify.add_argument("folder", metavar="STIMULI", help="stimulus-set folder")
-    verify.add_argument("--fast", action="store_true", help="compare sizes only (no hashing)")
+    verify.add_argument(
+        "--fast",
+        action="store_true",
+        help="files: compare sizes only, no sha256 (the seal and the plan are still checked)",
+    )
     verify.set_defaults(func=run_verify)
     return parser
 
@@ -74,6 +79,7 @@ def run_build(args: argparse.Namespace) -> int:
 def run_verify(args: argparse.Namespace) -> int:
     from perceptual.stimulus_set import load_stimulus_set
 
-    report = load_stimulus_set(args.folder, check_files=False).verify(hashes=not args.fast)
+    stim = load_stimulus_set(args.folder, check_files=False, check_seal=False)
+    report = stim.verify(hashes=not args.fast)
     print(report.summary())
     return 0 if report.ok else 1

@@ -63,7 +63,7 @@ def test_report_command_bad_manifest(tmp_path, responses_csv, capsys):
         main(["report", str(responses_csv), "-o", str(tmp_path / "o"), "--manifest", str(manifest)])
         == 2
     )
-    assert "expected format 'avhead-stimuli'" in capsys.readouterr().err
+    assert "format 'avhead-stimuli'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 

@@ -191,8 +191,8 @@ def test_unknown_stimulus_id(tmp_path, simulated):
     ("content", "message"),
     [
         ("{", "not valid JSON"),
-        ('{"format": "x"}', "expected format 'avhead-stimuli'"),
-        ('{"format": "avhead-stimuli", "version": 2}', "expected version 1"),
+        ('{"format": "x"}', "format 'avhead-stimuli'"),
+        ('{"format": "avhead-stimuli", "version": 2}', "format version 1"),
         ('{"format": "avhead-stimuli", "version": 1, "clips": []}', "non-empty list"),
         (
             '{"format": "avhead-stimuli", "version": 1, "clips": [{"id": "a"}]}',

@@ -213,7 +213,7 @@ def test_cli_build_and_verify(built, project, tmp_path, capsys):
     assert "2 rendered, 15 already there" in capsys.readouterr().out
     assert main(["stimuli", "verify", str(out)]) == 0
     assert main(["stimuli", "build", str(project / "tiny.toml"), "-o", str(out), "-j", "0"]) == 2
-    assert "--jobs must be >= 1" in capsys.readouterr().err
+    assert "--jobs must be an integer >= 1" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -12,14 +12,33 @@ from avhead.errors import StimulusError
 from perceptual.stimulus_set import (
     StimulusSetWriter,
     load_stimulus_set,
+    manifest_digest,
     sha256_file,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
+PROTOCOL = """
+name = "grid-letters"
+seed = 1025
+conditions = ["natural"]
+snrs_db = [-10.0]
+[response]
+labels = ["b", "d"]
+[practice]
+trials = 1
+[tokens]
+source = "folder"
+path = "rec"
+"""
+
+
+def _reseal(meta: dict) -> dict:
+    """A manifest edited by a test, sealed again (as if the build had written it)."""
+    meta["seal"]["sha256"] = manifest_digest(meta)
+    return meta
 
 
 def _make_set(root: Path, n: int = 4) -> list[dict]:
-    text = (ROOT / "protocols" / "grid-letters.toml").read_text(encoding="utf-8")
+    text = PROTOCOL
     writer = StimulusSetWriter(
         root,
         {
@@ -120,7 +139,7 @@ def test_count_problem(tmp_path):
     _make_set(tmp_path)
     meta = json.loads((tmp_path / "manifest.json").read_text())
     meta["plan"]["n_main"] = 5
-    (tmp_path / "manifest.json").write_text(json.dumps(meta))
+    (tmp_path / "manifest.json").write_text(json.dumps(_reseal(meta)))
     report = load_stimulus_set(tmp_path).verify()
     assert not report.ok and "the plan has 5 main clips, the manifest lists 3" in report.summary()
 
@@ -128,7 +147,7 @@ def test_count_problem(tmp_path):
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
-        (lambda m: m.update(format="other"), r"expected format 'avhead-stimuli'"),
+        (lambda m: m.update(format="other"), r"format 'avhead-stimuli'"),
         (lambda m: m.update(version=9), r"format version 1, found 9"),
         (lambda m: m.update(protocol={"name": "x"}), r"'protocol' must hold name, sha256"),
         (lambda m: m.update(clips={}), r"'clips' must be a list"),
@@ -172,7 +191,7 @@ def test_manifest_without_sizes(tmp_path):
     meta = json.loads((tmp_path / "manifest.json").read_text())
     for clip in meta["clips"]:
         del clip["size_bytes"]
-    (tmp_path / "manifest.json").write_text(json.dumps(meta))
+    (tmp_path / "manifest.json").write_text(json.dumps(_reseal(meta)))
     with open(tmp_path / rows[1]["file"], "ab") as fh:
         fh.write(b"x")
     stim = load_stimulus_set(tmp_path)  # no sizes recorded: no size check on load

@@ -1,0 +1,37 @@
+"""Worker processes that die with their parent.
+
+A command killed with SIGKILL cannot clean up: without help its worker processes would go on
+with the tasks already queued to them (and keep multiprocessing's resource tracker alive).
+:func:`die_with_parent` asks Linux to send the calling process SIGKILL when its parent exits
+(``PR_SET_PDEATHSIG``); every pool initializer of avhead, perceptual and analysis calls it.
+Elsewhere it does nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+
+__all__ = ["die_with_parent"]
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGKILL) -> None:
+    """Have this process receive ``sig`` when its parent exits (Linux); else a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    parent = os.getppid()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(sig))
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os.kill(os.getpid(), sig)
+
+
+def dask_setup(worker: object) -> None:
+    """Dask preload hook (``preload=["avhead._workers"]``): the worker dies with its parent."""
+    die_with_parent()
