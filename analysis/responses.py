@@ -318,7 +318,7 @@ def responses_from_frame(
                 f"{_where(source, rows, column)}"
             )
 
-    for column in ("session", "token", "stimulus_id"):
+    for column in ("session", "token", "stimulus_id", "stimuli_sha256"):
         if column in frame.columns:
             out[column] = frame[column].astype("string").str.strip().fillna("").astype(str)
     for column in ("trial", "rt_ms"):

@@ -24,11 +24,13 @@ def die_with_parent(sig: int = signal.SIGKILL) -> None:
     if not sys.platform.startswith("linux"):
         return
     import ctypes
+    import multiprocessing
 
-    parent = os.getppid()
+    parent = multiprocessing.parent_process()  # None outside a multiprocessing child
+    expected = parent.pid if parent is not None else os.getppid()
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(sig))
-    if os.getppid() != parent:  # the parent died before the request took effect
+    if os.getppid() != expected:  # the parent died before the request took effect
         os.kill(os.getpid(), sig)
 
 
