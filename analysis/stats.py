@@ -248,15 +248,17 @@ def _tables(
         note = ""
         if refuse:
             note = "not tested: rank-deficient model"
-        elif rank < df:
-            note = f"not tested: the covariance of its {df} contrasts has rank {rank}" + (
-                f" ({clusters})" if clusters else ""
+        elif rank < df or (df_denominator is not None and df > df_denominator):
+            where = f" ({clusters})" if clusters else ""
+            note = (
+                f"not tested: {df} contrasts, covariance of rank {rank}, "
+                f"{df_denominator} cluster df{where}"
             )
             notes.append(
-                f"no p-value for the {term} test: the cluster-robust covariance of its {df} "
-                f"tested contrasts has rank {rank}"
-                + (f"; {clusters}" if clusters else "")
-                + ", so a Wald F would rest on a clipped, degenerate covariance"
+                f"no p-value for the {term} test: it tests {df} contrasts, but the "
+                f"cluster-robust covariance has rank {rank} and only {df_denominator} cluster "
+                f"degrees of freedom{where}; a Wald F would rest on a degenerate covariance "
+                "(use more items or participants)"
             )
         if note:
             term_rows.append(

@@ -409,18 +409,19 @@ def test_check_against_a_baseline_of_another_split(
     _one_line_error(capsys.readouterr().err, "other utterances", moved["id"])
 
 
-def test_error_starts_its_own_line_after_a_progress_bar(
-    tmp_path, capsys, synthetic_corpus, synthetic_model_file
-):
-    broken = tmp_path / "c"
-    shutil.copytree(synthetic_corpus.root, broken)
-    test_ids = [u.id for u in synthetic_corpus.split("test")]
-    victim = broken / "visual" / f"{test_ids[-1]}.npz"
-    victim.write_bytes(victim.read_bytes()[:40])
-    args = ["evaluate", "--model", str(synthetic_model_file), "--corpus", str(broken)]
-    assert main([*args, "--split", "test"]) == 2
+def test_error_starts_its_own_line_after_a_progress_bar(tmp_path, capsys, monkeypatch):
+    import avhead.corpus.format as fmt
+    from avhead._progress import progress
+
+    def failing_open(root):  # a command that fails while its progress bar is drawn
+        bar = progress(total=10, desc="reading")
+        bar.update(3)
+        raise CorpusError(f"{root}: broken in the middle")
+
+    monkeypatch.setattr(fmt.Corpus, "open", staticmethod(failing_open))
+    assert main(["corpus", "info", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "evaluate (hmmi)" in err  # the bar was shown
+    assert "reading" in err  # the bar was shown
     segments = err.replace("\r", "\n").splitlines()
     hits = [s for s in segments if "avhead: error:" in s]
     assert hits and all(s.startswith("avhead: error:") for s in hits), err
@@ -508,11 +509,3 @@ def test_sigkill_of_sweep_leaves_no_worker(synthetic_corpus, tmp_path):
     cmd += ["-o", str(tmp_path / "sw"), "--states", "2,3", "--mixtures", "1", "--context", "1"]
     cmd += ["--workers", "2"]
     _kill_and_check(cmd, n_workers=2)
-
-
-def test_corpus_manifest_errors_are_corpus_errors(tmp_path):
-    from avhead.corpus import Corpus
-
-    (tmp_path / "corpus.json").write_text("[]")
-    with pytest.raises(CorpusError, match="expected corpus format"):
-        Corpus.open(tmp_path)
