@@ -8,6 +8,7 @@ one line — never another exception (issue 13, point 4).
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 from pathlib import Path
 
@@ -16,7 +17,11 @@ from hypothesis import strategies as st
 
 from avhead.errors import AvheadError
 
-SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=int(os.environ.get("AVHEAD_FUZZ_EXAMPLES", "120")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 # JSON-like values, and TOML-ish / CSV-ish text built from the tokens these formats use
 json_values = st.recursive(
