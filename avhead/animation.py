@@ -220,6 +220,8 @@ class TalkingHead:
         antialias: int = 0,
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
+        drive="retarget",
+        smoothness: float = 0.0,
     ):
         from avhead.render import HeadRenderer, face_camera
         from avhead.shading import mouth_shading
@@ -235,6 +237,16 @@ class TalkingHead:
         moving_candide = np.abs(basis).sum(1) > 0
         dynamic = np.asarray(abs(self.rig.operator[:, moving_candide]).sum(1)).ravel() > 0
         self.names = tuple(names)
+        # drive="blendshapes": the head's own ARKit morph targets (avhead.retarget.arkit)
+        self.drive = None
+        if not isinstance(drive, str) or drive != "retarget":
+            from avhead.retarget.arkit import BlendshapeDrive, check_drive
+
+            if isinstance(drive, str):
+                check_drive(drive)
+                drive = BlendshapeDrive(self.rig, smoothness=smoothness, units=self.names)
+            self.drive = drive
+            dynamic = dynamic | drive.moving
         self.renderer = HeadRenderer(
             self.rig.head,
             size=self.size,
@@ -267,9 +279,13 @@ class TalkingHead:
             from avhead.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
-        for row in arr:
+        weights = self.drive.weights(arr, names) if self.drive is not None else None
+        for k, row in enumerate(arr):
             d = basis @ row
-            frame = self.renderer.render(self.rig.rest + self.rig.operator @ d)
+            if weights is not None:
+                frame = self.renderer.render(self.drive.vertices(weights[k]))
+            else:
+                frame = self.renderer.render(self.rig.rest + self.rig.operator @ d)
             if wireframe:
                 frame = draw_wireframe(
                     frame, self.rig.candide_rest + d, edges, self.renderer.camera
@@ -330,11 +346,14 @@ def write_talking_head(
     audio: np.ndarray | None = None,
     sample_rate: int | None = None,
     wireframe: bool = False,
+    drive="retarget",
 ) -> Path:
     """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
 
     The file appears atomically: on any error nothing is left at ``path``. Returns the path.
-    ``wireframe`` draws the animated Candide-3 over the head (diagnostics).
+    ``wireframe`` draws the animated Candide-3 over the head (diagnostics). ``drive``:
+    ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
+    :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets).
     """
     from avhead.video import VideoWriter
 
@@ -348,7 +367,7 @@ def write_talking_head(
         raise ConfigError("sample_rate must be given with audio")
     path = Path(path)
     with (
-        TalkingHead(rig, size=size) as talking,
+        TalkingHead(rig, size=size, names=names, drive=drive) as talking,
         VideoWriter(path, fps=fps, size=size, audio=audio, sample_rate=sample_rate) as writer,
     ):
         for frame in talking.frames(arr, names=names, wireframe=wireframe):

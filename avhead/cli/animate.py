@@ -71,6 +71,35 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="draw the animated Candide-3 over the head (diagnostics)",
     )
+    parser.add_argument(
+        "--drive",
+        choices=("retarget", "blendshapes"),
+        default="retarget",
+        help="retarget: Candide-3's projection + interpolation rule (the paper's, default); "
+        "blendshapes: the head's own ARKit morph targets (a glTF head with targetNames, or "
+        "ict-facekit), solved for from the Candide-3 units",
+    )
+    parser.add_argument(
+        "--export",
+        nargs="?",
+        const="all",
+        default=None,
+        metavar="FORMATS",
+        help="also write, beside the output: csv (STEM_arkit.csv, Live Link Face columns), json "
+        "(STEM_arkit.json), glb (STEM.glb, morph targets + weight animation), wav (STEM.wav, "
+        "the speech); 'all' (the default with no value) or a comma-separated list",
+    )
+    parser.add_argument(
+        "--no-video",
+        action="store_true",
+        help="write only the --export files, not the mp4 (-o still names them)",
+    )
+    parser.add_argument(
+        "--smoothness",
+        type=float,
+        default=0.0,
+        help="temporal smoothness of the ARKit weights (0: each frame on its own; 1: strong)",
+    )
     parser.set_defaults(func=run)
     return parser
 
@@ -94,6 +123,17 @@ def run(args) -> int:
         raise ConfigError(f"output {out}: expected an .mp4 file name")
     if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
         raise ConfigError(f"--fps must be a positive number, got {args.fps}")
+    if not (np.isfinite(args.smoothness) and args.smoothness >= 0):
+        raise ConfigError(f"--smoothness must be a number >= 0, got {args.smoothness}")
+    from avhead.export.talk import parse_formats
+
+    formats = parse_formats(args.export)
+    if args.no_video and not formats:
+        raise ConfigError("--no-video writes nothing without --export")
+    if "wav" in formats and args.speech is None:
+        if args.export not in (None, "all"):
+            raise ConfigError("--export wav needs the SPEECH file")
+        formats = tuple(f for f in formats if f != "wav")
     audio = rate = None
     if args.speech is not None:
         from avhead.features import load_audio
@@ -125,21 +165,53 @@ def run(args) -> int:
         params = model.visual_from_audio(audio, sample_rate=rate, fps=fps)
         names = tuple(model.visual_names)
     rig = get_rig(args.head, calibration=args.calibration)
-    write_talking_head(
-        out,
-        params,
-        names=names,
-        rig=rig,
-        fps=fps,
-        size=size,
-        audio=audio,
-        sample_rate=rate,
-        wireframe=args.wireframe,
-    )
+    drive = args.drive
+    if drive == "blendshapes":
+        from avhead.retarget.arkit import BlendshapeDrive
+
+        drive = BlendshapeDrive(rig, smoothness=args.smoothness, units=names)
+        worst = max(max(r.values()) for r in drive.solver.residual_.values())
+        log.info(
+            "blendshape fit on %s: largest relative residual per unit %.2f", rig.head.source, worst
+        )
     seconds = len(params) / fps
+    if not args.no_video:
+        write_talking_head(
+            out,
+            params,
+            names=names,
+            rig=rig,
+            fps=fps,
+            size=size,
+            audio=audio,
+            sample_rate=rate,
+            wireframe=args.wireframe,
+            drive=drive,
+        )
+        print(
+            f"wrote {out}: {len(params)} frames at {fps:g} fps ({seconds:.2f} s), "
+            f"{size[0]}x{size[1]}, head {rig.head.source}, units {', '.join(names)}, "
+            f"drive {args.drive}"
+        )
+    if formats:
+        from avhead.export.talk import export_animation, read_head_rotation
+
+        rotation = read_head_rotation(args.params, len(params)) if args.params else None
+        written = export_animation(
+            out,
+            params=params,
+            names=names,
+            rig=rig,
+            fps=fps,
+            formats=formats,
+            audio=audio,
+            sample_rate=rate,
+            drive=args.drive,
+            smoothness=args.smoothness,
+            head_rotation=rotation,
+            blendshape_drive=None if isinstance(drive, str) else drive,
+        )
+        for fmt, path in written.items():
+            print(f"wrote {path} ({fmt})")
     log.info("animated %d frames in %.1f s", len(params), time.perf_counter() - t0)
-    print(
-        f"wrote {out}: {len(params)} frames at {fps:g} fps ({seconds:.2f} s), {size[0]}x{size[1]}, "
-        f"head {rig.head.source}, units {', '.join(names)}"
-    )
     return 0
