@@ -12,7 +12,8 @@ DEMO_ARGS ?=
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
-	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	chromium nodejs
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).
@@ -26,7 +27,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv bench clean
+.PHONY: all demo test check-model lint format deps venv node bench clean
 
 all: test
 
@@ -42,6 +43,17 @@ $(STAMP): pyproject.toml | deps
 
 venv: $(STAMP)
 
+# three.js from the npm registry (package-lock.json) for the glTF viewer test: `npm ci` when
+# node_modules is missing or older than the lock file.
+NPM_STAMP := node_modules/.avhead-npm-installed
+$(NPM_STAMP): package.json package-lock.json | deps
+	@command -v npm >/dev/null 2>&1 || { \
+	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm)" >&2; exit 1; }
+	npm ci --no-audit --no-fund
+	@touch $@
+
+node: $(NPM_STAMP)
+
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
@@ -51,7 +63,7 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint
+test: lint node
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory check-model
 
