@@ -220,7 +220,7 @@ class TalkingHead:
         antialias: int = 0,
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
-        drive="retarget",
+        drive=None,
         smoothness: float = 0.0,
     ):
         from avhead.render import HeadRenderer, face_camera
@@ -239,6 +239,8 @@ class TalkingHead:
         self.names = tuple(names)
         # drive="blendshapes": the head's own ARKit morph targets (avhead.retarget.arkit)
         self.drive = None
+        if drive is None:
+            drive = str(self.rig.calibration.options.get("drive", "retarget"))
         if not isinstance(drive, str) or drive != "retarget":
             from avhead.retarget.arkit import BlendshapeDrive, check_drive
 
@@ -346,14 +348,15 @@ def write_talking_head(
     audio: np.ndarray | None = None,
     sample_rate: int | None = None,
     wireframe: bool = False,
-    drive="retarget",
+    drive=None,
 ) -> Path:
     """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
 
     The file appears atomically: on any error nothing is left at ``path``. Returns the path.
     ``wireframe`` draws the animated Candide-3 over the head (diagnostics). ``drive``:
     ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
-    :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets).
+    :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
+    default: the calibration's ``drive`` option.
     """
     from avhead.video import VideoWriter
 

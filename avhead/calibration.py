@@ -71,12 +71,16 @@ DEFAULT_OPTIONS: dict[str, object] = {
     "candidates": 12,
     # barycentric rule: interpolate the residual of the skull's rigid motion (exactly rigid)
     "rigid_compensation": True,
+    # how avhead animate and the stimulus generator move the head: "retarget" (this rig, the
+    # paper's rule) or "blendshapes" (the head's own ARKit morph targets, avhead.retarget.arkit)
+    "drive": "retarget",
 }
 
 _OPTION_CHOICES = {
     "interpolation": ("barycentric", "paper"),
     "uv_source": ("auto", "texture", "frontal"),
     "cut_mouth": ("auto", "always", "never"),
+    "drive": ("retarget", "blendshapes"),
 }
 
 

@@ -16,7 +16,14 @@ same with the skull's rigid motion compensated, the default):
 * **jawOpen** (ICT-FaceKit): best scalar fit of the retargeted AUV11 to the artist's
   ``jawOpen`` blendshape over the face's 9,409 vertices, error normalised by the blendshape's
   norm (see :func:`avhead.retarget.compare.jaw_open_fit`);
-* the projection report (distances, jumps found and repaired).
+* the projection report (distances, jumps found and repaired);
+* **blendshape drive** (``--drive blendshapes``): ICT-FaceKit written as a .glb whose morph
+  targets are its ARKit expression deltas (``mesh.extras.targetNames``), loaded back as any
+  head file, calibrated automatically; AUV11 drives it through the retargeting rule and through
+  its own blendshapes (:class:`avhead.retarget.arkit.BlendshapeDrive`: bounded least-squares
+  weights); both displacements are fitted to the glb's own ``jawOpen`` target over the face
+  part (M_Face, 9,409 welded vertices), at AUV11 = 1 (as above) and 0.5 (speech's range). The
+  same for the reference OBJ with its deltas file.
 """
 
 from __future__ import annotations
@@ -58,6 +65,80 @@ def continuity(rig) -> float:
         xw[edges[:, 0]] - xw[edges[:, 1]], axis=1
     ).clip(1e-12)
     return float(ratio.max() / ref)
+
+
+def blendshape_rows(candide) -> dict:
+    """Jaw drop against ICT-FaceKit's jawOpen, driven by the rule and by the head's blendshapes."""
+    import os
+    import tempfile
+    import time
+
+    from avhead.calibration import auto_calibrate
+    from avhead.export.gltf import write_glb
+    from avhead.head import load_head
+    from avhead.retarget import build_rig
+    from avhead.retarget.arkit import BlendshapeDrive, head_blendshapes, ict_blendshapes
+    from avhead.retarget.compare import displacement_fit
+
+    result = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        ict = load_head("ict-facekit")
+        glb = Path(tmp) / "ict-facekit-arkit.glb"
+        t0 = time.perf_counter()
+        write_glb(glb, ict, blendshapes=ict_blendshapes(ict))
+        glb_seconds = time.perf_counter() - t0
+        for label, source in (("ict-facekit glb (morph targets)", glb), ("ict-facekit", None)):
+            head = load_head(source if source is not None else "ict-facekit")
+            cal = auto_calibrate(head, candide=candide)
+            rig = build_rig(head, cal, candide=candide)
+            t0 = time.perf_counter()
+            shapes = head_blendshapes(rig)
+            drive = BlendshapeDrive(rig, blendshapes=shapes)
+            fit_seconds = time.perf_counter() - t0
+            jaw = shapes.deltas[shapes.names.index("jawOpen")]
+            first = np.zeros(rig.head.n_welded, dtype=int)
+            first[rig.head.weld[::-1]] = np.arange(rig.head.n_vertices)[::-1]
+            mask = np.zeros(rig.head.n_vertices, dtype=bool)
+            face = int(rig.head.part_names.index("M_Face"))
+            in_face = np.zeros(rig.head.n_vertices, dtype=bool)
+            in_face[rig.head.offsets[face] : rig.head.offsets[face + 1]] = True
+            mask[first[np.unique(rig.head.weld[in_face])]] = True
+            rows = {}
+            for value in (1.0, 0.5):
+                u = np.array([0.0, value, 0.0, 0.0])
+                w = drive.weights(u[None])[0]
+                rows[f"AUV11={value:g}"] = {
+                    "retarget (barycentric + rigid)": displacement_fit(
+                        rig.displacement(u), jaw, mask
+                    ),
+                    "blendshapes": {
+                        **displacement_fit(drive.shapes.displacement(w), jaw, mask),
+                        "weights": {
+                            n: round(float(x), 4) for n, x in zip(drive.names, w, strict=True) if x
+                        },
+                    },
+                }
+            result[label] = {
+                "file": "written from heads/ict-facekit (temporary)"
+                if source
+                else "heads/ict-facekit",
+                "glb_megabytes": round(os.path.getsize(glb) / 1e6, 2) if source else None,
+                "glb_write_seconds": round(glb_seconds, 2) if source else None,
+                "n_shapes": len(shapes.names),
+                "solver": drive.solver.report(),
+                "solver_fit_seconds": round(fit_seconds, 3),
+                "jaw_open": rows,
+            }
+    print("\njaw drop (AUV11) against the artist's jawOpen, face part, best scalar fit:")
+    print(f"{'head':34} {'AUV11':>5} {'retarget err':>12} {'blendshapes err':>15} {'corr r/b':>11}")
+    for label, entry in result.items():
+        for key, row in entry["jaw_open"].items():
+            r, b = row["retarget (barycentric + rigid)"], row["blendshapes"]
+            print(
+                f"{label:34} {key.split('=')[1]:>5} {r['relative_error']:12.3f} "
+                f"{b['relative_error']:15.3f} {r['correlation']:5.3f}/{b['correlation']:5.3f}"
+            )
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{tr['skin_max']:16.2e} {r['continuity_ratio']:10.2f} "
                 f"{'' if jaw is None else f'{jaw:.3f}':>11}"
             )
+    out["blendshape_drive"] = blendshape_rows(candide)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2) + "\n")
     print(f"\nwrote {args.json}")

@@ -74,10 +74,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--drive",
         choices=("retarget", "blendshapes"),
-        default="retarget",
-        help="retarget: Candide-3's projection + interpolation rule (the paper's, default); "
-        "blendshapes: the head's own ARKit morph targets (a glTF head with targetNames, or "
-        "ict-facekit), solved for from the Candide-3 units",
+        default=None,
+        help="retarget: Candide-3's projection + interpolation rule (the paper's; the default "
+        "unless the calibration says otherwise); blendshapes: the head's own ARKit morph "
+        "targets (a glTF head with targetNames, or ict-facekit), solved for from the units",
     )
     parser.add_argument(
         "--export",
@@ -165,7 +165,8 @@ def run(args) -> int:
         params = model.visual_from_audio(audio, sample_rate=rate, fps=fps)
         names = tuple(model.visual_names)
     rig = get_rig(args.head, calibration=args.calibration)
-    drive = args.drive
+    drive_name = args.drive or str(rig.calibration.options.get("drive", "retarget"))
+    drive = drive_name
     if drive == "blendshapes":
         from avhead.retarget.arkit import BlendshapeDrive
 
@@ -191,7 +192,7 @@ def run(args) -> int:
         print(
             f"wrote {out}: {len(params)} frames at {fps:g} fps ({seconds:.2f} s), "
             f"{size[0]}x{size[1]}, head {rig.head.source}, units {', '.join(names)}, "
-            f"drive {args.drive}"
+            f"drive {drive_name}"
         )
     if formats:
         from avhead.export.talk import export_animation, read_head_rotation
@@ -206,7 +207,7 @@ def run(args) -> int:
             formats=formats,
             audio=audio,
             sample_rate=rate,
-            drive=args.drive,
+            drive=drive_name,
             smoothness=args.smoothness,
             head_rotation=rotation,
             blendshape_drive=None if isinstance(drive, str) else drive,

@@ -41,6 +41,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="interpolation rule stored in the calibration (default barycentric)",
     )
     parser.add_argument(
+        "--drive",
+        choices=("retarget", "blendshapes"),
+        default=None,
+        help="how animate and the stimulus generator move the head, stored in the calibration: "
+        "retarget (the paper's rule, default) or blendshapes (the head's own ARKit morph "
+        "targets; the blendshape solver is fitted and its residual per unit printed)",
+    )
+    parser.add_argument(
         "--screenshot", metavar="PNG", help="render the tool's window to PNG and exit (offscreen)"
     )
     parser.set_defaults(func=run)
@@ -69,7 +77,12 @@ def run(args) -> int:
         calibration = auto_calibrate(head, candide=candide)
     if args.interpolation:
         calibration = calibration.with_options(interpolation=args.interpolation)
+    if args.drive:
+        calibration = calibration.with_options(drive=args.drive)
+    rig = None
     if args.auto:
+        if calibration.options.get("drive") == "blendshapes":
+            rig = _report_blendshapes(head, calibration, candide)
         save_calibration(calibration, out)
         print(f"wrote {out}: {calibration.fit.get('method', 'auto')} calibration of {head.source}")
     else:
@@ -84,10 +97,33 @@ def run(args) -> int:
         if not out.exists():
             return 0
         calibration = load_calibration(out)
+        if calibration.options.get("drive") == "blendshapes":
+            rig = _report_blendshapes(head, calibration, candide)
     if args.rig:
         from avhead.retarget import build_rig
 
-        rig = build_rig(head, calibration, candide=candide)
+        rig = rig or build_rig(head, calibration, candide=candide)
         rig.save(args.rig)
         print(f"wrote {args.rig}: {rig.head.n_vertices} vertices, {rig.operator.nnz} weights")
     return 0
+
+
+def _report_blendshapes(head, calibration, candide):
+    """Build the rig, fit the ARKit solver on the head's own blendshapes, print its residuals."""
+    from avhead.retarget import build_rig
+    from avhead.retarget.arkit import BlendshapeDrive
+
+    rig = build_rig(head, calibration, candide=candide)
+    drive = BlendshapeDrive(rig)
+    print(
+        f"{head.source}: driven through {len(drive.names)} of its ARKit blendshapes "
+        f"({', '.join(drive.names)}); mouth region {len(drive.solver.region_)} vertices"
+    )
+    for unit, res in drive.solver.residual_.items():
+        weights = drive.solver.weights_per_unit_[unit]
+        top = sorted(weights.items(), key=lambda kv: -kv[1])[:3]
+        print(
+            f"  {unit}: relative residual {res['+0.5']:.3f} at +0.5, {res['-0.5']:.3f} at -0.5; "
+            f"+0.5 -> {', '.join(f'{n} {w:.2f}' for n, w in top) or 'no shape'}"
+        )
+    return rig

@@ -18,7 +18,7 @@ import numpy as np
 from avhead.candide import rotation_matrix
 from avhead.errors import DataError
 
-__all__ = ["rigid_motion_error", "jaw_open_fit", "ICT_FACE_VERTICES"]
+__all__ = ["rigid_motion_error", "jaw_open_fit", "displacement_fit", "ICT_FACE_VERTICES"]
 
 #: ICT-FaceKit's "Face" geometry: OBJ vertices 0-9408 (its README).
 ICT_FACE_VERTICES = range(9409)
@@ -92,3 +92,22 @@ def jaw_open_fit(
     error = float(np.linalg.norm(scale * r - j) / np.linalg.norm(j))
     corr = float(np.corrcoef(r, j)[0, 1]) if denom > 0 else 0.0
     return {"scale": scale, "relative_error": error, "correlation": corr, "n_vertices": len(idx)}
+
+
+def displacement_fit(displacement: np.ndarray, target: np.ndarray, mask: np.ndarray) -> dict:
+    """Best scalar fit ``s`` of a head displacement ``(n, 3)`` to a target displacement
+    ``(n, 3)`` (an artist's blendshape) over the vertices in ``mask``: ``{"scale",
+    "relative_error": |s d - t| / |t|, "correlation", "n_vertices"}`` (as :func:`jaw_open_fit`,
+    for any drive of any head whose blendshape is known on its own vertices)."""
+    r = np.asarray(displacement, dtype=float)[mask].ravel()
+    j = np.asarray(target, dtype=float)[mask].ravel()
+    denom = float(r @ r)
+    scale = float(r @ j) / denom if denom > 0 else 0.0
+    error = float(np.linalg.norm(scale * r - j) / np.linalg.norm(j))
+    corr = float(np.corrcoef(r, j)[0, 1]) if denom > 0 else 0.0
+    return {
+        "scale": scale,
+        "relative_error": error,
+        "correlation": corr,
+        "n_vertices": int(np.count_nonzero(mask)),
+    }
