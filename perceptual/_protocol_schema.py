@@ -93,7 +93,7 @@ OUTPUT_KEYS = (
     "background",
     "face_margin",
 )
-HEAD_KEYS = ("name", "calibration", "fill")
+HEAD_KEYS = ("name", "calibration", "fill", "drive")
 TOKEN_KEYS = (
     "source",
     "path",
@@ -163,6 +163,7 @@ def build_protocol(
         name=v.get(head_t, "name", "head", "str", ""),
         calibration=v.get(head_t, "calibration", "head", "str", ""),
         fill=v.get(head_t, "fill", "head", "float", HeadSpec().fill, minimum=0.1, maximum=3.0),
+        drive=v.get(head_t, "drive", "head", "str", "", choices=("retarget", "blendshapes")),
     )
     model_t = v.table(raw, "model", "")
     v.check_keys(model_t, MODEL_KEYS, "[model]")

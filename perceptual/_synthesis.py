@@ -239,6 +239,8 @@ def head_fingerprint(protocol, head_name: str) -> str:
     except AvheadError as exc:
         raise StimulusError(f"protocol {protocol.name}: head {head_name!r}: {exc}") from exc
     parts = [sha256_file(path), f"fill={protocol.head.fill}"]
+    if protocol.head.drive:
+        parts.append(f"drive={protocol.head.drive}")
     if options.get("texture"):
         parts.append(sha256_file(options["texture"]))
     if protocol.head.calibration:
@@ -257,13 +259,14 @@ def talking_head(ctx):
 
     cal = ctx.protocol.head.calibration
     fill = ctx.protocol.head.fill
-    key = (ctx.head, cal, ctx.size, fill)
+    drive = ctx.protocol.head.drive or None
+    key = (ctx.head, cal, ctx.size, fill, drive)
     if key not in _HEADS:
         try:
             rig = get_rig(ctx.head, calibration=ctx.protocol.resolve_path(cal) if cal else None)
             w, h = ctx.size
             camera = face_camera(rig.calibration, rig.candide, aspect=w / h, fill=fill)
-            _HEADS[key] = TalkingHead(rig, size=ctx.size, camera=camera)
+            _HEADS[key] = TalkingHead(rig, size=ctx.size, camera=camera, drive=drive)
         except AvheadError as exc:
             raise StimulusError(f"cannot set up the head {ctx.head!r}: {exc}") from exc
     return _HEADS[key]

@@ -130,6 +130,9 @@ class HeadSpec:
     name: str = ""
     calibration: str = ""
     fill: float = 0.9  # fraction of the image height the Candide-3 face spans
+    # "retarget" (the paper's rule), "blendshapes" (the head's own ARKit morph targets), or ""
+    # (the calibration's drive option, retarget by default)
+    drive: str = ""
 
     @property
     def given(self) -> bool:

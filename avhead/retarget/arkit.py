@@ -188,16 +188,73 @@ def ict_blendshapes(head, path: str | Path | None = None) -> Blendshapes:
     return _arkit_from_named(names, deltas[:, weld], f"{path.name} on {head.source}")
 
 
+def _midpoint_deltas(part, n0: int, own: np.ndarray, tol: float, source_faces) -> np.ndarray:
+    """Deltas ``(K, n, 3)`` of all of ``part``'s vertices from those of its first ``n0``: a
+    later vertex that is the midpoint of two of its mesh neighbours (an edge it split) takes
+    their mean, resolved round by round; others (a cut's copies) take the nearest resolved
+    vertex's."""
+    from scipy.spatial import cKDTree
+
+    n = part.n_vertices
+    out = np.zeros((own.shape[0], n, 3))
+    out[:, :n0] = own
+    faces = part.faces
+    neighbours: list[set[int]] = [set() for _ in range(n)]
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        for a, b in zip(faces[:, i].tolist(), faces[:, j].tolist(), strict=True):
+            neighbours[a].add(b)
+            neighbours[b].add(a)
+    x = part.vertices
+    src = np.sort(np.asarray(source_faces)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    source_edges = set(map(tuple, src.tolist()))
+    resolved = np.zeros(n, dtype=bool)
+    resolved[:n0] = True
+    todo = list(range(n0, n))
+    while todo:
+        # only vertices resolved before this pass: the ends of a split edge are of an earlier
+        # round than its midpoint; of several pairs (a parallelogram's midpoints also average
+        # to it), the one of the earliest vertices
+        before = resolved.copy()
+        left = []
+        for v in todo:
+            ring = sorted(u for u in neighbours[v] if before[u])
+            best = None
+            for i in range(len(ring)):
+                for j in range(i + 1, len(ring)):
+                    a, b = ring[i], ring[j]
+                    if b < n0 and (a, b) not in source_edges:
+                        continue  # two original vertices: only an edge of the source was split
+                    if (best is None or b < best[1]) and np.linalg.norm(
+                        0.5 * (x[a] + x[b]) - x[v]
+                    ) < tol:
+                        best = (a, b)
+            if best is not None:
+                out[:, v] = 0.5 * (out[:, best[0]] + out[:, best[1]])
+                resolved[v] = True
+            else:
+                left.append(v)
+        if len(left) == len(todo):
+            break
+        todo = left
+    if todo:
+        known = np.nonzero(resolved)[0]
+        _, near = cKDTree(x[known]).query(x[todo])
+        out[:, todo] = out[:, known[near]]
+    return out
+
+
 def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
     """Blendshapes of the loaded head ``source`` onto ``target``, the same head after the rig's
     mouth preparation (:func:`avhead.retarget.prepare_head`: refined triangles add midpoints
     after a part's own vertices, a cut duplicates lip vertices, a cavity part may be added).
 
     A target part of the source's name keeps the deltas of its first vertices; the vertices it
-    gained take the deltas interpolated at their closest point on the source part's triangles
-    (exact for midpoints); parts the source does not have take the nearest source vertex's.
+    gained are edge midpoints (of a source edge, or of earlier midpoints) and take the mean of
+    their ends' deltas, so one round of refinement and the deformation commute (a second round's
+    midpoint is matched geometrically among its neighbours, unambiguous except where two
+    later-round vertices average to it too); others (a cut's copies) and parts the source does
+    not have take the nearest source vertex's.
     """
-    import trimesh
     from scipy.spatial import cKDTree
 
     if shapes.n_vertices != source.n_vertices:
@@ -217,16 +274,12 @@ def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
             sa = int(source.offsets[s_i])
             n0 = sp.n_vertices
             if part.n_vertices >= n0 and np.allclose(part.vertices[:n0], sp.vertices):
-                out[:, a : a + n0] = shapes.deltas[:, sa : sa + n0]
-                extra = part.vertices[n0:]
-                if len(extra):
-                    tri = sp.vertices[sp.faces]
-                    closest, _, face = trimesh.proximity.closest_point(
-                        trimesh.Trimesh(sp.vertices, sp.faces, process=False), extra
-                    )
-                    bary = trimesh.triangles.points_to_barycentric(tri[face], closest)
-                    corners = sp.faces[face] + sa  # (e, 3)
-                    out[:, a + n0 : b] = np.einsum("ej,kejd->ked", bary, shapes.deltas[:, corners])
+                own = shapes.deltas[:, sa : sa + n0]
+                if part.n_vertices == n0:
+                    out[:, a:b] = own
+                else:
+                    tol = 1e-9 * max(float(np.ptp(sp.vertices, axis=0).max()), 1e-12)
+                    out[:, a:b] = _midpoint_deltas(part, n0, own, tol, sp.faces)
                 continue
         if tree is None:
             tree = cKDTree(source.vertices)
