@@ -5,12 +5,14 @@ the repository; ``make node`` runs ``npm ci``); Chromium is Debian's ``chromium`
 page (:data:`VIEWER_HTML`) loads the file with three.js's ``GLTFLoader``, plays its first
 animation with an ``AnimationMixer`` set to the requested time, renders with the file's camera
 (or a frontal one fitted to the bounding box), and writes what three.js read (morph target
-names and influences, clip duration) into the page, which ``chromium --dump-dom`` returns.
+names and influences, clip duration) and the canvas (``toDataURL``, PNG) into the page, which
+``chromium --dump-dom`` returns once the page is done.
 Everything is served from 127.0.0.1 by a throw-away HTTP server in a temporary folder.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import functools
 import html
@@ -24,6 +26,7 @@ import threading
 from http.server import SimpleHTTPRequestHandler
 from pathlib import Path
 
+from avhead._atomic import atomic_path
 from avhead.errors import ConfigError, RenderError
 
 __all__ = ["VIEWER_HTML", "find_three", "view_glb"]
@@ -33,7 +36,7 @@ VIEWER_HTML = """<!doctype html>
 <script type="importmap">
 {"imports": {"three": "./three/build/three.module.js", "three/addons/": "./three/examples/jsm/"}}
 </script></head>
-<body><pre id="status">loading</pre>
+<body><pre id="status">loading</pre><pre id="image"></pre>
 <script type="module">
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
@@ -74,6 +77,7 @@ new GLTFLoader().load(q.get('glb'), (gltf) => {
       influences: Array.from(o.morphTargetInfluences) });
   });
   renderer.render(scene, camera);
+  document.getElementById('image').textContent = renderer.domElement.toDataURL('image/png');
   status.textContent = 'READY ' + JSON.stringify({
     time: t, clips: gltf.animations.map((c) => ({ name: c.name, duration: c.duration,
     tracks: c.tracks.length })), morphs: morphs });
@@ -172,11 +176,14 @@ def view_glb(
                     )
                 results.append(json.loads(text[len("READY ") :]))
                 if screenshots is not None:
-                    out = Path(screenshots[i]).resolve()
+                    # the canvas as three.js drew it (toDataURL), read from the same page
+                    m = re.search(r'<pre id="image">data:image/png;base64,([^<]*)</pre>', dom)
+                    if not m:
+                        raise RenderError(f"three.js returned no image of {glb.name} at t={t}")
+                    out = Path(screenshots[i])
                     out.parent.mkdir(parents=True, exist_ok=True)
-                    _run([exe, *flags, f"--screenshot={out}", page], timeout)
-                    if not out.is_file():
-                        raise RenderError(f"chromium wrote no screenshot {out}")
+                    with atomic_path(out, suffix=".png") as tmp_png:
+                        Path(tmp_png).write_bytes(base64.b64decode(m.group(1)))
     return results
 
 
