@@ -138,6 +138,7 @@ def view_glb(
     three_dir=None,
     chromium: str | None = None,
     timeout: float = 120.0,
+    retries: int = 3,
 ) -> list[dict]:
     """Open ``glb`` in three.js at each of ``times`` (seconds); returns what three.js read at
     each (``{"time", "clips", "morphs": [{"name", "targets", "influences"}]}``), and writes a
@@ -166,9 +167,14 @@ def view_glb(
         with _serve(folder) as url:
             for i, t in enumerate(times):
                 page = f"{url}/viewer.html?glb=model.glb&t={t}&w={width}&h={height}"
-                dom = _run([exe, *flags, "--dump-dom", page], timeout)
-                m = re.search(r'<pre id="status">(.*?)</pre>', dom, flags=re.DOTALL)
-                text = html.unescape(m.group(1)) if m else ""
+                # virtual time may run out before an (off-thread) texture decode finishes on a
+                # busy machine: the page then still says "loading"; try again
+                for _attempt in range(retries + 1):
+                    dom = _run([exe, *flags, "--dump-dom", page], timeout)
+                    m = re.search(r'<pre id="status">(.*?)</pre>', dom, flags=re.DOTALL)
+                    text = html.unescape(m.group(1)) if m else ""
+                    if not text.startswith("loading"):
+                        break
                 if not text.startswith("READY "):
                     raise RenderError(
                         f"three.js did not render {glb.name} at t={t}: "
