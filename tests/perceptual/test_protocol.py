@@ -77,6 +77,12 @@ def test_data_path(tmp_path, monkeypatch):
     assert p.resolve_path("data:grid/s1") == tmp_path.resolve() / "grid" / "s1"
 
 
+def test_head_drive(tmp_path):
+    text = MINIMAL.replace("[tokens]", "[head]\nname = 'h'\ndrive = 'blendshapes'\n[tokens]", 1)
+    assert load_protocol(_write(tmp_path, text)).head.drive == "blendshapes"
+    assert load_protocol(_write(tmp_path, MINIMAL)).head.drive == ""  # the calibration's
+
+
 def test_list_grid_near_square():
     text = MINIMAL.replace('["b", "d"]', '["a", "b", "c", "d", "e"]')
     grid = parse_protocol(text).response.grid()
@@ -125,6 +131,7 @@ def test_list_grid_near_square():
         ("[tokens]", "[practice]\ntrials = 2\ncondition = 'synthetic_true'\n[tokens]", r"not one"),
         ("[tokens]", "[[participant_fields]]\nname = 'x'\nkind = 'choice'\n[tokens]", "no choi"),
         ("[tokens]", "[tokenz]", r"unknown key 'tokenz' in the top level.*'tokens'"),
+        ("[tokens]", "[head]\nname = 'h'\ndrive = 'morph'\n[tokens]", r"head.drive must be one of"),
     ],
 )
 def test_bad_protocols(tmp_path, old, new, match):
