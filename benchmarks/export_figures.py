@@ -53,12 +53,12 @@ def _mp4_frames(path: Path, indices) -> list[np.ndarray]:
 def _sheet(rows, labels, path: Path) -> None:
     from PIL import Image, ImageDraw
 
-    h, w = rows[0][0].shape[:2]
+    w, h = SIZE
     im = Image.new("RGB", (2 * w, len(rows) * h), (255, 255, 255))
     draw = ImageDraw.Draw(im)
     for r, (a, b) in enumerate(rows):
         for c, img in enumerate((a, b)):
-            tile = Image.fromarray(np.ascontiguousarray(img[:, :, :3])).resize((w, h))
+            tile = Image.fromarray(np.ascontiguousarray(img[:, :, :3])).resize((w, h), 1)
             im.paste(tile, (c * w, r * h))
             draw.text((c * w + 6, r * h + 4), labels[r][c], fill=(255, 255, 255))
     im.save(path, optimize=True)
