@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = ["atomic_folder"]
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from analysis.errors import AnalysisError
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = [
     "BASELINE_FORMAT",

@@ -19,9 +19,9 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.phonetics import FEATURES, phonetic_table
 from analysis.responses import CONDITIONS, Responses
-from avhead.errors import AnalysisError
 
 __all__ = [
     "LEVELS",

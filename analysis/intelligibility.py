@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from analysis.errors import AnalysisError
 from analysis.responses import CONDITIONS, Responses
-from avhead.errors import AnalysisError
 
 __all__ = [
     "SCORINGS",

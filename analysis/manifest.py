@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.responses import CONDITIONS, Responses
-from avhead.errors import AnalysisError
 
 __all__ = ["Manifest", "load_manifest", "check_responses", "manifest_labels"]
 

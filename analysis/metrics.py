@@ -29,7 +29,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = ["amse", "acc", "utterance_scores", "AGGREGATIONS"]
 

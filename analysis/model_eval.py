@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from analysis.errors import AnalysisError
 from analysis.metrics import acc, amse, utterance_scores
 from avhead._progress import progress
 from avhead.corpus.format import Corpus
-from avhead.errors import AnalysisError
-from avhead.inversion import smooth_trajectory
+from avhead.hmm.inversion import smooth_trajectory
 from avhead.model import METHODS, SpeechModel, load_model
 from avhead.training import UtteranceFeatures, utterance_features, visual_columns
 

@@ -30,9 +30,9 @@ import pandas as pd
 
 from analysis import tables
 from analysis._folder import atomic_folder
+from analysis.errors import AnalysisError
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = [
     "MODEL_REPORT_FORMAT",

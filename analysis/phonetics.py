@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from types import MappingProxyType
 
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = [
     "PhoneticTable",

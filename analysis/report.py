@@ -43,6 +43,7 @@ import pandas as pd
 from analysis import tables
 from analysis._folder import atomic_folder
 from analysis.confusion import confusion_matrices, feature_scores
+from analysis.errors import AnalysisError
 from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
 from analysis.manifest import Manifest, check_responses
 from analysis.phonetics import phonetic_table
@@ -50,7 +51,6 @@ from analysis.responses import CONDITIONS, Responses
 from analysis.stats import RegressionResult, cluster_logit, gee_logit
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = ["ResponseAnalysis", "analyse_responses", "write_response_report", "MARKER"]
 

@@ -5,7 +5,7 @@ optional: ``session, trial, rt_ms, token, stimulus_id, role, correct`` (the colu
 CSV export, see ``docs/formats.md``). Conditions are ``audio_only, natural, synthetic_audio,
 synthetic_true``. Rows whose ``role`` is ``practice`` are dropped; correctness is recomputed from
 the labels (a stored ``correct`` that disagrees is logged). Every problem raises
-:class:`~avhead.errors.AnalysisError` naming the file, the column and the row (CSV: the line
+:class:`~analysis.errors.AnalysisError` naming the file, the column and the row (CSV: the line
 number in the file, header = line 1).
 """
 
@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.phonetics import LabelSet, label_set_names, named_label_set
-from avhead.errors import AnalysisError
 
 __all__ = [
     "CONDITIONS",

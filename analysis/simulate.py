@@ -23,10 +23,10 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, special
 
+from analysis.errors import AnalysisError
 from analysis.intelligibility import SYNTHETIC_CONDITIONS, visual_contribution
 from analysis.phonetics import LabelSet, named_label_set, phonetic_table
 from analysis.responses import CONDITIONS
-from avhead.errors import AnalysisError
 
 __all__ = ["PAPER_TABLE1", "SimulationTruth", "simulate_responses"]
 

@@ -44,10 +44,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from analysis.errors import AnalysisError
 from analysis.intelligibility import SCORINGS
 from analysis.responses import Responses
 from avhead._threads import single_threaded
-from avhead.errors import AnalysisError
 
 __all__ = ["RegressionResult", "cluster_logit", "gee_logit", "CONTRASTS"]
 

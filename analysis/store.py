@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.phonetics import LabelSet
-from avhead.errors import AnalysisError
 
 __all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
 

@@ -31,9 +31,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.errors import AnalysisError
 from analysis.sweep_report import plot_heatmap, results_table
 from avhead._atomic import atomic_path, atomic_write_text
-from avhead.errors import AnalysisError, AvheadError, ConfigError
+from avhead.errors import AvheadError, ConfigError
 from avhead.training import DEFAULT_COVARIANCE_FLOOR
 
 __all__ = [
@@ -126,7 +127,7 @@ class SweepSettings:
     test_split: str = "test"
 
     def __post_init__(self) -> None:
-        from avhead.inversion import INIT_METHODS
+        from avhead.hmm.inversion import INIT_METHODS
         from avhead.model import METHODS
 
         object.__setattr__(self, "methods", tuple(self.methods))

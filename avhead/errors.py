@@ -1,8 +1,9 @@
-"""The exception hierarchy of avhead, perceptual and analysis.
+"""The exception root of avhead, and the errors of its synthesis half.
 
-Every error a user can cause derives from :class:`AvheadError`. Messages name the file, field or
-parameter, what was expected and what was found, so that the CLI can print them as one line
-(``avhead: error: ...``) and exit with code 2.
+Every error a user can cause derives from :class:`AvheadError`, in every package of the
+distribution: the packages built on avhead define their own errors on this root. Messages name
+the file, field or parameter, what was expected and what was found, so that the CLI can print
+them as one line (``avhead: error: ...``) and exit with code 2.
 """
 
 from __future__ import annotations
@@ -21,10 +22,6 @@ __all__ = [
     "HeadError",
     "CalibrationError",
     "RenderError",
-    "ProtocolError",
-    "StimulusError",
-    "StoreError",
-    "AnalysisError",
 ]
 
 
@@ -78,19 +75,3 @@ class CalibrationError(AvheadError):
 
 class RenderError(AvheadError):
     """The offscreen renderer cannot be created or fails."""
-
-
-class ProtocolError(AvheadError):
-    """An experiment protocol (TOML) is invalid."""
-
-
-class StimulusError(AvheadError):
-    """A stimulus set or its manifest is missing, incomplete or altered."""
-
-
-class StoreError(AvheadError):
-    """The response store cannot be opened, is corrupted, or a request conflicts with it."""
-
-
-class AnalysisError(AvheadError):
-    """Responses or evaluation results are malformed for analysis."""

@@ -120,13 +120,13 @@ class SpeechModel:
             standard deviations) and seed (for ``init="random"``).
         smoothing : float
             Standard deviation (frames) of a Gaussian smoothing of the estimate along time
-            (:func:`avhead.inversion.smooth_trajectory`; 0: none, the paper's method).
+            (:func:`avhead.hmm.inversion.smooth_trajectory`; 0: none, the paper's method).
 
         Returns
         -------
         ndarray, shape (n_frames, n_visual)
         """
-        from avhead.inversion import (
+        from avhead.hmm.inversion import (
             invert_visual,
             mmse_visual,
             smooth_trajectory,

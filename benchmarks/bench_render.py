@@ -47,9 +47,9 @@ def _jaw(n: int) -> np.ndarray:
 
 
 def bench_head(name: str, repeats: int, candide) -> dict:
-    from avhead.calibration import auto_calibrate
-    from avhead.head import load_head
-    from avhead.render import HeadRenderer, face_camera
+    from avhead.face.calibration import auto_calibrate
+    from avhead.face.head import load_head
+    from avhead.face.render import HeadRenderer, face_camera
     from avhead.retarget import build_rig
 
     head = load_head(name)
@@ -96,7 +96,7 @@ def bench_head(name: str, repeats: int, candide) -> dict:
 
 
 def bench_video(rig, repeats: int) -> float:
-    from avhead.animation import write_talking_head
+    from avhead.face.animation import write_talking_head
 
     rate = 16000
     audio = 0.1 * np.sin(2 * np.pi * 150 * np.arange(3 * rate) / rate)

@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from PIL import Image
 
-    from avhead.animation import TalkingHead, get_rig
     from avhead.data import data_path
-    from avhead.render import Camera, HeadRenderer, face_camera
+    from avhead.face.animation import TalkingHead, get_rig
+    from avhead.face.render import Camera, HeadRenderer, face_camera
     from avhead.retarget.compare import jaw_open_fit
     from avhead.tracking import track_video
 
@@ -113,8 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     rot = rig.calibration.pose.matrix
     target = rig.candide_rest[87] - 0.1 * np.ptp(rig.candide_rest[:, 1]) * rot[:, 1]
     dist = 2.2 * np.ptp(rig.candide_rest[:, 1])
-    from avhead.animation import SKIN_TONE
-    from avhead.shading import mouth_shading
+    from avhead.face.animation import SKIN_TONE
+    from avhead.face.shading import mouth_shading
 
     tiles = []
     for view in (rot[:, 2], 0.6 * rot[:, 0] + 0.8 * rot[:, 2]):
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     from avhead.cli import main as cli
 
     cal = out / ".lps.calibration.json"
-    from avhead.calibration import save_calibration
+    from avhead.face.calibration import save_calibration
 
     save_calibration(get_rig("lee-perry-smith").calibration, cal)
     cli(

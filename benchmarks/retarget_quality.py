@@ -64,10 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, default=OUT)
     args = parser.parse_args(argv)
-    from avhead.calibration import auto_calibrate
     from avhead.candide import load_candide
     from avhead.data import data_path
-    from avhead.head import load_head
+    from avhead.face.calibration import auto_calibrate
+    from avhead.face.head import load_head
     from avhead.retarget import build_rig
     from avhead.retarget.compare import jaw_open_fit, rigid_motion_error
     from avhead.retarget.operator import REGION_FACE

@@ -1,8 +1,8 @@
 """The protocol schema (version 1): keys, types, ranges and cross-field rules.
 
-:func:`build_protocol` turns a parsed TOML document into a :class:`~perceptual.protocol.Protocol`,
-recording every problem in a :class:`~perceptual._validate.Validator`. The schema is documented
-in ``docs/protocols.md``.
+:func:`build_protocol` turns a parsed TOML document into a
+:class:`~perceptual.protocol_spec.Protocol`, recording every problem in a
+:class:`~perceptual._validate.Validator`. The schema is documented in ``docs/protocols.md``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from types import MappingProxyType
 from typing import Any
 
 from perceptual._validate import Validator, kind_name
-from perceptual.protocol import (
+from perceptual.protocol_spec import (
     AUDIO_ONLY_SHOWS,
     CONDITIONS,
     FIELD_KINDS,

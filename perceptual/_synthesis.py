@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 
 __all__ = ["NEEDED_MODULES", "check_available"]
 
@@ -19,9 +19,9 @@ NEEDED_MODULES: dict[str, tuple[tuple[str, str], ...]] = {
     "model": (("avhead.model", "the AV-HMM and HMM inversion"),),
     "tracking": (("avhead.tracking", "the Candide-3 face tracker"),),
     "head": (
-        ("avhead.head", "head loading"),
+        ("avhead.face.head", "head loading"),
         ("avhead.retarget", "Candide-3 to head retargeting"),
-        ("avhead.render", "the head renderer"),
+        ("avhead.face.render", "the head renderer"),
     ),
 }
 
@@ -231,7 +231,7 @@ def head_fingerprint(protocol, head_name: str) -> str:
     import hashlib
 
     from avhead.errors import AvheadError
-    from avhead.head import resolve_head
+    from avhead.face.head import resolve_head
     from perceptual.stimulus_set import sha256_file
 
     try:
@@ -251,9 +251,9 @@ def head_fingerprint(protocol, head_name: str) -> str:
 
 def talking_head(ctx):
     """The head renderer for this protocol's head and size, made once per process."""
-    from avhead.animation import TalkingHead, get_rig
     from avhead.errors import AvheadError
-    from avhead.render import face_camera
+    from avhead.face.animation import TalkingHead, get_rig
+    from avhead.face.render import face_camera
 
     cal = ctx.protocol.head.calibration
     fill = ctx.protocol.head.fill

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from avhead.errors import ProtocolError
+from perceptual.errors import ProtocolError
 
 __all__ = ["Validator", "kind_name", "field_name"]
 

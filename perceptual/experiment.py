@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from avhead.errors import ProtocolError, StimulusError
+from perceptual.errors import ProtocolError, StimulusError
 
 __all__ = ["Experiment", "load_experiment"]
 

@@ -297,7 +297,7 @@ def simulate_experiment(
 ) -> list[str]:
     """Run ``n_participants`` simulated observers through the real trial logic and store.
 
-    Returns the participant ids. Raises :class:`~avhead.errors.StoreError` before anything is
+    Returns the participant ids. Raises :class:`~perceptual.errors.StoreError` before anything is
     written when one of the ids already has a session in ``store``.
     """
     model = model or ObserverModel()
@@ -307,7 +307,7 @@ def simulate_experiment(
     panel = make_panel(n_participants, model=model, seed=seed, prefix=prefix)
     taken = sorted(set(store.participants()) & {p.participant for p in panel})
     if taken:
-        from avhead.errors import StoreError
+        from perceptual.errors import StoreError
 
         raise StoreError(
             f"{store.path} already holds participant(s) {', '.join(taken)}; write to another "

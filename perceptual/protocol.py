@@ -2,7 +2,7 @@
 
 :func:`load_protocol` parses and validates a protocol file (the schema is documented in
 ``docs/protocols.md``) into a frozen :class:`Protocol`. Validation collects every problem it
-finds and raises one :class:`~avhead.errors.ProtocolError` that lists them, each naming the
+finds and raises one :class:`~perceptual.errors.ProtocolError` that lists them, each naming the
 file, the field, what was expected and what was found; unknown keys come with the nearest valid
 one ("did you mean 'snrs_db'?").
 
@@ -14,13 +14,26 @@ folder holding the protocol file, an absolute path is used as is.
 from __future__ import annotations
 
 import hashlib
-import math
 import tomllib
-from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from avhead.errors import ProtocolError
+from perceptual._protocol_schema import build_protocol
+from perceptual._validate import Validator
+from perceptual.errors import ProtocolError
+from perceptual.protocol_spec import (
+    CONDITIONS,
+    NEEDS_HEAD,
+    NEEDS_MODEL,
+    PROTOCOL_VERSION,
+    FieldSpec,
+    HeadSpec,
+    ModelSpec,
+    NoiseSpec,
+    OutputSpec,
+    Protocol,
+    ResponseSet,
+    TokenSpec,
+)
 
 __all__ = [
     "CONDITIONS",
@@ -38,200 +51,6 @@ __all__ = [
     "load_protocol",
     "parse_protocol",
 ]
-
-PROTOCOL_VERSION = 1
-CONDITIONS = ("audio_only", "natural", "synthetic_audio", "synthetic_true")
-NEEDS_MODEL = frozenset({"synthetic_audio"})
-NEEDS_HEAD = frozenset({"synthetic_audio", "synthetic_true"})
-SNR_RANGE_DB = (-40.0, 40.0)
-RANDOMISATIONS = ("full", "blocked_by_snr")
-FIELD_KINDS = ("text", "int", "choice")
-NOISE_TYPES = ("speech_shaped", "white")
-SNR_REFERENCES = ("active_level", "rms")
-LEVEL_REFERENCES = ("noise", "speech", "mixture")
-AUDIO_ONLY_SHOWS = ("still_head", "blank")
-TOKEN_SOURCES = ("grid", "folder")
-FOLDER_LABELLING = ("filename", "csv")
-
-
-# --------------------------------------------------------------------------------------------
-# The protocol object
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ResponseSet:
-    """The response alternatives: a consonant x vowel grid, or a plain list of labels.
-
-    ``labels`` are ASCII ids (``"ba"``, ``"shi"``); for a grid they are ``row + column`` in
-    row-major order. ``display`` maps every label to the text shown on its button.
-    """
-
-    labels: tuple[str, ...]
-    rows: tuple[str, ...] = ()
-    columns: tuple[str, ...] = ()
-    display: Mapping[str, str] = field(default_factory=dict)
-
-    def grid(self) -> list[list[str]]:
-        """Labels laid out as rows x columns; a plain list is laid out near-square."""
-        if self.rows and self.columns:
-            return [[r + c for c in self.columns] for r in self.rows]
-        n_cols = max(1, math.ceil(math.sqrt(len(self.labels))))
-        return [list(self.labels[i : i + n_cols]) for i in range(0, len(self.labels), n_cols)]
-
-    def text(self, label: str) -> str:
-        """The button text of ``label``."""
-        return self.display.get(label, label)
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    """A field of the participant dialog."""
-
-    name: str
-    label: str
-    kind: str  # "text" | "int" | "choice"
-    choices: tuple[str, ...] = ()
-    required: bool = True
-
-
-@dataclass(frozen=True)
-class NoiseSpec:
-    """How the masking noise is made and mixed (see :mod:`perceptual.noise`)."""
-
-    type: str = "speech_shaped"
-    snr_reference: str = "active_level"
-    level_reference: str = "noise"
-    level_dbfs: float = -20.0
-    lead_s: float = 0.5
-    lag_s: float = 0.5
-    ramp_s: float = 0.05
-    peak_limit_dbfs: float = -1.0
-
-
-@dataclass(frozen=True)
-class OutputSpec:
-    """Size, rate and encoding of the clips."""
-
-    width: int = 320
-    height: int = 320
-    fps: float = 25.0
-    sample_rate: int = 44100
-    crf: int = 18
-    audio_bitrate: int = 128000
-    background: tuple[int, int, int] = (128, 128, 128)
-    face_margin: float = 0.35
-
-
-@dataclass(frozen=True)
-class HeadSpec:
-    """The head that the synthetic conditions (and a still audio-only screen) show."""
-
-    name: str = ""
-    calibration: str = ""
-    fill: float = 0.9  # fraction of the image height the Candide-3 face spans
-
-    @property
-    def given(self) -> bool:
-        return bool(self.name)
-
-
-@dataclass(frozen=True)
-class TokenSpec:
-    """Where the syllable tokens come from (see :mod:`perceptual.tokens`)."""
-
-    source: str
-    path: str
-    speaker: str = "s1"
-    words: Mapping[str, str] = field(default_factory=dict)
-    margin_before_s: float = 0.05
-    margin_after_s: float = 0.05
-    max_per_label: int = 0
-    labelling: str = "filename"
-    csv: str = ""
-    pattern: str = r"^(?P<label>[A-Za-z]+)"
-    extensions: tuple[str, ...] = (".mp4", ".mov", ".mkv", ".avi", ".mpg", ".webm")
-    corpus: str = ""
-    exclude_training: bool = True
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """The AV-HMM used by the synthetic-from-audio condition."""
-
-    path: str = ""
-
-    @property
-    def given(self) -> bool:
-        return bool(self.path)
-
-
-@dataclass(frozen=True)
-class Protocol:
-    """A validated experiment protocol (fields documented in ``docs/protocols.md``)."""
-
-    name: str
-    sha256: str
-    response: ResponseSet
-    conditions: tuple[str, ...]
-    snrs_db: tuple[float, ...]
-    repetitions: int
-    randomisation: str
-    practice_trials: int
-    practice_feedback: bool
-    break_every: int
-    participants: int
-    participant_fields: tuple[FieldSpec, ...]
-    seed: int
-    instructions: str
-    description: str = ""
-    practice_condition: str = "natural"
-    practice_snr_db: float | None = None
-    audio_only_show: str = "blank"
-    noise: NoiseSpec = field(default_factory=NoiseSpec)
-    output: OutputSpec = field(default_factory=OutputSpec)
-    head: HeadSpec = field(default_factory=HeadSpec)
-    tokens: TokenSpec | None = None
-    model: ModelSpec = field(default_factory=ModelSpec)
-    path: Path | None = None
-    text: str = ""
-
-    @property
-    def base_dir(self) -> Path:
-        """Folder that relative paths of the protocol are resolved against."""
-        return self.path.parent if self.path is not None else Path.cwd()
-
-    def resolve_path(self, value: str) -> Path:
-        """Resolve a path string of the protocol (``data:REL``, relative or absolute)."""
-        return resolve_protocol_path(value, self.base_dir)
-
-    @property
-    def needs_model(self) -> bool:
-        return any(c in NEEDS_MODEL for c in self.conditions)
-
-    @property
-    def needs_head(self) -> bool:
-        return any(c in NEEDS_HEAD for c in self.conditions) or (
-            "audio_only" in self.conditions and self.audio_only_show == "still_head"
-        )
-
-    @property
-    def n_main_trials(self) -> int:
-        """Trials per participant if every label has one token (tokens x conditions x SNRs)."""
-        return (
-            len(self.response.labels) * len(self.conditions) * len(self.snrs_db) * self.repetitions
-        )
-
-
-def resolve_protocol_path(value: str, base_dir: Path) -> Path:
-    """``data:REL`` -> the data folder; relative -> ``base_dir``; absolute -> itself."""
-    if value.startswith("data:"):
-        from avhead.data import data_dir
-
-        return data_dir() / value[len("data:") :]
-    path = Path(value).expanduser()
-    return path if path.is_absolute() else (base_dir / path)
-
 
 # --------------------------------------------------------------------------------------------
 # Parsing and validation
@@ -270,9 +89,6 @@ def parse_protocol(text: str, *, path: Path | None = None, sha256: str | None = 
         raise ProtocolError(f"{where}: not valid TOML: {exc}") from exc
     if sha256 is None:
         sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    from perceptual._protocol_schema import build_protocol
-    from perceptual._validate import Validator
-
     v = Validator(where)
     protocol = build_protocol(raw, v, path=path, sha256=sha256, text=text)
     v.raise_if_errors()

@@ -20,7 +20,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from perceptual.store import Response, ResponseStore, SessionRecord, utc_now
 from perceptual.trials import Trial, participant_seed, plan_session
 

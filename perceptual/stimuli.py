@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import StimulusError
 from perceptual.conditions import CONDITION_FRAMES, TokenContext
+from perceptual.errors import StimulusError
 from perceptual.protocol import Protocol, load_protocol
 from perceptual.stimulus_plan import BuildPlan, ClipPlan, TokenPlan, _mix, plan_build
 from perceptual.stimulus_set import (

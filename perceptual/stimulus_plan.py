@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import StimulusError
-from perceptual.protocol import Protocol, load_protocol
+from perceptual.errors import StimulusError
+from perceptual.protocol import CONDITIONS, Protocol, load_protocol
 from perceptual.stimulus_set import CLIPS_DIR, sha256_file
 from perceptual.tokens import Token, TrainingSet
 
@@ -196,9 +196,9 @@ def plan_build(
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
     out = protocol.output
-    from perceptual.conditions import CONDITION_FRAMES
-
-    unknown = [c for c in protocol.conditions if c not in CONDITION_FRAMES]
+    # Conditions are checked against CONDITIONS by the protocol schema; perceptual.conditions
+    # has a frame generator for each of them (tested), so the plan need not import it.
+    unknown = [c for c in protocol.conditions if c not in CONDITIONS]
     if unknown:
         raise StimulusError(f"conditions {unknown} have no frame generator")
 

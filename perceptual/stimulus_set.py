@@ -32,7 +32,7 @@ from types import MappingProxyType
 from typing import Any
 
 from avhead._atomic import atomic_write_text
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 
 __all__ = [
     "STIMULI_FORMAT",

@@ -39,7 +39,7 @@ from typing import Any
 
 from avhead import __version__
 from avhead._atomic import atomic_path
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from perceptual.trials import Trial
 
 __all__ = [

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 
 __all__ = [
     "Token",

@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import ConfigError
+from perceptual.errors import StimulusError
 
 __all__ = [
     "Trial",

@@ -73,9 +73,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.check import baseline_from_evaluation, compare, load_baseline, write_baseline
+    from analysis.errors import AnalysisError
     from analysis.model_eval import evaluate_model
     from analysis.model_report import _sha256, model_training_utterances, training_overlap
-    from avhead.errors import AnalysisError
 
     if args.tolerance < 0 or (
         args.parameter_tolerance is not None and args.parameter_tolerance < 0

@@ -99,7 +99,7 @@ def run(args) -> int:
         from avhead.features import load_audio
 
         audio, rate = load_audio(args.speech)
-    from avhead.animation import get_rig, read_params_csv, write_talking_head
+    from avhead.face.animation import get_rig, read_params_csv, write_talking_head
 
     if args.params:
         times, params, names = read_params_csv(args.params)

@@ -50,10 +50,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args) -> int:
     from pathlib import Path
 
-    from avhead.calibration import auto_calibrate, load_calibration, save_calibration
     from avhead.candide import load_candide
     from avhead.errors import ConfigError
-    from avhead.head import load_head
+    from avhead.face.calibration import auto_calibrate, load_calibration, save_calibration
+    from avhead.face.head import load_head
 
     head = load_head(args.head)
     stem = Path(head.source).stem if Path(head.source).suffix else head.source
@@ -73,7 +73,7 @@ def run(args) -> int:
         save_calibration(calibration, out)
         print(f"wrote {out}: {calibration.fit.get('method', 'auto')} calibration of {head.source}")
     else:
-        from avhead.fit_tool import run_fit_tool
+        from avhead.face.fit_window import run_fit_tool
 
         screenshot = Path(args.screenshot) if args.screenshot else None
         code = run_fit_tool(head, calibration, output=out, candide=candide, screenshot=screenshot)

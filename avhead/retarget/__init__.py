@@ -1,8 +1,8 @@
 """Mapping Candide-3 onto a complex head (section 5 of the paper): projection, interpolation,
 rules for uncovered and disconnected parts, and the rig file with the precomputed operator.
 
->>> from avhead.head import load_head
->>> from avhead.calibration import auto_calibrate
+>>> from avhead.face.head import load_head
+>>> from avhead.face.calibration import auto_calibrate
 >>> from avhead.retarget import build_rig
 >>> head = load_head("lee-perry-smith")
 >>> rig = build_rig(head, auto_calibrate(head))

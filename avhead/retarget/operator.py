@@ -12,11 +12,11 @@ import logging
 
 import numpy as np
 
-from avhead.calibration import Calibration, candide_vertices
 from avhead.candide import Candide
 from avhead.errors import CalibrationError
-from avhead.head import Head
-from avhead.mouth import surface_graph
+from avhead.face.calibration import Calibration, candide_vertices
+from avhead.face.head import Head
+from avhead.face.mouth import surface_graph
 from avhead.retarget.projection import project_candide
 from avhead.retarget.weights import (
     affine_frame,

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from avhead.errors import CalibrationError
-from avhead.head import Head
+from avhead.face.head import Head
 
 __all__ = [
     "Projection",
@@ -135,7 +135,7 @@ def slit_side(points: np.ndarray, faces: np.ndarray, up: np.ndarray) -> np.ndarr
 
 def welded_normals(head: Head) -> np.ndarray:
     """Unit normals per welded vertex from the skin's triangles, shape ``(n_welded, 3)``."""
-    from avhead.head import vertex_normals
+    from avhead.face.head import vertex_normals
 
     mask = head.role_mask("skin")
     return vertex_normals(head.welded_vertices, head.welded_faces[mask[head.faces].all(1)])
@@ -183,7 +183,7 @@ def project_candide(
     faces : ndarray, shape (n_faces, 3)
         Candide-3 triangles.
     graph : scipy.sparse matrix, shape (n_welded, n_welded)
-        The skin's edge-length graph (:func:`avhead.mouth.surface_graph`).
+        The skin's edge-length graph (:func:`avhead.face.mouth.surface_graph`).
     allowed : ndarray of bool, shape (n_vertices,), optional
         Stacked vertices that may hold control points (default: every skin vertex).
     forward : (3,) float, optional

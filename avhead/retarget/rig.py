@@ -1,6 +1,6 @@
 """The rig: a head, its calibration and the precomputed sparse operator from Candide-3 to it.
 
-``build_rig(head, calibration)`` runs the mouth preparation (:mod:`avhead.mouth`), the
+``build_rig(head, calibration)`` runs the mouth preparation (:mod:`avhead.face.mouth`), the
 projection (:mod:`avhead.retarget.projection`) and the interpolation rules
 (:mod:`avhead.retarget.weights`) once; a frame then costs one sparse product::
 
@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from avhead._atomic import atomic_path
-from avhead.calibration import Calibration, candide_vertices
 from avhead.candide import MOUTH_UNITS, Candide, load_candide
 from avhead.errors import CalibrationError, ConfigError
-from avhead.head import Head, load_head
+from avhead.face.calibration import Calibration, candide_vertices
+from avhead.face.head import Head, load_head
 
 __all__ = ["RIG_FORMAT", "RIG_VERSION", "Rig", "build_rig", "load_rig", "prepare_head"]
 
@@ -137,8 +137,11 @@ def _fingerprint(head: Head) -> str:
 
 
 def prepare_head(head: Head, calibration: Calibration, candide: Candide) -> tuple[Head, dict]:
-    """Apply the calibration's roles and prepare the mouth (:func:`avhead.mouth.prepare_mouth`)."""
-    from avhead.mouth import prepare_mouth
+    """Apply the calibration's roles and prepare the mouth.
+
+    See :func:`avhead.face.mouth.prepare_mouth`.
+    """
+    from avhead.face.mouth import prepare_mouth
 
     roles = dict(calibration.roles)
     unknown = [n for n in roles if n not in head.part_names]

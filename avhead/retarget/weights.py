@@ -49,7 +49,7 @@ import logging
 import numpy as np
 
 from avhead.errors import CalibrationError
-from avhead.head import Head
+from avhead.face.head import Head
 
 __all__ = ["affine_frame", "affine_rows", "locate", "triangle_uvs", "fade", "idw_rows"]
 

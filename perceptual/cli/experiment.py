@@ -116,14 +116,14 @@ def _open_store_for_participant(path, participant, resume):
         raise ConfigError("--resume needs --participant ID")
     path = Path(path)
     if resume and not path.exists():
-        from avhead.errors import StoreError
+        from perceptual.errors import StoreError
 
         raise StoreError(f"cannot resume: response store {path} does not exist")
     store = ResponseStore(path)
     try:
         if participant is not None:
             existing = store.find_session(participant)
-            from avhead.errors import StoreError
+            from perceptual.errors import StoreError
 
             if existing is None and resume:
                 raise StoreError(
@@ -183,7 +183,8 @@ def _simulate(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from avhead._atomic import atomic_path
-    from avhead.errors import ConfigError, StoreError
+    from avhead.errors import ConfigError
+    from perceptual.errors import StoreError
     from perceptual.experiment import load_experiment
     from perceptual.observer import simulate_experiment
     from perceptual.store import ResponseStore

@@ -38,7 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    from avhead.errors import ProtocolError
+    from perceptual.errors import ProtocolError
     from perceptual.protocol import load_protocol
 
     protocol = load_protocol(args.file)

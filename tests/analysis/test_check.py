@@ -3,9 +3,9 @@ import json
 import pytest
 
 from analysis.check import baseline_from_evaluation, compare, load_baseline, write_baseline
+from analysis.errors import AnalysisError
 from analysis.model_eval import evaluate_model
 from avhead.cli import main
-from avhead.errors import AnalysisError
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ from analysis.confusion import (
     feature_scores,
     transmitted_information,
 )
+from analysis.errors import AnalysisError
 from analysis.responses import responses_from_frame
-from avhead.errors import AnalysisError
 
 
 def test_identity_transmits_everything():

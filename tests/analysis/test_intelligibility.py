@@ -2,6 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.intelligibility import (
     bootstrap_ci,
     intelligibility_scores,
@@ -10,7 +11,6 @@ from analysis.intelligibility import (
 )
 from analysis.responses import responses_from_frame
 from analysis.simulate import simulate_responses
-from avhead.errors import AnalysisError
 
 # The paper's Table 1 (section 6.2): C_A, C_N, C_S and its printed C_V column.
 PAPER = np.array(

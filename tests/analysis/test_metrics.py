@@ -5,8 +5,8 @@ import logging
 import numpy as np
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.metrics import acc, amse, utterance_scores
-from avhead.errors import AnalysisError
 
 # utterance 1, parameter 1: true 0 1 2 3 (mean 1.5, population variance 1.25),
 #   estimate 0 1 2 5 (errors 0 0 0 2, MSE 1) -> AMSE 1 / 1.25 = 0.8;

@@ -3,10 +3,11 @@ import json
 import numpy as np
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.metrics import acc, amse
 from analysis.model_eval import evaluate_model
 from avhead.corpus.format import Corpus, CorpusWriter
-from avhead.errors import AnalysisError, CorpusError
+from avhead.errors import CorpusError
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +100,7 @@ def test_features_give_the_same_evaluation(synthetic_model, synthetic_corpus, ev
 
 
 def test_smoothed_evaluation(synthetic_model, synthetic_corpus, evaluation):
-    from avhead.inversion import smooth_trajectory
+    from avhead.hmm.inversion import smooth_trajectory
 
     smoothed = evaluate_model(synthetic_model, synthetic_corpus, smoothing=1.0)
     assert smoothed.smoothing == 1.0 and smoothed.to_dict()["smoothing_frames"] == 1.0

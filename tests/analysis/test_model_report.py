@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.model_eval import evaluate_model
 from analysis.model_report import (
     metrics_table,
@@ -13,7 +14,6 @@ from analysis.model_report import (
     write_model_report,
 )
 from avhead.cli import main
-from avhead.errors import AnalysisError
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,6 @@
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.phonetics import (
     FEATURES,
     LabelSet,
@@ -8,7 +9,6 @@ from analysis.phonetics import (
     named_label_set,
     phonetic_table,
 )
-from avhead.errors import AnalysisError
 
 
 @pytest.mark.parametrize(

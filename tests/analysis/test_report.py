@@ -3,11 +3,11 @@ import json
 import pytest
 
 from analysis import figures
+from analysis.errors import AnalysisError
 from analysis.intelligibility import intelligibility_scores
 from analysis.manifest import check_responses, load_manifest, manifest_labels
 from analysis.report import analyse_responses, write_response_report
 from analysis.responses import load_responses, responses_from_frame
-from avhead.errors import AnalysisError
 
 TABLE_FILES = [
     f"table1{s}.{e}"

@@ -3,9 +3,9 @@ import logging
 import pandas as pd
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.phonetics import named_label_set
 from analysis.responses import CONDITIONS, load_responses, responses_from_frame
-from avhead.errors import AnalysisError
 
 
 def _write(tmp_path, text, name="r.csv"):

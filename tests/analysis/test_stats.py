@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from scipy.special import logit
 
+from analysis.errors import AnalysisError
 from analysis.responses import responses_from_frame
 from analysis.simulate import simulate_responses
 from analysis.stats import cluster_logit, gee_logit
-from avhead.errors import AnalysisError
 
 
 @pytest.mark.parametrize("fit", [cluster_logit, gee_logit])

@@ -5,9 +5,9 @@ import sqlite3
 
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.responses import load_responses
 from avhead.cli import main
-from avhead.errors import AnalysisError
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);

@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.sweep import (
     SweepPoint,
     SweepSettings,
@@ -18,7 +19,7 @@ from analysis.sweep import (
     sweep_grid,
 )
 from avhead.cli import main
-from avhead.errors import AnalysisError, ConfigError, CorpusError
+from avhead.errors import ConfigError, CorpusError
 from avhead.training import DEFAULT_COVARIANCE_FLOOR
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from avhead.calibration import Calibration
 from avhead.candide import Pose
+from avhead.face.calibration import Calibration
 
 POSE = Pose(rotation=(0.05, -0.08, 0.03), scale=10.0, translation=(1.0, 2.0, -3.0))
 

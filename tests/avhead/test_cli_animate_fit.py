@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from avhead.cli import main
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = pytest.mark.render
 
@@ -20,7 +20,7 @@ def candide(data_dir):
 def files(tmp_path_factory, candide):
     import soundfile as sf
 
-    from avhead.calibration import save_calibration
+    from avhead.face.calibration import save_calibration
     from tests.avhead._synthetic_heads import synthetic_head, true_calibration
 
     folder = tmp_path_factory.mktemp("cli")

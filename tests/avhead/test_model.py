@@ -87,7 +87,7 @@ def test_visual_from_audio_frame_count(rng):
 
 
 def test_smoothing_the_estimate(rng):
-    from avhead.inversion import smooth_trajectory
+    from avhead.hmm.inversion import smooth_trajectory
 
     model = random_model(rng)
     o_a = model.audio_standardization.invert(rng.normal(size=(40, model.n_audio)))

@@ -3,7 +3,7 @@ import pytest
 
 from avhead.candide import MOUTH_UNITS, rotation_matrix
 from avhead.errors import CalibrationError
-from avhead.head import load_head
+from avhead.face.head import load_head
 from avhead.retarget import build_rig, load_rig
 from avhead.retarget.operator import REGION_FACE
 
@@ -285,7 +285,7 @@ def test_calibration_for_another_head(synth, candide):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["lee-perry-smith", "ict-facekit"])
 def test_reference_heads_lips_neck_and_back_of_head(name, candide):
-    from avhead.calibration import auto_calibrate
+    from avhead.face.calibration import auto_calibrate
 
     head = load_head(name)
     rig = build_rig(head, auto_calibrate(head, candide=candide), candide=candide)
@@ -319,7 +319,7 @@ def test_reference_heads_lips_neck_and_back_of_head(name, candide):
 @pytest.mark.realdata
 @pytest.mark.slow
 def test_jaw_drop_against_ict_jaw_open(candide, data_dir):
-    from avhead.calibration import auto_calibrate
+    from avhead.face.calibration import auto_calibrate
     from avhead.retarget.compare import jaw_open_fit
 
     head = load_head("ict-facekit")

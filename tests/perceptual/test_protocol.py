@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from avhead.errors import ProtocolError
+from perceptual.errors import ProtocolError
 from perceptual.protocol import CONDITIONS, load_protocol, parse_protocol
 
 ROOT = Path(__file__).resolve().parents[2]

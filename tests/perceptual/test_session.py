@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from perceptual.session import Session, resume_session, start_session
 from perceptual.store import ResponseStore
 from perceptual.trials import participant_seed, plan_trials

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from avhead.cli import main
-from avhead.errors import ProtocolError, StimulusError
+from perceptual.errors import ProtocolError, StimulusError
 from perceptual.stimuli import build_stimuli, load_stimulus_set, plan_build
 
 from ._media import recordings_folder
@@ -266,7 +266,9 @@ def test_missing_pipeline_parts_are_named(project, monkeypatch):
     monkeypatch.setattr(
         importlib.util,
         "find_spec",
-        lambda name, *a: None if name in ("avhead.tracking", "avhead.render") else real(name, *a),
+        lambda name, *a: (
+            None if name in ("avhead.tracking", "avhead.face.render") else real(name, *a)
+        ),
     )
     text = PROTOCOL.replace('"natural"]', '"natural", "synthetic_true"]') + '[head]\nname = "h"\n'
     path = project / "true.toml"
@@ -274,7 +276,7 @@ def test_missing_pipeline_parts_are_named(project, monkeypatch):
     with pytest.raises(
         StimulusError,
         match=r"synthetic_true need parts of the synthesis pipeline this installation lacks: "
-        r"avhead.tracking \(the Candide-3 face tracker\), .*avhead.render",
+        r"avhead.tracking \(the Candide-3 face tracker\), .*avhead.face.render",
     ):
         plan_build(path)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 from perceptual.stimuli import build_stimuli, load_stimulus_set
 
 from ._media import FPS, recordings_folder

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 from perceptual.stimulus_set import (
     StimulusSetWriter,
     load_stimulus_set,

@@ -8,7 +8,7 @@ import stat
 import pandas as pd
 import pytest
 
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from perceptual.store import (
     CSV_COLUMNS,
     ResponseStore,

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avhead.errors import StimulusError
 from perceptual import _synthesis
+from perceptual.errors import StimulusError
 from perceptual.protocol import parse_protocol
 from perceptual.stimuli import TokenContext, TokenPlan
 from perceptual.tokens import Token, check_unseen, load_token_media

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 from perceptual.protocol import parse_protocol
 from perceptual.tokens import (
     Token,

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import ConfigError
+from perceptual.errors import StimulusError
 from perceptual.trials import ClipSpec, participant_seed, plan_trials
 from tests.perceptual.experiment_helpers import clip_specs
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from avhead.errors import RenderError
-from avhead.head import load_head
-from avhead.render import (
+from avhead.face.head import load_head
+from avhead.face.render import (
     Camera,
     HeadRenderer,
     draw_wireframe,
@@ -88,7 +88,7 @@ def test_wireframe_overlay(head, candide):
     cal = true_calibration(head)
     cam = face_camera(cal, candide, aspect=1.0)
     image = np.zeros((64, 64, 3), np.uint8)
-    from avhead.calibration import candide_vertices
+    from avhead.face.calibration import candide_vertices
 
     pts = candide_vertices(cal, candide)
     out = draw_wireframe(image, pts, triangle_edges(candide.faces), cam, dots=pts[:5])
@@ -111,7 +111,7 @@ def test_closing_one_renderer_keeps_the_others_working(head):
 
 
 def test_partial_normals_match_full_normals(head, rng):
-    from avhead.render import _Normals
+    from avhead.face.render import _Normals
 
     dynamic = np.zeros(head.n_vertices, dtype=bool)
     dynamic[rng.choice(head.n_vertices, 200, replace=False)] = True

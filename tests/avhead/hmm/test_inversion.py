@@ -5,7 +5,7 @@ from scipy.stats import multivariate_normal
 from avhead.errors import ConfigError
 from avhead.hmm import AVHMM, HMMParams
 from avhead.hmm.emissions import GaussianEmissions
-from avhead.inversion import (
+from avhead.hmm.inversion import (
     invert_visual,
     joint_log_likelihood,
     mmse_visual,

@@ -1,12 +1,13 @@
 """Facial landmarks found from a head's geometry alone: symmetry plane and midline profile.
 
 They drive the coarse step of the automatic calibration
-(:func:`avhead.calibration.auto_calibrate`).
+(:func:`avhead.face.calibration.auto_calibrate`).
 
-* **Frame.** The head is assumed to have ``up`` along :attr:`avhead.head.Head.up` (+y) and to face
-  ``forward`` (+z, the glTF convention); :func:`symmetry_frame` refines yaw and roll and finds the
-  left-right symmetry plane by reflecting the skin onto itself (mean nearest-neighbour distance
-  of the mirrored points minimised over the plane's normal and offset, Nelder-Mead).
+* **Frame.** The head is assumed to have ``up`` along :attr:`avhead.face.head.Head.up` (+y) and
+  to face ``forward`` (+z, the glTF convention); :func:`symmetry_frame` refines yaw and roll and
+  finds the left-right symmetry plane by reflecting the skin onto itself (mean
+  nearest-neighbour distance of the mirrored points minimised over the plane's normal and
+  offset, Nelder-Mead).
 * **Profile.** The skin is cut by the symmetry plane (:func:`midline_profile`); for each height
   the front-most point of the cut is the facial profile.
 * **Landmarks** on the profile (:func:`profile_landmarks`): the nose tip is the front-most

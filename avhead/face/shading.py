@@ -14,7 +14,8 @@ Two things a speech-reading viewer needs that a plain material may not give:
   colour; vertices inside Candide-3's upper and lower lip polygons, near the face surface, get
   the ``lip`` multiplier (soft-edged by averaging over mesh neighbours).
 
-The result is an ``(n_vertices, 4)`` RGBA multiplier array for :class:`avhead.render.HeadRenderer`.
+The result is an ``(n_vertices, 4)`` RGBA multiplier array for
+:class:`avhead.face.render.HeadRenderer`.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def _smooth_over_mesh(values: np.ndarray, head, rounds: int) -> np.ndarray:
 def _hidden_from_front(head, calibration, mask: np.ndarray, *, tolerance: float) -> np.ndarray:
     """Welded vertices in ``mask`` that the head itself hides from an orthographic camera
     looking along Candide-3's forward axis (a depth render of the rest pose)."""
-    from avhead.render import _import_pyrender
+    from avhead.face.render import _import_pyrender
 
     out = np.zeros(head.n_welded, dtype=bool)
     if not mask.any():

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from avhead.errors import HeadError
-from avhead.head import ROLES, guess_role, load_head, resolve_head, vertex_normals
+from avhead.face.head import ROLES, guess_role, load_head, resolve_head, vertex_normals
 
 
 @pytest.fixture(scope="module")

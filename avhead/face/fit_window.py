@@ -1,4 +1,4 @@
-"""``avhead fit HEAD``: the interactive calibration tool (the paper's Fig. 3), in PySide6.
+"""The ``avhead fit HEAD`` window (the paper's Fig. 3), in PySide6.
 
 The window shows the head rendered offscreen (pyrender, into a ``QLabel``) with Candide-3
 overlaid as a wireframe and its projected control points (each Candide-3 vertex's assigned head
@@ -6,11 +6,11 @@ vertex, by the optimal unique assignment of :mod:`avhead.retarget.projection`) a
 move and adapt Candide-3: rotation (degrees) and translation (in Candide-3 face heights) around
 the pose the window was opened or loaded with, scale (x 0.5 to x 2 of it) and the 14 shape units
 (-2 to 2). Every change redraws the overlay at once; the head image is re-rendered only when the
-view (front / side angle) changes.
+view (front / side angle) changes. What is edited lives in :mod:`avhead.face.fit_tool`.
 
 Save writes the calibration JSON; Load reads one back (the calibration's own numbers, not the
 sliders' rounded positions, so saving again gives the same file). "Auto fit" runs
-:func:`avhead.calibration.auto_calibrate`.
+:func:`avhead.face.calibration.auto_calibrate`. Qt is imported only when the window is built.
 """
 
 from __future__ import annotations
@@ -21,85 +21,22 @@ from pathlib import Path
 
 import numpy as np
 
-from avhead.calibration import Calibration, candide_vertices, load_calibration, save_calibration
-from avhead.candide import Candide, Pose, load_candide
-
-__all__ = ["window_class", "fast_projection", "run_fit_tool"]  # FitWindow: window_class()
-
-_SLIDER_STEPS = 1000
-# name, label, range (min, max) of the offset or value
-_POSE_SLIDERS = (
-    ("rx", "pitch (deg)", (-45.0, 45.0)),
-    ("ry", "yaw (deg)", (-45.0, 45.0)),
-    ("rz", "roll (deg)", (-45.0, 45.0)),
-    ("scale", "scale (log2)", (-1.0, 1.0)),
-    ("tx", "x (face heights)", (-0.5, 0.5)),
-    ("ty", "y (face heights)", (-0.5, 0.5)),
-    ("tz", "z (face heights)", (-0.5, 0.5)),
+from avhead.candide import Candide, load_candide
+from avhead.face.calibration import (
+    Calibration,
+    candide_vertices,
+    load_calibration,
+    save_calibration,
 )
-_SHAPE_RANGE = (-2.0, 2.0)
+from avhead.face.fit_tool import (
+    POSE_SLIDERS,
+    SHAPE_RANGE,
+    SLIDER_STEPS,
+    CalibrationEdit,
+    fast_projection,
+)
 
-
-def fast_projection(head, points: np.ndarray, used: np.ndarray, *, candidates: int = 8):
-    """Optimal unique nearest-vertex assignment of ``points[used]`` to skin vertices (no
-    geodesic repair: fast enough to redraw on every slider move). Returns positions ``(k, 3)``."""
-    from scipy.optimize import linear_sum_assignment
-    from scipy.spatial import cKDTree
-
-    skin = np.unique(head.welded_faces[head.role_mask("skin")[head.faces].all(1)])
-    pos = head.welded_vertices[skin]
-    k = min(candidates, len(skin))
-    dist, idx = cKDTree(pos).query(points[used], k=k)
-    dist = dist.reshape(len(used), k)
-    idx = idx.reshape(len(used), k)
-    cols, inverse = np.unique(idx, return_inverse=True)
-    cost = np.full((len(used), len(cols)), 1e9)
-    cost[np.repeat(np.arange(len(used)), k), inverse.ravel()] = dist.ravel()
-    r, c = linear_sum_assignment(cost)
-    out = np.empty((len(used), 3))
-    out[r] = pos[cols[c]]
-    return out
-
-
-class _Model:
-    """The calibration being edited: an anchor pose plus slider offsets, and shape units."""
-
-    def __init__(self, calibration: Calibration, candide: Candide):
-        self.candide = candide
-        self.set_calibration(calibration)
-
-    def set_calibration(self, calibration: Calibration) -> None:
-        self.calibration = calibration
-        self.loaded = calibration
-        self.anchor = calibration.pose
-        self.offsets = {name: 0.0 for name, _l, _r in _POSE_SLIDERS}
-
-    @property
-    def face_height(self) -> float:
-        return self.anchor.scale * float(np.ptp(self.candide.vertices[:, 1]))
-
-    def pose(self) -> Pose:
-        o = self.offsets
-        if not any(o.values()):
-            return self.anchor
-        rot = np.radians([o["rx"], o["ry"], o["rz"]])
-        rotation = tuple(float(a + b) for a, b in zip(self.anchor.rotation, rot, strict=True))
-        h = self.face_height
-        translation = tuple(
-            float(t + h * o[k])
-            for t, k in zip(self.anchor.translation, ("tx", "ty", "tz"), strict=True)
-        )
-        return Pose(
-            rotation=rotation, scale=self.anchor.scale * 2.0 ** o["scale"], translation=translation
-        )
-
-    def current(self) -> Calibration:
-        """The edited calibration (the loaded one, untouched, if nothing was changed)."""
-        if not any(self.offsets.values()) and self.calibration is self.loaded:
-            return self.loaded
-        fit = {k: v for k, v in self.calibration.fit.items() if k == "landmarks"}
-        fit["method"] = "manual"
-        return replace(self.calibration, pose=self.pose(), fit=fit)
+__all__ = ["window_class", "run_fit_tool"]  # FitWindow: window_class()
 
 
 def run_fit_tool(
@@ -148,11 +85,11 @@ def _build_window_class():
             self, head, calibration: Calibration, *, candide: Candide, output: Path, size=(640, 480)
         ):
             super().__init__()
-            from avhead.render import HeadRenderer, face_camera
+            from avhead.face.render import HeadRenderer, face_camera
 
             self.head = head
             self.output = Path(output)
-            self.model = _Model(calibration, candide)
+            self.model = CalibrationEdit(calibration, candide)
             self.size_px = size
             self._used = np.unique(candide.faces)
             self._edges = _edges(candide.faces)
@@ -168,11 +105,11 @@ def _build_window_class():
             self.status = QLabel()
             self.sliders: dict[str, QSlider] = {}
             form = QFormLayout()
-            for name, label, rng in _POSE_SLIDERS:
+            for name, label, rng in POSE_SLIDERS:
                 self.sliders[name] = self._slider(name, rng)
                 form.addRow(label, self.sliders[name])
             for unit in candide.shape_names:
-                self.sliders[unit] = self._slider(unit, _SHAPE_RANGE)
+                self.sliders[unit] = self._slider(unit, SHAPE_RANGE)
                 form.addRow(unit, self.sliders[unit])
             self.sliders["view"] = self._slider("view", (-90.0, 90.0))
             form.addRow("view angle (deg)", self.sliders["view"])
@@ -208,7 +145,7 @@ def _build_window_class():
         # ---------------------------------------------------------------- sliders
         def _slider(self, name, rng):
             s = QSlider(Qt.Horizontal)
-            s.setRange(0, _SLIDER_STEPS)
+            s.setRange(0, SLIDER_STEPS)
             s.setProperty("range", rng)
             s.valueChanged.connect(lambda _v, n=name: self._changed(n))
             return s
@@ -216,12 +153,12 @@ def _build_window_class():
         @staticmethod
         def _to_value(slider) -> float:
             lo, hi = slider.property("range")
-            return lo + (hi - lo) * slider.value() / _SLIDER_STEPS
+            return lo + (hi - lo) * slider.value() / SLIDER_STEPS
 
         @staticmethod
         def _to_position(slider, value: float) -> int:
             lo, hi = slider.property("range")
-            return round((min(max(value, lo), hi) - lo) / (hi - lo) * _SLIDER_STEPS)
+            return round((min(max(value, lo), hi) - lo) / (hi - lo) * SLIDER_STEPS)
 
         def _sync_sliders(self) -> None:
             """Put every slider where the model is, without emitting changes."""
@@ -249,7 +186,7 @@ def _build_window_class():
 
         # ---------------------------------------------------------------- drawing
         def set_view(self, degrees: float) -> None:
-            from avhead.render import Camera
+            from avhead.face.render import Camera
 
             self._view = float(degrees)
             cam = self._base_camera
@@ -271,7 +208,7 @@ def _build_window_class():
 
         def overlay(self) -> np.ndarray:
             """The current picture: head, Candide-3 wireframe and red control points."""
-            from avhead.render import draw_wireframe
+            from avhead.face.render import draw_wireframe
 
             cal = self.model.current()
             points = candide_vertices(cal, self.model.candide)
@@ -322,7 +259,7 @@ def _build_window_class():
         def auto_fit(self) -> None:
             from PySide6.QtWidgets import QApplication
 
-            from avhead.calibration import auto_calibrate
+            from avhead.face.calibration import auto_calibrate
 
             QApplication.setOverrideCursor(Qt.WaitCursor)
             try:
@@ -358,7 +295,7 @@ def _build_window_class():
 
 
 def _edges(faces: np.ndarray) -> np.ndarray:
-    from avhead.render import triangle_edges
+    from avhead.face.render import triangle_edges
 
     return triangle_edges(faces)
 

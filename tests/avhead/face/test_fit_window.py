@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = [pytest.mark.gui, pytest.mark.render]
 
@@ -21,7 +21,7 @@ def head(tmp_path_factory, candide):
 
 
 def _window(qtbot, head, candide, output):
-    from avhead.fit_tool import window_class
+    from avhead.face.fit_window import window_class
     from tests.avhead._synthetic_heads import true_calibration
 
     win = window_class()(

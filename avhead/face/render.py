@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avhead.errors import RenderError
-from avhead.head import Head
+from avhead.face.head import Head
 
 __all__ = [
     "Camera",
@@ -146,7 +146,7 @@ def face_camera(
     yfov: float = math.radians(20.0),
 ) -> Camera:
     """A camera facing Candide-3's front, framing the face (``fill`` of the image height)."""
-    from avhead.calibration import candide_vertices
+    from avhead.face.calibration import candide_vertices
 
     points = candide_vertices(calibration, candide)
     rot = calibration.pose.matrix
@@ -249,7 +249,7 @@ class HeadRenderer:
         rasteriser 4x MSAA costs about three times the rendering time.
     vertex_colors : ndarray, shape (n_vertices, 4), optional
         RGBA multipliers of the lit colour per stacked vertex
-        (:func:`avhead.shading.mouth_shading`).
+        (:func:`avhead.face.shading.mouth_shading`).
     skin_color : (3,) or (4,) float, optional
         Base colour for skin parts that have no texture (default: the file's material colour).
     dynamic : ndarray of bool, shape (n_vertices,), optional

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from avhead.errors import CalibrationError
-from avhead.head import load_head
-from avhead.mouth import cut_along_path, refine_faces, surface_graph
+from avhead.face.head import load_head
+from avhead.face.mouth import cut_along_path, refine_faces, surface_graph
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +52,8 @@ def test_refinement_keeps_the_surface_and_leaves_no_t_junctions(closed, rng):
 def test_cut_opens_the_surface_along_the_lip_line(closed, candide):
     from scipy.sparse.csgraph import dijkstra
 
-    from avhead.calibration import candide_vertices
-    from avhead.mouth import CAVITY_NAME, lip_line, prepare_mouth
+    from avhead.face.calibration import candide_vertices
+    from avhead.face.mouth import CAVITY_NAME, lip_line, prepare_mouth
     from tests.avhead._synthetic_heads import POSE, true_calibration
 
     points = candide_vertices(true_calibration(closed), candide)

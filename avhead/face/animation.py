@@ -163,8 +163,8 @@ def get_rig(head, *, calibration=None, candide=None):
     Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
     head file's and the calibration's hashes, and in memory for the process.
     """
-    from avhead.calibration import Calibration, auto_calibrate, load_calibration
-    from avhead.head import load_head
+    from avhead.face.calibration import Calibration, auto_calibrate, load_calibration
+    from avhead.face.head import load_head
     from avhead.retarget import Rig, build_rig, load_rig
 
     if isinstance(head, Rig):
@@ -221,8 +221,8 @@ class TalkingHead:
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
     ):
-        from avhead.render import HeadRenderer, face_camera
-        from avhead.shading import mouth_shading
+        from avhead.face.render import HeadRenderer, face_camera
+        from avhead.face.shading import mouth_shading
 
         self.rig = get_rig(rig)
         self.size = _check_size(size)
@@ -264,7 +264,7 @@ class TalkingHead:
             )
         basis = self.rig.unit_basis(list(names))
         if wireframe:
-            from avhead.render import draw_wireframe, triangle_edges
+            from avhead.face.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
         for row in arr:

@@ -3,7 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from avhead.calibration import (
+from avhead.candide import Pose
+from avhead.errors import CalibrationError
+from avhead.face.calibration import (
     DEFAULT_OPTIONS,
     Calibration,
     auto_calibrate,
@@ -12,9 +14,7 @@ from avhead.calibration import (
     load_calibration,
     save_calibration,
 )
-from avhead.candide import Pose
-from avhead.errors import CalibrationError
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 
 @pytest.fixture(scope="module")

@@ -13,11 +13,11 @@ retargeting options. It is saved as a small versioned JSON file (see ``docs/head
      "fit": {"method": "auto", "rms": 0.01, ...}}
 
 :func:`auto_calibrate` makes one from the head's geometry: a coarse alignment (symmetry frame,
-midline profile landmarks: nose tip, lips, mouth line; see :mod:`avhead.landmarks`) followed by
+midline profile landmarks: nose tip, lips, mouth line; see :mod:`avhead.face.landmarks`) followed by
 an ICP-like refinement of pose, scale and shape units against the skin surface
 (``scipy.optimize.least_squares`` on point-to-plane distances, landmark terms and a ridge on σ,
-with correspondences updated between rounds). ``avhead fit HEAD`` (:mod:`avhead.fit_tool`) edits
-one interactively.
+with correspondences updated between rounds). ``avhead fit HEAD``
+(:mod:`avhead.face.fit_window`) edits one interactively.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 from avhead._atomic import atomic_write_text
 from avhead.candide import Candide, Pose, load_candide, rotation_matrix
 from avhead.errors import CalibrationError
-from avhead.head import ROLES, Head
+from avhead.face.head import ROLES, Head
 
 __all__ = [
     "FORMAT",
@@ -299,7 +299,7 @@ def _skin_surface(head: Head):
     faces = head.welded_faces[mask[head.faces].all(1)]
     vertices = head.welded_vertices
     used = np.unique(faces)
-    from avhead.head import vertex_normals
+    from avhead.face.head import vertex_normals
 
     normals = vertex_normals(vertices, faces)
     return vertices, faces, used, normals
@@ -313,7 +313,7 @@ def coarse_calibration(
 ) -> tuple[Calibration, dict]:
     """Symmetry frame + profile landmarks -> pose and scale (σ = 0). Returns the calibration and
     the landmarks in head coordinates."""
-    from avhead.landmarks import (
+    from avhead.face.landmarks import (
         midline_profile,
         nose_tip_index,
         profile_landmarks,
@@ -516,7 +516,7 @@ def _eye_centers(head: Head) -> list[np.ndarray]:
     irises = [p for p in eyes if "iris" in p.name.lower()] or eyes
     if not irises:
         return []
-    from avhead.head import _components
+    from avhead.face.head import _components
 
     points = np.concatenate([p.vertices for p in irises])
     offsets = np.cumsum([0] + [q.n_vertices for q in irises])

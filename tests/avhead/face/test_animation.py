@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from avhead.animation import (
+from avhead.errors import ConfigError
+from avhead.face.animation import (
     animate_params,
     check_params,
     get_rig,
@@ -9,8 +10,7 @@ from avhead.animation import (
     render_still,
     write_talking_head,
 )
-from avhead.errors import ConfigError
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = pytest.mark.render
 
@@ -43,7 +43,7 @@ def test_animate_params_frames_open_the_mouth(rig):
     still = render_still(rig, size=(80, 60))
     assert np.array_equal(frames[0], still)  # the sequence starts closed
     assert not np.array_equal(frames[2], still)  # jaw drop shows
-    from avhead.animation import TalkingHead
+    from avhead.face.animation import TalkingHead
 
     with TalkingHead(rig, size=(80, 60)) as th:
         wired = next(th.frames(_jaw(1), wireframe=True))
@@ -122,8 +122,8 @@ def test_read_params_csv(tmp_path, candide):
 
 
 def test_get_rig_caches_on_disk(tmp_path, monkeypatch, candide):
-    import avhead.animation as animation
-    from avhead.calibration import save_calibration
+    import avhead.face.animation as animation
+    from avhead.face.calibration import save_calibration
     from tests.avhead._synthetic_heads import synthetic_head, true_calibration
 
     monkeypatch.setenv("AVHEAD_CACHE", str(tmp_path / "cache"))

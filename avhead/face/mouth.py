@@ -29,7 +29,7 @@ from dataclasses import replace
 import numpy as np
 
 from avhead.errors import CalibrationError
-from avhead.head import Head, Part, vertex_normals
+from avhead.face.head import Head, Part, vertex_normals
 
 __all__ = [
     "surface_graph",
