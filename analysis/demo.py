@@ -436,6 +436,7 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
         _cli(
             [
                 "report",
+                "responses",
                 responses,
                 "--manifest",
                 stimuli / "manifest.json",

@@ -24,9 +24,9 @@ import numpy as np
 from analysis.errors import AnalysisError
 from analysis.metrics import acc, amse, utterance_scores
 from avhead._progress import progress
+from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus
-from avhead.hmm.inversion import smooth_trajectory
-from avhead.model import METHODS, SpeechModel, load_model
+from avhead.model import SpeechModel, load_model
 from avhead.training import UtteranceFeatures, utterance_features, visual_columns
 
 __all__ = ["Trajectory", "ModelEvaluation", "evaluate_model", "evaluate_features"]
@@ -212,11 +212,7 @@ def evaluate_model(
     corpus: Corpus | str | Path,
     *,
     split: str = "test",
-    method: str = "hmmi",
-    init: str = "conditional",
-    n_iter: int = 30,
-    random_state=0,
-    smoothing: float = 0.0,
+    conversion: Conversion | None = None,
     show_progress: bool = False,
 ) -> ModelEvaluation:
     """Convert every utterance of ``split`` from its audio and score it against its visual track.
@@ -227,28 +223,26 @@ def evaluate_model(
     corpus : Corpus or path to a corpus folder
     split : str
         Corpus split (``"all"`` for every utterance).
-    method : {"hmmi", "mmse", "viterbi"}
-    init : {"conditional", "random"}
-        HMMI's starting sequence.
-    n_iter, random_state
-        HMMI's iteration limit and seed.
-    smoothing : float
-        Gaussian smoothing of the estimates along time, in frames (0: none, the paper's).
+    conversion : Conversion, optional
+        Estimator and its settings (default ``Conversion()``: HMMI from the conditional mean).
     show_progress : bool
         A progress bar over utterances.
+
+    Returns
+    -------
+    ModelEvaluation
     """
+    conversion = _conversion(conversion)
     model_path = ""
     if not isinstance(model, SpeechModel):
         model_path = str(model)
         model = load_model(model)
     if not isinstance(corpus, Corpus):
         corpus = Corpus.open(corpus)
-    if method not in METHODS:
-        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
     columns = visual_columns(corpus, model.visual_names)
     utts = corpus.split(split)
     if show_progress:
-        utts = progress(utts, desc=f"evaluate ({method})", unit="utt")
+        utts = progress(utts, desc=f"evaluate ({conversion.method})", unit="utt")
 
     def features():
         for utt in utts:
@@ -258,19 +252,19 @@ def evaluate_model(
             yield utterance_features(utt, config=model.feature_config, columns=columns)
 
     result = evaluate_features(
-        model,
-        features(),
-        fps=corpus.fps,
-        method=method,
-        init=init,
-        n_iter=n_iter,
-        random_state=random_state,
-        smoothing=smoothing,
-        split=split,
+        model, features(), fps=corpus.fps, conversion=conversion, split=split
     )
     if not result.utterance_ids:
         raise AnalysisError(f"split {split!r} of corpus {corpus.root} has no utterance to score")
     return replace(result, model_path=model_path, corpus_path=str(corpus.root))
+
+
+def _conversion(conversion) -> Conversion:
+    if conversion is None:
+        return Conversion()
+    if not isinstance(conversion, Conversion):
+        raise AnalysisError(f"conversion must be a Conversion, got {type(conversion).__name__}")
+    return conversion
 
 
 def evaluate_features(
@@ -278,11 +272,7 @@ def evaluate_features(
     feats: Iterable[UtteranceFeatures],
     *,
     fps: float,
-    method: str = "hmmi",
-    init: str = "conditional",
-    n_iter: int = 30,
-    random_state=0,
-    smoothing: float = 0.0,
+    conversion: Conversion | None = None,
     split: str = "",
 ) -> ModelEvaluation:
     """Score a model on utterances whose features are already computed.
@@ -296,7 +286,7 @@ def evaluate_features(
         :func:`avhead.training.utterance_features` returns them.
     fps : float
         Their frame rate (for the trajectories' times).
-    method, init, n_iter, random_state, smoothing
+    conversion : Conversion, optional
         As for :func:`evaluate_model`.
     split : str
         A label for the set (stored in the result).
@@ -306,9 +296,7 @@ def evaluate_features(
     ModelEvaluation
         Its ``utterance_ids`` is empty when ``feats`` was.
     """
-    if method not in METHODS:
-        raise AnalysisError(f"method must be one of {METHODS}, got {method!r}")
-    smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # a bad value fails before the work
+    conversion = _conversion(conversion)
     ids, amse_rows, acc_rows, trajectories = [], [], [], []
     for f in feats:
         if f.visual.shape != (len(f.audio), model.n_visual):
@@ -316,14 +304,7 @@ def evaluate_features(
                 f"utterance {f.id!r}: expected true visual parameters of shape "
                 f"({len(f.audio)}, {model.n_visual}), got {f.visual.shape}"
             )
-        est = model.visual_from_features(
-            f.audio,
-            method=method,
-            init=init,
-            n_iter=n_iter,
-            random_state=random_state,
-            smoothing=smoothing,
-        )
+        est = model.visual_from_features(f.audio, conversion=conversion)
         a, c = utterance_scores(f.visual, est)
         ids.append(f.id)
         amse_rows.append(a)
@@ -340,8 +321,8 @@ def evaluate_features(
         if ids
         else np.empty(shape),
         trajectories=tuple(trajectories),
-        method=method,
-        init=init,
+        method=conversion.method,
+        init=conversion.init,
         split=split,
-        smoothing=float(smoothing),
+        smoothing=float(conversion.smoothing),
     )

@@ -127,7 +127,6 @@ class SweepSettings:
     test_split: str = "test"
 
     def __post_init__(self) -> None:
-        from avhead.hmm.inversion import INIT_METHODS
         from avhead.model import METHODS
 
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -136,14 +135,29 @@ class SweepSettings:
             raise ConfigError(f"methods must be among {METHODS}, got {bad or list(self.methods)}")
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"methods has duplicates: {list(self.methods)}")
-        if self.init not in INIT_METHODS:
-            raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
-        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
-            raise ConfigError(f"n_iter must be a positive integer, got {self.n_iter!r}")
-        if not (isinstance(self.covariance_floor, int | float) and self.covariance_floor > 0):
-            raise ConfigError(
-                f"covariance_floor must be a positive number, got {self.covariance_floor!r}"
-            )
+        # The settings objects check the rest (init, n_iter, floors, seed).
+        self.training(SweepPoint(1, 1, 0, "full"))
+        self.conversion(self.methods[0])
+
+    def training(self, point: SweepPoint):
+        """The :class:`~avhead.training.TrainingSettings` of one combination."""
+        from avhead.training import TrainingSettings
+
+        return TrainingSettings(
+            n_states=point.n_states,
+            n_mixtures=point.n_mixtures,
+            covariance=point.covariance,
+            n_iter=self.n_iter,
+            tol=self.tol,
+            covariance_floor=self.covariance_floor,
+            random_state=self.random_state,
+        )
+
+    def conversion(self, method: str):
+        """The :class:`~avhead.conversion.Conversion` that scores ``method``."""
+        from avhead.conversion import Conversion
+
+        return Conversion(method=method, init=self.init, random_state=self.random_state)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -198,15 +212,9 @@ def run_point(
         corpus = Corpus.open(corpus_path)
         model = train_model(
             corpus,
-            n_states=point.n_states,
-            n_mixtures=point.n_mixtures,
+            settings=settings.training(point),
             config=FeatureConfig(context=point.context),
-            covariance=point.covariance,
-            n_iter=settings.n_iter,
-            tol=settings.tol,
-            covariance_floor=settings.covariance_floor,
             split=settings.train_split,
-            random_state=settings.random_state,
         )
         em = model.metadata.get("em", {})
         record["train"] = {
@@ -225,12 +233,7 @@ def run_point(
         for method in settings.methods:
             t0 = time.perf_counter()
             ev = evaluate_model(
-                model,
-                corpus,
-                split=settings.test_split,
-                method=method,
-                init=settings.init,
-                random_state=settings.random_state,
+                model, corpus, split=settings.test_split, conversion=settings.conversion(method)
             )
             pooled = ev.pooled()
             record["methods"][method] = {

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from avhead._npzfile import read_npz, write_npz
+from avhead.conversion import METHODS, Conversion
 from avhead.errors import ConfigError, ModelError
 from avhead.features import FeatureConfig, Standardization, audio_features
 from avhead.hmm.params import HMMParams
@@ -33,8 +34,6 @@ _log = logging.getLogger(__name__)
 MODEL_FORMAT = "avhead-model"
 MODEL_VERSION = 1
 SUFFIX = ".avhmm"
-#: audio-to-visual conversions: HMM inversion (eq. 3), MMSE, Viterbi mapping
-METHODS = ("hmmi", "mmse", "viterbi")
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,12 +98,8 @@ class SpeechModel:
         self,
         o_a: np.ndarray,
         *,
-        method: str = "hmmi",
-        init: str | np.ndarray = "conditional",
-        n_iter: int = 30,
-        tol: float = 1e-3,
-        random_state=0,
-        smoothing: float = 0.0,
+        conversion: Conversion | None = None,
+        start: np.ndarray | None = None,
     ) -> np.ndarray:
         """Visual parameters (original units) from *unstandardised* audio features.
 
@@ -112,15 +107,11 @@ class SpeechModel:
         ----------
         o_a : ndarray, shape (n_frames, n_audio)
             As :func:`avhead.features.audio_features` computes them with ``feature_config``.
-        method : {"hmmi", "mmse", "viterbi"}
-        init : {"conditional", "random"} or ndarray, shape (n_frames, n_visual)
-            HMMI's starting sequence (an array is in original units).
-        n_iter, tol, random_state
-            HMMI's iteration limit, tolerance (largest change of a visual parameter, in
-            standard deviations) and seed (for ``init="random"``).
-        smoothing : float
-            Standard deviation (frames) of a Gaussian smoothing of the estimate along time
-            (:func:`avhead.hmm.inversion.smooth_trajectory`; 0: none, the paper's method).
+        conversion : Conversion, optional
+            Estimator and its settings; default ``Conversion()`` (HMMI from the conditional
+            mean, 30 iterations, no smoothing).
+        start : ndarray, shape (n_frames, n_visual), optional
+            HMMI's starting sequence in original units (instead of ``conversion.init``).
 
         Returns
         -------
@@ -133,30 +124,29 @@ class SpeechModel:
             viterbi_visual,
         )
 
-        if method not in METHODS:
-            raise ConfigError(f"method must be one of {METHODS}, got {method!r}")
-        smooth_trajectory(np.zeros((1, 1)), sigma=smoothing)  # validate before the work
+        conversion = Conversion() if conversion is None else conversion
+        if not isinstance(conversion, Conversion):
+            raise ConfigError(f"conversion must be a Conversion, got {type(conversion).__name__}")
         x_a = self.audio_standardization.apply(o_a)
         if x_a.ndim != 2:
             raise ConfigError(f"expected audio features of shape (n_frames, {self.n_audio})")
-        if method == "hmmi":
-            if not isinstance(init, str):
-                init = self.visual_standardization.apply(init)
+        if conversion.method == "hmmi":
+            init = conversion.init if start is None else self.visual_standardization.apply(start)
             x_v = invert_visual(
                 x_a,
                 self.hmm,
                 n_visual=self.n_visual,
                 init=init,
-                n_iter=n_iter,
-                tol=tol,
-                random_state=random_state,
+                n_iter=conversion.n_iter,
+                tol=conversion.tol,
+                random_state=conversion.random_state,
             )
-        elif method == "mmse":
+        elif conversion.method == "mmse":
             x_v = mmse_visual(x_a, self.hmm, n_visual=self.n_visual)
         else:
             x_v = viterbi_visual(x_a, self.hmm, n_visual=self.n_visual)
-        if smoothing:
-            x_v = smooth_trajectory(x_v, sigma=smoothing)
+        if conversion.smoothing:
+            x_v = smooth_trajectory(x_v, sigma=conversion.smoothing)
         return self.visual_standardization.invert(x_v)
 
     def visual_from_audio(
@@ -166,12 +156,7 @@ class SpeechModel:
         sample_rate: float,
         fps: float | None = None,
         n_frames: int | None = None,
-        method: str = "hmmi",
-        init: str | np.ndarray = "conditional",
-        n_iter: int = 30,
-        tol: float = 1e-3,
-        random_state=0,
-        smoothing: float = 0.0,
+        conversion: Conversion | None = None,
     ) -> np.ndarray:
         """Visual parameters for every video frame of a waveform, in original units.
 
@@ -187,7 +172,7 @@ class SpeechModel:
             were learned per frame at :attr:`fps`.
         n_frames : int, optional
             Number of frames; default the whole frames the waveform spans.
-        method, init, n_iter, tol, random_state, smoothing
+        conversion : Conversion, optional
             See :meth:`visual_from_features`.
 
         Returns
@@ -205,15 +190,7 @@ class SpeechModel:
         o_a = audio_features(
             waveform, sr=sample_rate, fps=fps, n_frames=n_frames, config=self.feature_config
         )
-        return self.visual_from_features(
-            o_a,
-            method=method,
-            init=init,
-            n_iter=n_iter,
-            tol=tol,
-            random_state=random_state,
-            smoothing=smoothing,
-        )
+        return self.visual_from_features(o_a, conversion=conversion)
 
     # -- storage --------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,7 @@ from avhead.hmm import AVHMM
 from avhead.model import SpeechModel
 
 __all__ = [
+    "TrainingSettings",
     "UtteranceFeatures",
     "utterance_features",
     "corpus_features",
@@ -41,6 +42,79 @@ _log = logging.getLogger(__name__)
 #: 1e-3 of :class:`avhead.hmm.AVHMM` the paper's N = 28, M = 5, t_c = 3 full-covariance model
 #: over-fits 15,000 frames (CV ACC 0.33); with 1.0 it reaches 0.83.
 DEFAULT_COVARIANCE_FLOOR = 1.0
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """How the AV-HMM of a speech model is trained (everything but the data and the features).
+
+    Parameters
+    ----------
+    n_states, n_mixtures : int
+        N and M of the AV-HMM (>= 1).
+    covariance : {"full", "diag"}
+    n_iter : int
+        Maximum EM iterations (>= 1).
+    tol : float
+        Stop when the relative log-likelihood change is below this (> 0).
+    covariance_floor : float
+        Eigenvalue floor relative to the data variance (> 0); defaults to
+        :data:`DEFAULT_COVARIANCE_FLOOR` (1.0), not the estimator's generic 1e-3: on a corpus of
+        minutes of speech a full-covariance model with 77 audio dimensions otherwise over-fits.
+    transition_floor : float
+        Lower bound of initial and transition probabilities (in [0, 1)).
+    random_state : int
+        Seed of the k-means start.
+    """
+
+    n_states: int = 28
+    n_mixtures: int = 5
+    covariance: str = "full"
+    n_iter: int = 30
+    tol: float = 1e-4
+    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR
+    transition_floor: float = 1e-5
+    random_state: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("n_states", "n_mixtures", "n_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.covariance not in ("full", "diag"):
+            raise ConfigError(f"covariance must be 'full' or 'diag', got {self.covariance!r}")
+        for name, low_open in (
+            ("tol", True),
+            ("covariance_floor", True),
+            ("transition_floor", False),
+        ):
+            value = getattr(self, name)
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not number or not np.isfinite(value) or value < 0 or (low_open and value == 0):
+                bound = "> 0" if low_open else ">= 0"
+                raise ConfigError(f"{name} must be a finite number {bound}, got {value!r}")
+        if self.transition_floor >= 1:
+            raise ConfigError(f"transition_floor must be < 1, got {self.transition_floor!r}")
+        if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
+            raise ConfigError(f"random_state must be an integer, got {self.random_state!r}")
+
+    def to_dict(self) -> dict:
+        """JSON-compatible form (stored in the model's metadata)."""
+        return asdict(self)
+
+    def estimator(self, *, verbose: bool = False) -> AVHMM:
+        """The unfitted :class:`avhead.hmm.AVHMM` these settings describe."""
+        return AVHMM(
+            self.n_states,
+            self.n_mixtures,
+            self.covariance,
+            n_iter=self.n_iter,
+            tol=self.tol,
+            covariance_floor=self.covariance_floor,
+            transition_floor=self.transition_floor,
+            random_state=self.random_state,
+            verbose=verbose,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,16 +164,9 @@ def corpus_features(
 def train_model(
     corpus: Corpus | str | Path,
     *,
-    n_states: int = 28,
-    n_mixtures: int = 5,
+    settings: TrainingSettings | None = None,
     config: FeatureConfig | None = None,
-    covariance: str = "full",
-    n_iter: int = 30,
-    tol: float = 1e-4,
-    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR,
-    transition_floor: float = 1e-5,
     split: str = "train",
-    random_state=0,
     verbose: bool = False,
 ) -> SpeechModel:
     """Train a speech-to-visual model on a corpus split.
@@ -107,16 +174,11 @@ def train_model(
     Parameters
     ----------
     corpus : Corpus or path
-    n_states, n_mixtures : int
-        N and M of the AV-HMM.
+    settings : TrainingSettings, optional
+        N, M, covariance type, EM limits, floors and seed (default ``TrainingSettings()``: the
+        paper's N = 28, M = 5, full covariances).
     config : FeatureConfig, optional
         Audio feature configuration (default ``FeatureConfig()``: 11 MFCCs, context ±3).
-    covariance : {"full", "diag"}
-    n_iter, tol, covariance_floor, transition_floor, random_state
-        Passed to :class:`avhead.hmm.AVHMM`. The covariance floor defaults to
-        :data:`DEFAULT_COVARIANCE_FLOOR` (1.0 x the data variance), not the estimator's
-        generic 1e-3: on a corpus of minutes of speech a full-covariance model with 77 audio
-        dimensions otherwise over-fits.
     split : str
         The corpus split to train on.
     verbose : bool
@@ -134,14 +196,7 @@ def train_model(
         config=config,
         visual_names=corpus.visual_names,
         fps=corpus.fps,
-        n_states=n_states,
-        n_mixtures=n_mixtures,
-        covariance=covariance,
-        n_iter=n_iter,
-        tol=tol,
-        covariance_floor=covariance_floor,
-        transition_floor=transition_floor,
-        random_state=random_state,
+        settings=settings,
         verbose=verbose,
         metadata={
             "corpus": str(corpus.root),
@@ -158,14 +213,7 @@ def fit_speech_model(
     config: FeatureConfig,
     visual_names: Sequence[str],
     fps: float,
-    n_states: int = 28,
-    n_mixtures: int = 5,
-    covariance: str = "full",
-    n_iter: int = 30,
-    tol: float = 1e-4,
-    covariance_floor: float = DEFAULT_COVARIANCE_FLOOR,
-    transition_floor: float = 1e-5,
-    random_state=0,
+    settings: TrainingSettings | None = None,
     verbose: bool = False,
     metadata: dict | None = None,
     started: float | None = None,
@@ -186,15 +234,19 @@ def fit_speech_model(
         Names of the visual columns.
     fps : float
         Frame rate of the features.
-    n_states, n_mixtures, covariance, n_iter, tol, covariance_floor, transition_floor,
-    random_state, verbose
+    settings : TrainingSettings, optional
         As for :func:`train_model`.
+    verbose : bool
+        A progress bar over EM iterations.
     metadata : dict, optional
         Extra JSON-compatible training information stored in the model.
     started : float, optional
         ``time.perf_counter()`` at the start of the work (for the recorded training time).
     """
     tic = time.perf_counter() if started is None else started
+    settings = TrainingSettings() if settings is None else settings
+    if not isinstance(settings, TrainingSettings):
+        raise ConfigError(f"settings must be TrainingSettings, got {type(settings).__name__}")
     if not isinstance(config, FeatureConfig):
         raise ConfigError(f"config must be a FeatureConfig, got {type(config).__name__}")
     feats = list(feats)
@@ -228,28 +280,14 @@ def fit_speech_model(
         audio.shape[1],
         visual.shape[1],
     )
-    hmm = AVHMM(
-        n_states,
-        n_mixtures,
-        covariance,
-        n_iter=n_iter,
-        tol=tol,
-        covariance_floor=covariance_floor,
-        transition_floor=transition_floor,
-        random_state=random_state,
-        verbose=verbose,
-    ).fit(X, lengths)
+    hmm = settings.estimator(verbose=verbose).fit(X, lengths)
     meta = dict(metadata or {})
     meta.update(
         {
             "utterances": [f.id for f in feats],
             "n_frames": len(X),
-            "n_states": n_states,
-            "n_mixtures": n_mixtures,
-            "covariance": covariance,
-            "covariance_floor": covariance_floor,
-            "transition_floor": transition_floor,
-            "random_state": None if random_state is None else str(random_state),
+            **{k: v for k, v in settings.to_dict().items() if k not in ("n_iter", "tol")},
+            "random_state": str(settings.random_state),
             "em": hmm.monitor_.to_dict(),
             "train_log_likelihood_per_frame": hmm.monitor_.history[-1] / len(X),
             "seconds": round(time.perf_counter() - tic, 3),

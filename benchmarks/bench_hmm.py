@@ -172,9 +172,10 @@ def child_em(engine: str, data: Path, init: Path, iterations: int) -> dict:
 def child_hmmi(folder: Path, quick: bool) -> dict:
     """Train N=28, M=5, t_c=3 on a synthetic talker; time inversion of 60 s of speech."""
     from analysis.metrics import acc
+    from avhead.conversion import Conversion
     from avhead.features import FeatureConfig, audio_features
     from avhead.synthetic import make_synthetic_corpus, speech_from_visual, visual_trajectory
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     fps, sr = 25.0, 11025
     corpus = make_synthetic_corpus(
@@ -187,12 +188,9 @@ def child_hmmi(folder: Path, quick: bool) -> dict:
     tic = time.perf_counter()
     model = train_model(
         corpus,
-        n_states=N_STATES,
-        n_mixtures=N_MIX,
+        settings=TrainingSettings(n_states=N_STATES, n_mixtures=N_MIX, n_iter=10 if quick else 20),
         config=FeatureConfig(context=3),
-        n_iter=10 if quick else 20,
         split="all",
-        random_state=0,
     )
     train_seconds = time.perf_counter() - tic
     rng = np.random.default_rng(123)
@@ -215,7 +213,7 @@ def child_hmmi(folder: Path, quick: bool) -> dict:
         best, est = np.inf, None
         for _ in range(3):
             tic = time.perf_counter()
-            est = model.visual_from_features(o_a, **kwargs)
+            est = model.visual_from_features(o_a, conversion=Conversion(**kwargs))
             best = min(best, time.perf_counter() - tic)
         results[name] = {
             "seconds": best,

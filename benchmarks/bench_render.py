@@ -123,11 +123,11 @@ def bench_model(model: Path | None, speech: Path, head: str, repeats: int) -> fl
     with tempfile.TemporaryDirectory() as tmp:
         if model is None:
             from avhead.synthetic import make_synthetic_corpus
-            from avhead.training import train_model
+            from avhead.training import TrainingSettings, train_model
 
             corpus = make_synthetic_corpus(Path(tmp) / "corpus", n_utterances=24)
             model = Path(tmp) / "synthetic.avhmm"
-            train_model(corpus, n_states=28, n_mixtures=5, n_iter=15).save(model)
+            train_model(corpus, settings=TrainingSettings(n_iter=15)).save(model)
         argv = ["animate", str(speech), "--model", str(model), "--head", head, "-q", "-o"]
         cli([*argv, str(Path(tmp) / "warm.mp4")])  # fills the rig cache
         best = np.inf

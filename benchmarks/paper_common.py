@@ -24,31 +24,25 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.model_eval import ModelEvaluation, evaluate_features  # noqa: E402
+from avhead.conversion import Conversion  # noqa: E402
 from avhead.corpus.format import Corpus  # noqa: E402
 from avhead.features import FeatureConfig  # noqa: E402
 from avhead.model import SpeechModel, load_model  # noqa: E402
-from avhead.training import UtteranceFeatures, fit_speech_model, utterance_features  # noqa: E402
+from avhead.training import (  # noqa: E402
+    TrainingSettings,
+    UtteranceFeatures,
+    fit_speech_model,
+    utterance_features,
+)
 
 _log = logging.getLogger("paper")
 DEFAULT_MODELS = ROOT / ".cache" / "models"
 PAPER = {"amse": 0.47, "acc": 0.81}
 
 
-@dataclass(frozen=True)
-class Hyper:
-    """HMM training hyper-parameters (what :func:`avhead.training.fit_speech_model` takes)."""
-
-    n_states: int = 28
-    n_mixtures: int = 5
-    covariance: str = "full"
-    n_iter: int = 30
-    tol: float = 1e-4
-    covariance_floor: float = 1e-3
-    transition_floor: float = 1e-5
-    random_state: int = 0
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+#: The paper scripts' training settings: the estimator's generic covariance floor (1e-3), since the
+#: scripts compare floors explicitly (avhead train's default, 1.0, was chosen by them).
+PAPER_TRAINING = TrainingSettings(covariance_floor=1e-3)
 
 
 @dataclass
@@ -96,7 +90,9 @@ def _code_version() -> str:
     return h.hexdigest()[:12]
 
 
-def model_key(corpus: Corpus, ids: Sequence[str], config: FeatureConfig, hyper: Hyper) -> str:
+def model_key(
+    corpus: Corpus, ids: Sequence[str], config: FeatureConfig, hyper: TrainingSettings
+) -> str:
     files = []
     for utt_id in ids:
         utt = corpus[utt_id]
@@ -118,7 +114,7 @@ def get_model(
     store: FeatureStore,
     ids: Sequence[str],
     config: FeatureConfig,
-    hyper: Hyper,
+    hyper: TrainingSettings,
     *,
     models_dir: Path = DEFAULT_MODELS,
     retrain: bool = False,
@@ -136,8 +132,8 @@ def get_model(
         config=config,
         visual_names=store.corpus.visual_names,
         fps=store.corpus.fps,
+        settings=hyper,
         metadata={"corpus": str(store.corpus.root), "name": name, "key": key},
-        **hyper.to_dict(),
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     model.save(path)
@@ -149,23 +145,11 @@ def evaluate(
     store: FeatureStore,
     ids: Sequence[str],
     *,
-    method: str,
-    init: str = "conditional",
-    n_iter: int = 30,
-    random_state: int = 0,
+    conversion: Conversion,
     split: str = "",
 ) -> ModelEvaluation:
     feats = store.get(model.feature_config, ids)
-    return evaluate_features(
-        model,
-        feats,
-        fps=store.corpus.fps,
-        method=method,
-        init=init,
-        n_iter=n_iter,
-        random_state=random_state,
-        split=split,
-    )
+    return evaluate_features(model, feats, fps=store.corpus.fps, conversion=conversion, split=split)
 
 
 def summary(ev: ModelEvaluation) -> dict[str, Any]:

@@ -44,18 +44,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_common import (
     DEFAULT_MODELS,
     PAPER,
+    PAPER_TRAINING,
     ROOT,
     FeatureStore,
-    Hyper,
     get_model,
     split_ids,
 )
 
 from analysis.metrics import acc, amse, utterance_scores
 from avhead._atomic import atomic_write_text
+from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus
 from avhead.features import FeatureConfig
 from avhead.model import SpeechModel
+from avhead.training import TrainingSettings
 
 _log = logging.getLogger("paper_numbers")
 
@@ -86,7 +88,7 @@ def tuned() -> dict:
         "best_name": best["name"],
         "best_note": best["note"],
         "best_features": FeatureConfig.from_dict(best["features"]),
-        "best_hyper": Hyper(**best["hyper"]),
+        "best_hyper": TrainingSettings(**best["hyper"]),
         "best_smoothing": sigma(best),
         "best_cv": best["results"]["mmse/conditional"],
     }
@@ -104,7 +106,9 @@ def methods(sigma: float) -> tuple:
 
 def estimates(model: SpeechModel, feats, method: str, init: str, sigma: float):
     return [
-        model.visual_from_features(f.audio, method=method, init=init, smoothing=sigma)
+        model.visual_from_features(
+            f.audio, conversion=Conversion(method=method, init=init, smoothing=sigma)
+        )
         for f in feats
     ]
 
@@ -407,17 +411,31 @@ def main(argv=None) -> int:
     models_dir = Path(args.models)
     paper_cfg = FeatureConfig()
     floor, sigma = choice["floor"], choice["paper_smoothing"]
-    paper = Hyper(covariance_floor=floor)
+    paper = replace(PAPER_TRAINING, covariance_floor=floor)
     # (name, training ids, features, hyper-parameters, smoothing of the (+) row, extra)
     runs = [("paper", train, paper_cfg, replace(paper, random_state=s), sigma, {}) for s in SEEDS]
     runs += [
-        ("paper-floor1e-3", train, paper_cfg, Hyper(covariance_floor=1e-3), sigma, {}),
-        ("diag", train, paper_cfg, Hyper(covariance="diag", covariance_floor=floor), sigma, {}),
+        (
+            "paper-floor1e-3",
+            train,
+            paper_cfg,
+            replace(PAPER_TRAINING, covariance_floor=1e-3),
+            sigma,
+            {},
+        ),
+        (
+            "diag",
+            train,
+            paper_cfg,
+            replace(PAPER_TRAINING, covariance="diag", covariance_floor=floor),
+            sigma,
+            {},
+        ),
         (
             "diag-floor1e-3",
             train,
             paper_cfg,
-            Hyper(covariance="diag", covariance_floor=1e-3),
+            replace(PAPER_TRAINING, covariance="diag", covariance_floor=1e-3),
             sigma,
             {},
         ),

@@ -32,18 +32,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_common import (
+    PAPER_TRAINING,
     ROOT,
     FeatureStore,
-    Hyper,
     model_key,
     split_ids,
 )
 
 from analysis.metrics import acc, amse
 from avhead._atomic import atomic_write_text
+from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus
 from avhead.features import FeatureConfig
-from avhead.training import UtteranceFeatures, fit_speech_model
+from avhead.training import TrainingSettings, UtteranceFeatures, fit_speech_model
 
 _log = logging.getLogger("paper_tuning")
 N_FOLDS = 5
@@ -58,7 +59,7 @@ class Candidate:
     group: str
     note: str
     features: FeatureConfig = field(default_factory=FeatureConfig)
-    hyper: Hyper = field(default_factory=Hyper)
+    hyper: TrainingSettings = PAPER_TRAINING
     target_smoothing: float = 0.0  # Gaussian σ (frames) applied to the training visual tracks
     beyond_paper: bool = False
 
@@ -73,7 +74,7 @@ def floor_candidates() -> list[Candidate]:
             f"paper-floor{f:g}",
             "floor",
             f"paper's configuration, covariance floor {f:g} x data variance",
-            hyper=Hyper(covariance_floor=f),
+            hyper=replace(PAPER_TRAINING, covariance_floor=f),
         )
         for f in FLOORS
     ]
@@ -88,10 +89,10 @@ def candidates(floor: float) -> list[Candidate]:
                 f"diag-floor{f:g}",
                 "diag",
                 f"diagonal covariances, floor {f:g}",
-                hyper=Hyper(covariance="diag", covariance_floor=f),
+                hyper=replace(PAPER_TRAINING, covariance="diag", covariance_floor=f),
             )
         )
-    base = Hyper(covariance_floor=floor)
+    base = replace(PAPER_TRAINING, covariance_floor=floor)
     fl = f"floor {floor:g}"
     for n in (8, 16, 40):
         out.append(Candidate(f"N{n}", "N", f"N = {n} ({fl})", hyper=replace(base, n_states=n)))
@@ -160,7 +161,7 @@ def candidates(floor: float) -> list[Candidate]:
 
 def combined_candidates(floor: float) -> list[Candidate]:
     """Stage 3: the audio-feature changes that helped in stage 2, combined (beyond the paper)."""
-    base = Hyper(covariance_floor=floor)
+    base = replace(PAPER_TRAINING, covariance_floor=floor)
     fl = f"floor {floor:g}"
     out = []
     for name, note, cfg, hyper in (
@@ -222,13 +223,15 @@ def fold_predictions(
         config=cand.features,
         visual_names=store.corpus.visual_names,
         fps=store.corpus.fps,
-        **cand.hyper.to_dict(),
+        settings=cand.hyper,
     )
     held = store.get(cand.features, held_ids)
     out: dict[str, list[np.ndarray]] = {}
     for method, init in METHODS:
         out[f"{method}/{init}"] = [
-            model.visual_from_features(f.audio, method=method, init=init or "conditional")
+            model.visual_from_features(
+                f.audio, conversion=Conversion(method=method, init=init or "conditional")
+            )
             for f in held
         ]
     CACHE.mkdir(parents=True, exist_ok=True)

@@ -49,7 +49,17 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(tmp) / f"report{k}"
             t0 = time.perf_counter()
             subprocess.run(
-                [sys.executable, "-m", "avhead", "report", str(csv), "-o", str(out), "-q"],
+                [
+                    sys.executable,
+                    "-m",
+                    "avhead",
+                    "report",
+                    "responses",
+                    str(csv),
+                    "-o",
+                    str(out),
+                    "-q",
+                ],
                 check=True,
                 env=env,
                 stdout=subprocess.DEVNULL,
@@ -63,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             write_response_report(analysis, Path(tmp) / f"inproc{k}")
             t3 = time.perf_counter()
             split.append((t1 - t0, t2 - t1, t3 - t2))
-    rows.append({"case": "avhead report (fresh interpreter)", "seconds": end_to_end})
+    rows.append({"case": "avhead report responses (fresh interpreter)", "seconds": end_to_end})
     for i, name in enumerate(("read + validate", "analyse", "write report")):
         rows.append({"case": f"in process: {name}", "seconds": [s[i] for s in split]})
     print(f"{args.participants} participants x 324 trials = {len(frame)} trials\n")

@@ -143,7 +143,6 @@ def audio_parameters(ctx):
         sample_rate=rate,
         fps=ctx.media.source_fps,
         n_frames=max(n_src, int(ctx.media.source_frames.max()) + 1),
-        method="hmmi",
     )
     return estimate[ctx.media.source_frames]
 

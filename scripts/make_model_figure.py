@@ -25,21 +25,28 @@ def main(out: Path) -> None:
     import numpy as np
 
     from analysis.metrics import acc
+    from avhead.conversion import Conversion
     from avhead.features import FeatureConfig
     from avhead.synthetic import make_synthetic_corpus
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     with tempfile.TemporaryDirectory() as tmp:
         corpus = make_synthetic_corpus(Path(tmp) / "corpus", n_utterances=40)
         model = train_model(
-            corpus, n_states=8, n_mixtures=2, config=FeatureConfig(context=3), random_state=0
+            corpus,
+            settings=TrainingSettings(n_states=8, n_mixtures=2),
+            config=FeatureConfig(context=3),
         )
         utt = corpus.split("test")[0]
         y, sr = utt.load_audio()
         true = utt.load_visual().visual
         runs = {
             init: model.visual_from_audio(
-                y, sample_rate=sr, fps=corpus.fps, n_frames=utt.n_frames, init=init
+                y,
+                sample_rate=sr,
+                fps=corpus.fps,
+                n_frames=utt.n_frames,
+                conversion=Conversion(init=init),
             )
             for init in ("conditional", "random")
         }

@@ -68,6 +68,6 @@ QT_QPA_PLATFORM=offscreen timeout 20 avhead experiment run study/stimuli -o stud
     || [ $? -eq 124 ]   # the window opened and waited for the experimenter
 avhead experiment simulate study/stimuli --participants 4 -o study/responses.sqlite
 # 8. report
-avhead report study/responses.sqlite --manifest study/stimuli -o study/report
+avhead report responses study/responses.sqlite --manifest study/stimuli -o study/report
 set +x
 echo "walkthrough OK in $work"

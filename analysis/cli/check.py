@@ -14,8 +14,12 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.cli.options import add_conversion_options, conversion_from_args
 
 __all__ = ["add_parser", "run"]
+
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 120
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -53,18 +57,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--split", default=None, help="corpus split (default: the baseline's, else 'test')"
     )
-    parser.add_argument(
-        "--method",
-        default=None,
-        choices=("hmmi", "mmse", "viterbi"),
-        help="conversion (default: the baseline's, else hmmi)",
-    )
-    parser.add_argument(
-        "--init",
-        default=None,
-        choices=("conditional", "random"),
-        help="HMMI start (default: the baseline's, else conditional)",
-    )
+    # Unset options take the baseline's settings (else the defaults).
+    add_conversion_options(parser, unset_defaults=True)
     parser.set_defaults(func=run)
     return parser
 
@@ -89,21 +83,14 @@ def run(args: argparse.Namespace) -> int:
         except AnalysisError:
             if not args.update_baseline:
                 raise
-    settings = {
-        "split": args.split or (baseline or {}).get("split") or "test",
-        "method": args.method or (baseline or {}).get("method") or "hmmi",
-        "init": args.init or (baseline or {}).get("init") or "conditional",
-    }
+    split = args.split or (baseline or {}).get("split") or "test"
+    stored = {k: (baseline or {})[k] for k in ("method", "init") if (baseline or {}).get(k)}
+    conversion = conversion_from_args(args, fallback=stored)
     evaluation = evaluate_model(
-        args.model,
-        args.corpus,
-        split=settings["split"],
-        method=settings["method"],
-        init=settings["init"],
-        show_progress=True,
+        args.model, args.corpus, split=split, conversion=conversion, show_progress=True
     )
     print(
-        f"{settings['method']} on split {settings['split']!r} of {args.corpus}: "
+        f"{conversion.method} on split {split!r} of {args.corpus}: "
         f"{len(evaluation.utterance_ids)} utterances, {evaluation.n_frames} frames"
     )
     overlap = training_overlap(evaluation, model_training_utterances(args.model))

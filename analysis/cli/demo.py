@@ -7,6 +7,9 @@ from pathlib import Path
 
 from avhead.cli import common_options
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 160
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(

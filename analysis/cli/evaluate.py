@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.cli.options import add_conversion_options, conversion_from_args
+
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 70
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -22,18 +26,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--model", required=True, metavar="MODEL", help="model file (.avhmm)")
     p.add_argument("--corpus", required=True, metavar="DIR", help="corpus folder")
     p.add_argument("--split", default="test", help="corpus split (default test; 'all')")
-    p.add_argument("--method", choices=("hmmi", "mmse", "viterbi"), default="hmmi")
-    p.add_argument("--init", choices=("conditional", "random"), default="conditional")
-    p.add_argument("--iterations", type=int, default=30, help="maximum HMMI iterations")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random HMMI start")
-    p.add_argument(
-        "--smooth",
-        type=float,
-        default=0.0,
-        metavar="FRAMES",
-        help="smooth the estimate with a Gaussian of this many frames (default 0: none; "
-        "not in the paper)",
-    )
+    add_conversion_options(p)
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     p.set_defaults(func=run)
     return p
@@ -49,8 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from avhead.errors import ConfigError
     from avhead.model import load_model
 
-    if args.iterations < 1:
-        raise ConfigError(f"--iterations must be >= 1, got {args.iterations}")
+    conversion = conversion_from_args(args)
     if args.json and Path(args.json).is_dir():
         raise ConfigError(f"--json {args.json} is a folder: expected a file name")
     model = load_model(args.model)
@@ -59,11 +51,7 @@ def run(args: argparse.Namespace) -> int:
         model,
         corpus,
         split=args.split,
-        method=args.method,
-        init=args.init,
-        n_iter=args.iterations,
-        random_state=args.seed,
-        smoothing=args.smooth,
+        conversion=conversion,
         show_progress=True,
     )
     print(result.table())

@@ -1,45 +1,80 @@
-"""``avhead report``: the responses report (Table 1, Fig. 6, C_V, confusions, statistics), or
-the model-quality report.
+"""``avhead report``: the reports of a study, one sub-action each.
 
-    avhead report RESPONSES -o REPORT/ [--manifest STIMULI/manifest.json] [--labels cv27]
+    avhead report responses RESPONSES -o REPORT/ [--manifest STIMULI/] [--labels cv27]
     avhead report model --model M.avhmm --corpus CORPUS/ -o REPORT/ [--split test]
 
-RESPONSES is the GUI's response store (SQLite) or a CSV (see docs/analysis.md). A responses file
-literally named ``model`` must be given as ``./model``.
+``responses`` builds the intelligibility report (Table 1, Fig. 6, C_V, confusions, statistics)
+from the GUI's response store (SQLite) or a CSV (see docs/analysis.md); ``model`` builds the
+model-quality report. The spelling of earlier versions, ``avhead report RESPONSES -o REPORT``,
+still works and says that it is deprecated.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from avhead.cli import common_options
+from avhead.cli.options import add_conversion_options
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "legacy_argv", "run_responses", "run_model"]
+
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 110
+
+ACTIONS = ("responses", "model")
+
+
+def legacy_argv(args: list[str]) -> list[str]:
+    """``report RESPONSES ...`` (no sub-action, the old spelling) -> ``report responses ...``.
+
+    ``args`` are the words after ``report``; a deprecation note goes to stderr.
+    """
+    first = next((a for a in args if not a.startswith("-")), None)
+    if first is None or first in ACTIONS or any(a in ("-h", "--help") for a in args[:1]):
+        return args
+    print(
+        "avhead: note: 'avhead report RESPONSES' is deprecated; "
+        "write 'avhead report responses RESPONSES'",
+        file=sys.stderr,
+    )
+    return ["responses", *args]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "report",
         parents=[common_options()],
-        help="intelligibility report (Table 1, Fig. 6, C_V, confusions, statistics)",
-        usage=(
-            "avhead report RESPONSES -o REPORT [options]\n"
-            "       avhead report model --model M --corpus C -o REPORT [--split S] [--method X]"
+        help="reports: intelligibility (Table 1, Fig. 6, C_V, ...) or model quality",
+        description=(
+            "Build a report folder with one self-contained report.html. 'responses': the "
+            "intelligibility report of a response store or CSV. 'model': the model-quality "
+            "report of a model on a corpus split."
         ),
+    )
+    actions = parser.add_subparsers(dest="report_action", metavar="ACTION", required=True)
+    _add_responses(actions)
+    _add_model(actions)
+    return parser
+
+
+def _add_responses(actions) -> None:
+    parser = actions.add_parser(
+        "responses",
+        parents=[common_options()],
+        help="intelligibility report (Table 1, Fig. 6, C_V, confusions, statistics)",
         description=(
             "Build the responses report: Table 1 (C_A, C_N, C_S, C_V per SNR) as Markdown, "
             "LaTeX, CSV and HTML, Fig. 6 (PNG, PDF), C_V with BCa intervals, confusion heatmaps, "
             "information transmitted per phonetic feature, a logistic regression of correct ~ "
-            "condition x SNR, and one self-contained report.html. 'avhead report model --model M "
-            "--corpus C' builds the model-quality report instead: AMSE/ACC per parameter and "
-            "overall, their distribution over utterances and a Fig. 5-style plot."
+            "condition x SNR, and one self-contained report.html."
         ),
     )
     parser.add_argument(
         "responses",
         metavar="RESPONSES",
         help="the response store (SQLite) or a CSV with participant, condition, snr_db, "
-        "stimulus_label, response; or the word 'model' for the model report",
+        "stimulus_label, response",
     )
     parser.add_argument("-o", "--output", required=True, metavar="REPORT", help="report folder")
     parser.add_argument(
@@ -71,41 +106,31 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_false",
         help="plain BCa intervals, without the small-sample expansion (see docs/analysis.md)",
     )
-    model = parser.add_argument_group("model report ('avhead report model')")
-    model.add_argument("--model", metavar="M", help="the model (.avhmm)")
-    model.add_argument("--corpus", metavar="C", help="the corpus folder")
-    model.add_argument("--split", default="test", help="corpus split to evaluate (test)")
-    model.add_argument(
-        "--method", default="hmmi", choices=("hmmi", "mmse", "viterbi"), help="conversion (hmmi)"
+    parser.set_defaults(func=run_responses)
+
+
+def _add_model(actions) -> None:
+    parser = actions.add_parser(
+        "model",
+        parents=[common_options()],
+        help="model-quality report (AMSE/ACC, their distribution, a Fig. 5-style plot)",
+        description=(
+            "Build the model-quality report: AMSE/ACC per parameter and overall, their "
+            "distribution over utterances and a Fig. 5-style plot of true and estimated "
+            "trajectories."
+        ),
     )
-    model.add_argument(
-        "--init", default="conditional", choices=("conditional", "random"), help="HMMI start"
-    )
-    model.add_argument(
+    parser.add_argument("--model", required=True, metavar="M", help="the model (.avhmm)")
+    parser.add_argument("--corpus", required=True, metavar="C", help="the corpus folder")
+    parser.add_argument("-o", "--output", required=True, metavar="REPORT", help="report folder")
+    parser.add_argument("--split", default="test", help="corpus split to evaluate (test)")
+    parser.add_argument(
         "--utterances",
         metavar="ID,ID",
         help="utterances of the Fig. 5 plot (default: the first ones, up to 3 and 12 s)",
     )
-    parser.set_defaults(func=run)
-    return parser
-
-
-def _is_model_mode(args: argparse.Namespace) -> bool:
-    from pathlib import Path
-
-    from avhead.errors import ConfigError
-
-    model_options = args.model is not None or args.corpus is not None
-    if args.responses == "model" and (model_options or not Path("model").exists()):
-        if args.model is None or args.corpus is None:
-            raise ConfigError("'avhead report model' needs --model M and --corpus C")
-        return True
-    if model_options:
-        raise ConfigError(
-            "--model and --corpus belong to the model report: 'avhead report model --model M "
-            "--corpus C -o REPORT'"
-        )
-    return False
+    add_conversion_options(parser, iterations=False)
+    parser.set_defaults(func=run_model)
 
 
 def run_model(args: argparse.Namespace) -> int:
@@ -117,13 +142,13 @@ def run_model(args: argparse.Namespace) -> int:
         training_overlap,
         write_model_report,
     )
+    from avhead.cli.options import conversion_from_args
 
     evaluation = evaluate_model(
         args.model,
         args.corpus,
         split=args.split,
-        method=args.method,
-        init=args.init,
+        conversion=conversion_from_args(args),
         show_progress=True,
     )
     utterances = [u.strip() for u in args.utterances.split(",")] if args.utterances else None
@@ -142,7 +167,7 @@ def run_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
+def run_responses(args: argparse.Namespace) -> int:
     import logging
     import time
     from pathlib import Path
@@ -151,8 +176,6 @@ def run(args: argparse.Namespace) -> int:
     from analysis.report import analyse_responses, write_response_report
     from analysis.responses import load_responses
 
-    if _is_model_mode(args):
-        return run_model(args)
     log = logging.getLogger("avhead.report")
     start = time.perf_counter()
     manifest = load_manifest(args.manifest) if args.manifest else None

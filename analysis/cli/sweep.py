@@ -8,6 +8,9 @@ from avhead.cli import common_options
 
 __all__ = ["add_parser", "run"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 80
+
 
 def _int_list(text: str) -> list[int]:
     try:

@@ -1,13 +1,18 @@
 """The ``avhead`` command: one entry point, one sub-command per task.
 
-This module is the composition root of the three import packages: it knows each command's
-module *by name* and imports it only to build the parser, so the library modules of
-:mod:`avhead` never import :mod:`perceptual` or :mod:`analysis`. Command modules keep their
-top-level imports light (argparse only) and import numerics inside ``run``.
+The command is assembled from entry points: every package of the distribution registers its
+own sub-commands in the ``avhead.commands`` entry-point group (``pyproject.toml``), each naming a
+command module. avhead's own commands are listed here as well, so that the synthesis commands work
+even from a source tree that was never installed; avhead never names the packages built on it.
 
-Every command module defines ``add_parser(subparsers) -> argparse.ArgumentParser`` and sets a
-``func`` default that takes the parsed namespace and returns an exit code (or ``None`` for 0).
-Errors derived from :class:`avhead.errors.AvheadError` become one line on stderr and exit code 2.
+Every command module defines ``add_parser(subparsers) -> argparse.ArgumentParser``, sets a
+``func`` default that takes the parsed namespace and returns an exit code (or ``None`` for 0),
+and may set ``HELP_ORDER`` (an int; ``avhead --help`` lists commands by it, in data-flow order)
+and ``legacy_argv(args) -> args`` (rewrites a deprecated spelling of its arguments before
+parsing, saying so on stderr).
+Command modules keep their top-level imports light (argparse only) and import numerics inside
+``run``. Errors derived from :class:`avhead.errors.AvheadError` become one line on stderr and
+exit code 2.
 """
 
 from __future__ import annotations
@@ -22,27 +27,42 @@ from avhead import __version__
 from avhead._progress import set_quiet
 from avhead.errors import AvheadError
 
-__all__ = ["main", "build_parser", "COMMANDS", "common_options"]
+__all__ = [
+    "main",
+    "build_parser",
+    "commands",
+    "CORE_COMMANDS",
+    "ENTRY_POINT_GROUP",
+    "common_options",
+]
 
-# (sub-command, module) in the order ``avhead --help`` lists them.
-COMMANDS: tuple[tuple[str, str], ...] = (
+ENTRY_POINT_GROUP = "avhead.commands"
+
+# avhead's own commands (name, module); the other packages' come from the entry points.
+CORE_COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
     ("track", "avhead.cli.track"),
     ("corpus", "avhead.cli.corpus"),
     ("train", "avhead.cli.train"),
     ("invert", "avhead.cli.invert"),
-    ("evaluate", "analysis.cli.evaluate"),
-    ("sweep", "analysis.cli.sweep"),
     ("fit", "avhead.cli.fit"),
     ("animate", "avhead.cli.animate"),
-    ("report", "analysis.cli.report"),
-    ("check", "analysis.cli.check"),
-    ("protocol", "perceptual.cli.protocol"),
-    ("stimuli", "perceptual.cli.stimuli"),
-    ("experiment", "perceptual.cli.experiment"),
-    ("demo", "analysis.cli.demo"),
 )
+
+
+def commands() -> tuple[tuple[str, str], ...]:
+    """Every sub-command as ``(name, module)``: avhead's own, then the registered ones.
+
+    A registered name that repeats one of avhead's own is ignored (the core command wins).
+    """
+    from importlib.metadata import entry_points
+
+    found = dict(CORE_COMMANDS)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep.value)
+    return tuple(found.items())
+
 
 _log = logging.getLogger("avhead")
 
@@ -68,7 +88,21 @@ def common_options() -> argparse.ArgumentParser:
     return parent
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _modules() -> dict[str, object]:
+    return {name: importlib.import_module(module) for name, module in commands()}
+
+
+def _rewrite_legacy(argv: list[str], modules: dict[str, object]) -> list[str]:
+    """Let the command named in ``argv`` rewrite its deprecated spellings (``legacy_argv``)."""
+    for i, word in enumerate(argv):
+        if word.startswith("-"):
+            continue  # a global option (-v, -q) before the command
+        rewrite = getattr(modules.get(word), "legacy_argv", None)
+        return argv[: i + 1] + list(rewrite(argv[i + 1 :])) if rewrite else argv
+    return argv
+
+
+def build_parser(modules: dict[str, object] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="avhead",
         description=(
@@ -85,8 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
         "-q", "--quiet", action="store_true", default=False, help="only errors; no progress bars"
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for _name, module_name in COMMANDS:
-        importlib.import_module(module_name).add_parser(subparsers)
+    modules = _modules() if modules is None else modules
+    # sorted() is stable: commands without an order keep their registration order, at the end.
+    for module in sorted(modules.values(), key=lambda m: getattr(m, "HELP_ORDER", 1000)):
+        module.add_parser(subparsers)
     return parser
 
 
@@ -106,8 +142,9 @@ def _configure_logging(verbose: int, quiet: bool) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``avhead`` command line; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    modules = _modules()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(modules).parse_args(_rewrite_legacy(argv, modules))
     _configure_logging(args.verbose, args.quiet)
     set_quiet(args.quiet)
     try:

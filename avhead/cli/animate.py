@@ -8,6 +8,9 @@ from avhead.cli import common_options
 
 __all__ = ["add_parser", "run", "parse_size"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 100
+
 
 def parse_size(text: str) -> tuple[int, int]:
     """``"640x480"`` -> ``(640, 480)``."""

@@ -8,6 +8,9 @@ from avhead.cli import common_options
 
 __all__ = ["add_parser", "run_build", "run_info"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 40
+
 
 def _build_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, metavar="CORPUS", help="corpus folder")

@@ -8,6 +8,9 @@ from avhead.cli import common_options
 
 __all__ = ["add_parser", "run"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 20
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(

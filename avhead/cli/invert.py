@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.cli.options import add_conversion_options, conversion_from_args
+
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 60
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -21,29 +25,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("audio", metavar="SPEECH", help="sound file (WAV, FLAC...) or video")
     p.add_argument("--model", required=True, metavar="MODEL", help="model file (.avhmm)")
     p.add_argument("-o", "--output", required=True, metavar="CSV", help="output CSV file")
-    p.add_argument(
-        "--method",
-        choices=("hmmi", "mmse", "viterbi"),
-        default="hmmi",
-        help="HMM inversion (default), MMSE conditional expectation, or Viterbi mapping",
-    )
-    p.add_argument(
-        "--init",
-        choices=("conditional", "random"),
-        default="conditional",
-        help="HMMI start: audio-only conditional mean (default) or random (the paper's)",
-    )
     p.add_argument("--fps", type=float, default=None, help="frame rate (default: the model's)")
-    p.add_argument("--iterations", type=int, default=30, help="maximum HMMI iterations")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random HMMI start")
-    p.add_argument(
-        "--smooth",
-        type=float,
-        default=0.0,
-        metavar="FRAMES",
-        help="smooth the estimate with a Gaussian of this many frames (default 0: none; "
-        "not in the paper)",
-    )
+    add_conversion_options(p)
     p.set_defaults(func=run)
     return p
 
@@ -64,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"output {out} is a folder: expected a CSV file name")
     if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
         raise ConfigError(f"--fps must be a positive number, got {args.fps}")
-    if args.iterations < 1:
-        raise ConfigError(f"--iterations must be >= 1, got {args.iterations}")
+    conversion = conversion_from_args(args)
     model = load_model(args.model)
     y, sr = load_audio(args.audio)
     fps = model.fps if args.fps is None else args.fps
@@ -73,11 +55,7 @@ def run(args: argparse.Namespace) -> int:
         y,
         sample_rate=sr,
         fps=fps,
-        method=args.method,
-        init=args.init,
-        n_iter=args.iterations,
-        random_state=args.seed,
-        smoothing=args.smooth,
+        conversion=conversion,
     )
     times = np.arange(len(visual)) / fps
     buf = io.StringIO()

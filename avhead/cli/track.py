@@ -6,6 +6,9 @@ import argparse
 
 from avhead.cli import common_options
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 30
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(

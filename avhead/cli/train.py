@@ -5,16 +5,10 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
+from avhead.cli.options import add_training_options, training_from_args
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 50
 
 
 def _non_negative_int(text: str) -> int:
@@ -40,41 +34,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--corpus", required=True, metavar="DIR", help="corpus folder (corpus.json)")
     p.add_argument("-o", "--output", required=True, metavar="MODEL", help="model file (.avhmm)")
-    p.add_argument("--states", type=_positive_int, default=28, help="HMM states N (default 28)")
-    p.add_argument(
-        "--mixtures", type=_positive_int, default=5, help="Gaussians per state M (default 5)"
-    )
     p.add_argument(
         "--context",
         type=_non_negative_int,
         default=3,
         help="audio context t_c in frames on each side (default 3)",
     )
-    p.add_argument("--covariance", choices=("full", "diag"), default="full", help="covariance type")
-    p.add_argument(
-        "--iterations", type=_positive_int, default=30, help="maximum EM iterations (default 30)"
-    )
-    p.add_argument(
-        "--tol",
-        type=float,
-        default=1e-4,
-        help="stop when the relative log-likelihood change is below this (default 1e-4)",
-    )
-    p.add_argument(
-        "--covariance-floor",
-        type=float,
-        default=1.0,
-        help="eigenvalue floor relative to the data variance (default 1.0, chosen by "
-        "cross-validation on GRID s1; smaller values over-fit minutes of speech)",
-    )
-    p.add_argument(
-        "--transition-floor",
-        type=float,
-        default=1e-5,
-        help="lower bound of initial and transition probabilities (default 1e-5)",
-    )
     p.add_argument("--split", default="train", help="corpus split to train on (default train)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the k-means start")
+    add_training_options(p)
     p.set_defaults(func=run)
     return p
 
@@ -98,16 +65,9 @@ def run(args: argparse.Namespace) -> int:
     corpus = Corpus.open(args.corpus)
     model = train_model(
         corpus,
-        n_states=args.states,
-        n_mixtures=args.mixtures,
+        settings=training_from_args(args),
         config=FeatureConfig(context=args.context),
-        covariance=args.covariance,
-        n_iter=args.iterations,
-        tol=args.tol,
-        covariance_floor=args.covariance_floor,
-        transition_floor=args.transition_floor,
         split=args.split,
-        random_state=args.seed,
         verbose=True,
     )
     try:

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avhead._threads import blas_single_thread, single_threaded
+from avhead.conversion import INIT_METHODS
 from avhead.errors import ConfigError
 from avhead.hmm.baum_welch import mixture_posteriors
 from avhead.hmm.emissions import LOG_2PI, Frame, GaussianEmissions, QuadraticForms
@@ -50,7 +51,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-INIT_METHODS = ("conditional", "random")
 
 
 def _check(o_a, params: HMMParams, n_visual) -> tuple[np.ndarray, int]:

@@ -6,6 +6,9 @@ import argparse
 
 __all__ = ["add_parser", "run"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 130
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     from avhead.cli import common_options

@@ -4,7 +4,9 @@ import sys
 import pytest
 
 from avhead import __version__
-from avhead.cli import COMMANDS, main
+from avhead.cli import CORE_COMMANDS, commands, main
+
+COMMANDS = commands()
 
 
 def test_version(capsys):
@@ -28,6 +30,39 @@ def test_every_command_has_help(name, _module, capsys):
         main([name, "--help"])
     assert exc.value.code == 0
     assert "usage: avhead " + name in capsys.readouterr().out
+
+
+def test_commands_come_from_the_entry_points():
+    # The distribution registers its upper packages' commands; avhead's own are always there.
+    names = [name for name, _module in COMMANDS]
+    assert names[: len(CORE_COMMANDS)] == [name for name, _ in CORE_COMMANDS]
+    for name in ("evaluate", "report", "check", "stimuli", "experiment", "protocol", "demo"):
+        assert name in names
+
+
+def test_help_lists_commands_in_data_flow_order(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    order = ["data", "corpus", "train", "invert", "evaluate", "animate", "stimuli", "demo"]
+    positions = [out.index(f"    {name} ") for name in order]
+    assert positions == sorted(positions)
+
+
+def test_a_registered_command_appears_and_cannot_shadow_a_core_one(monkeypatch):
+    import importlib.metadata as md
+
+    fake = [
+        md.EntryPoint(name="hello", value="tests.avhead._cli_plugin", group="avhead.commands"),
+        md.EntryPoint(name="train", value="tests.avhead._cli_plugin", group="avhead.commands"),
+    ]
+    monkeypatch.setattr(
+        md, "entry_points", lambda group: fake if group == "avhead.commands" else []
+    )
+    found = dict(commands())
+    assert found["hello"] == "tests.avhead._cli_plugin"
+    assert found["train"] == "avhead.cli.train"
+    assert main(["hello"]) == 7
 
 
 def test_unknown_command_exits_2(capsys):

@@ -1,0 +1,83 @@
+"""How speech is turned into visual parameters: the conversion settings as one object.
+
+A :class:`Conversion` names the estimator (HMM inversion, the paper's eq. 3, or one of the two
+baselines), HMMI's start and iteration limits, and an optional smoothing of the estimate. It is
+what :meth:`avhead.model.SpeechModel.visual_from_audio`, the model evaluation and the stimulus
+generator take, and what ``avhead invert``, ``evaluate``, ``check`` and ``report model`` fill from
+one option group (:func:`avhead.cli.options.add_conversion_options`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+
+from avhead.errors import ConfigError
+
+__all__ = ["Conversion", "METHODS", "INIT_METHODS"]
+
+#: audio-to-visual conversions: HMM inversion (eq. 3), MMSE, Viterbi mapping
+METHODS = ("hmmi", "mmse", "viterbi")
+#: HMMI's starting sequence: the audio-only conditional mean, or random (the paper's)
+INIT_METHODS = ("conditional", "random")
+
+
+@dataclass(frozen=True)
+class Conversion:
+    """Settings of the audio-to-visual conversion.
+
+    Parameters
+    ----------
+    method : {"hmmi", "mmse", "viterbi"}
+        HMM inversion (the paper's), the MMSE conditional expectation, or the Viterbi mapping.
+    init : {"conditional", "random"}
+        HMMI's starting sequence (ignored by the baselines).
+    n_iter : int
+        HMMI's iteration limit (>= 1).
+    tol : float
+        HMMI's tolerance: the largest change of a visual parameter, in standard deviations.
+    random_state : int
+        Seed of the random HMMI start.
+    smoothing : float
+        Standard deviation (frames) of a Gaussian smoothing of the estimate along time
+        (:func:`avhead.hmm.inversion.smooth_trajectory`); 0 is none, the paper's method.
+    """
+
+    method: str = "hmmi"
+    init: str = "conditional"
+    n_iter: int = 30
+    tol: float = 1e-3
+    random_state: int = 0
+    smoothing: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.init not in INIT_METHODS:
+            raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
+        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
+            raise ConfigError(f"n_iter must be an integer >= 1, got {self.n_iter!r}")
+        for name in ("tol", "smoothing"):
+            value = getattr(self, name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value < 0 or (name == "tol" and value == 0):
+                bound = "> 0" if name == "tol" else ">= 0"
+                raise ConfigError(f"{name} must be a finite number {bound}, got {value!r}")
+        if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
+            raise ConfigError(f"random_state must be an integer, got {self.random_state!r}")
+
+    def to_dict(self) -> dict:
+        """JSON-compatible form (for baselines, manifests and results)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping, *, where: str = "conversion") -> Conversion:
+        """The inverse of :meth:`to_dict`; unknown keys are an error naming ``where``."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(
+                f"{where}: unknown conversion settings {unknown}; known: {sorted(known)}"
+            )
+        return cls(**dict(data))
