@@ -58,12 +58,11 @@ class Conversion:
             raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
         if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
             raise ConfigError(f"n_iter must be an integer >= 1, got {self.n_iter!r}")
-        for name in ("tol", "smoothing"):
+        for name, what in (("tol", "a finite number"), ("smoothing", "a number of frames")):
             value = getattr(self, name)
             ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value < 0 or (name == "tol" and value == 0):
-                bound = "> 0" if name == "tol" else ">= 0"
-                raise ConfigError(f"{name} must be a finite number {bound}, got {value!r}")
+            if not ok or not math.isfinite(value) or value < 0:
+                raise ConfigError(f"{name} must be {what} >= 0, got {value!r}")
         if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
             raise ConfigError(f"random_state must be an integer, got {self.random_state!r}")
 

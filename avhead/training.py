@@ -56,7 +56,8 @@ class TrainingSettings:
     n_iter : int
         Maximum EM iterations (>= 1).
     tol : float
-        Stop when the relative log-likelihood change is below this (> 0).
+        Stop when the relative log-likelihood change is below this (>= 0; 0 runs every
+        iteration).
     covariance_floor : float
         Eigenvalue floor relative to the data variance (> 0); defaults to
         :data:`DEFAULT_COVARIANCE_FLOOR` (1.0), not the estimator's generic 1e-3: on a corpus of
@@ -84,15 +85,15 @@ class TrainingSettings:
         if self.covariance not in ("full", "diag"):
             raise ConfigError(f"covariance must be 'full' or 'diag', got {self.covariance!r}")
         for name, low_open in (
-            ("tol", True),
+            ("tol", False),
             ("covariance_floor", True),
             ("transition_floor", False),
         ):
             value = getattr(self, name)
             number = isinstance(value, int | float) and not isinstance(value, bool)
             if not number or not np.isfinite(value) or value < 0 or (low_open and value == 0):
-                bound = "> 0" if low_open else ">= 0"
-                raise ConfigError(f"{name} must be a finite number {bound}, got {value!r}")
+                bound = "a positive number" if low_open else "a finite number >= 0"
+                raise ConfigError(f"{name} must be {bound}, got {value!r}")
         if self.transition_floor >= 1:
             raise ConfigError(f"transition_floor must be < 1, got {self.transition_floor!r}")
         if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
@@ -184,6 +185,7 @@ def train_model(
     verbose : bool
         Progress bars (features, EM iterations).
     """
+    settings = _settings(settings)
     if not isinstance(corpus, Corpus):
         corpus = Corpus.open(corpus)
     config = FeatureConfig() if config is None else config
@@ -205,6 +207,13 @@ def train_model(
         },
         started=tic,
     )
+
+
+def _settings(settings) -> TrainingSettings:
+    settings = TrainingSettings() if settings is None else settings
+    if not isinstance(settings, TrainingSettings):
+        raise ConfigError(f"settings must be TrainingSettings, got {type(settings).__name__}")
+    return settings
 
 
 def fit_speech_model(
@@ -244,9 +253,7 @@ def fit_speech_model(
         ``time.perf_counter()`` at the start of the work (for the recorded training time).
     """
     tic = time.perf_counter() if started is None else started
-    settings = TrainingSettings() if settings is None else settings
-    if not isinstance(settings, TrainingSettings):
-        raise ConfigError(f"settings must be TrainingSettings, got {type(settings).__name__}")
+    settings = _settings(settings)
     if not isinstance(config, FeatureConfig):
         raise ConfigError(f"config must be a FeatureConfig, got {type(config).__name__}")
     feats = list(feats)

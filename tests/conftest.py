@@ -53,15 +53,12 @@ def synthetic_corpus(tmp_path_factory):
 @pytest.fixture(scope="session")
 def synthetic_model(synthetic_corpus):
     from avhead.features import FeatureConfig
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     return train_model(
         synthetic_corpus,
-        n_states=4,
-        n_mixtures=2,
         config=FeatureConfig(context=1),
-        n_iter=15,
-        random_state=0,
+        settings=TrainingSettings(n_states=4, n_mixtures=2, n_iter=15, random_state=0),
     )
 
 

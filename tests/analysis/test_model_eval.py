@@ -6,6 +6,7 @@ import pytest
 from analysis.errors import AnalysisError
 from analysis.metrics import acc, amse
 from analysis.model_eval import evaluate_model
+from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus, CorpusWriter
 from avhead.errors import CorpusError
 
@@ -52,16 +53,20 @@ def test_summary_and_table(evaluation):
 
 def test_methods_and_model_file(synthetic_model_file, synthetic_corpus):
     for method in ("mmse", "viterbi"):
-        result = evaluate_model(synthetic_model_file, synthetic_corpus.root, method=method)
+        result = evaluate_model(
+            synthetic_model_file, synthetic_corpus.root, conversion=Conversion(method=method)
+        )
         assert result.method == method and result.acc > 0.8
         assert result.model_path == str(synthetic_model_file)
-    rnd = evaluate_model(synthetic_model_file, synthetic_corpus.root, init="random", n_iter=50)
+    rnd = evaluate_model(
+        synthetic_model_file, synthetic_corpus.root, conversion=Conversion(init="random", n_iter=50)
+    )
     assert np.isfinite(rnd.acc)
 
 
 def test_bad_requests(synthetic_model, synthetic_corpus, tmp_path, rng):
-    with pytest.raises(AnalysisError, match="method must be one of"):
-        evaluate_model(synthetic_model, synthetic_corpus, method="best")
+    with pytest.raises(AnalysisError, match="conversion must be a Conversion, got str"):
+        evaluate_model(synthetic_model, synthetic_corpus, conversion="best")
     with pytest.raises(CorpusError, match="no utterance in split 'dev'"):
         evaluate_model(synthetic_model, synthetic_corpus, split="dev")
     writer = CorpusWriter(tmp_path / "other", fps=25.0, visual_names=["JAW", "LIPS"])
@@ -102,7 +107,9 @@ def test_features_give_the_same_evaluation(synthetic_model, synthetic_corpus, ev
 def test_smoothed_evaluation(synthetic_model, synthetic_corpus, evaluation):
     from avhead.hmm.inversion import smooth_trajectory
 
-    smoothed = evaluate_model(synthetic_model, synthetic_corpus, smoothing=1.0)
+    smoothed = evaluate_model(
+        synthetic_model, synthetic_corpus, conversion=Conversion(smoothing=1.0)
+    )
     assert smoothed.smoothing == 1.0 and smoothed.to_dict()["smoothing_frames"] == 1.0
     assert "smoothed 1 frames" in smoothed.table().splitlines()[0]
     for a, b in zip(smoothed.trajectories, evaluation.trajectories, strict=True):
@@ -119,7 +126,7 @@ def test_evaluate_features_bad_input(synthetic_model, synthetic_corpus):
     bad = [UtteranceFeatures("x", feats[0].audio, feats[0].visual[:-1])]
     with pytest.raises(AnalysisError, match=r"utterance 'x': expected true visual parameters"):
         evaluate_features(synthetic_model, bad, fps=25.0)
-    with pytest.raises(AnalysisError, match="method must be one of"):
-        evaluate_features(synthetic_model, feats, fps=25.0, method="oracle")
+    with pytest.raises(AnalysisError, match="conversion must be a Conversion"):
+        evaluate_features(synthetic_model, feats, fps=25.0, conversion={"method": "oracle"})
     with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0"):
-        evaluate_features(synthetic_model, feats, fps=25.0, smoothing=-1.0)
+        evaluate_features(synthetic_model, feats, fps=25.0, conversion=Conversion(smoothing=-1.0))

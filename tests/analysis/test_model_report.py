@@ -93,13 +93,15 @@ def test_cli_model_report(tmp_path, synthetic_model_file, synthetic_corpus, caps
 
 
 def test_cli_model_report_needs_both(tmp_path, synthetic_model_file, capsys):
-    assert (
+    with pytest.raises(SystemExit) as exc:
         main(["report", "model", "--model", str(synthetic_model_file), "-o", str(tmp_path / "r")])
-        == 2
-    )
-    assert "needs --model M and --corpus C" in capsys.readouterr().err
-    assert main(["report", "r.csv", "--model", "m", "-o", str(tmp_path / "r")]) == 2
-    assert "belong to the model report" in capsys.readouterr().err
+    assert exc.value.code == 2
+    assert "required: --corpus" in capsys.readouterr().err
+    # the model's options belong to the model action only
+    with pytest.raises(SystemExit) as exc:
+        main(["report", "responses", "r.csv", "--model", "m", "-o", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert "unrecognized arguments: --model m" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 

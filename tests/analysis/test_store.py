@@ -176,7 +176,21 @@ def test_unanswered_trials_are_left_out(tmp_path, small):
 
 def test_store_report_cli(tmp_path, small, capsys):
     path = make_store(tmp_path / "r.sqlite", small)
-    assert main(["report", str(path), "-o", str(tmp_path / "rep"), "--resamples", "200", "-q"]) == 0
+    assert (
+        main(
+            [
+                "report",
+                "responses",
+                str(path),
+                "-o",
+                str(tmp_path / "rep"),
+                "--resamples",
+                "200",
+                "-q",
+            ]
+        )
+        == 0
+    )
     assert "Table 1 (4 participants" in capsys.readouterr().out
 
 
@@ -207,7 +221,7 @@ def test_mixed_kinds(tmp_path, small):
 
 def test_cli_mixed_kinds(tmp_path, small, capsys):
     path = make_store(tmp_path / "r.sqlite", small, kinds={"P02": "simulated"})
-    assert main(["report", str(path), "-o", str(tmp_path / "rep")]) == 2
+    assert main(["report", "responses", str(path), "-o", str(tmp_path / "rep")]) == 2
     assert "--kind" in capsys.readouterr().err
     assert not (tmp_path / "rep").exists()
 

@@ -180,12 +180,14 @@ def test_fit_screenshot(files, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     from avhead.synthetic import make_synthetic_corpus
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     folder = tmp_path_factory.mktemp("model")
     corpus = make_synthetic_corpus(folder / "corpus", n_utterances=4, duration_s=(1.0, 1.5))
     path = folder / "tiny.avhmm"
-    train_model(corpus, n_states=3, n_mixtures=1, n_iter=3, covariance="diag").save(path)
+    train_model(
+        corpus, settings=TrainingSettings(n_states=3, n_mixtures=1, n_iter=3, covariance="diag")
+    ).save(path)
     return path
 
 

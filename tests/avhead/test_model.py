@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from avhead._npzfile import read_npz, write_npz
+from avhead.conversion import Conversion
 from avhead.errors import ConfigError, ModelError
 from avhead.features import FeatureConfig, Standardization, audio_features
 from avhead.hmm import HMMParams
@@ -64,12 +65,12 @@ def test_conversion_methods_and_units(rng):
     model = random_model(rng)
     o_a = model.audio_standardization.invert(rng.normal(size=(40, model.n_audio)))
     for method in ("hmmi", "mmse", "viterbi"):
-        v = model.visual_from_features(o_a, method=method)
+        v = model.visual_from_features(o_a, conversion=Conversion(method=method))
         assert v.shape == (40, 4) and np.all(np.isfinite(v))
         # de-standardised: the model's visual means are ~N(0, 1) standardised values
         assert np.abs(v.mean(axis=0) - np.arange(4)).max() < 1.0
     start = model.visual_standardization.invert(np.zeros((40, 4)))
-    hmmi = model.visual_from_features(o_a, init=start)
+    hmmi = model.visual_from_features(o_a, start=start)
     assert hmmi.shape == (40, 4)
 
 
@@ -79,7 +80,9 @@ def test_visual_from_audio_frame_count(rng):
     y = (0.1 * rng.normal(size=int(2.0 * sr))).astype(np.float32)
     v = model.visual_from_audio(y, sample_rate=sr, fps=25)
     assert v.shape == (50, 4)
-    v30 = model.visual_from_audio(y, sample_rate=sr, fps=30, n_frames=45, method="mmse")
+    v30 = model.visual_from_audio(
+        y, sample_rate=sr, fps=30, n_frames=45, conversion=Conversion(method="mmse")
+    )
     assert v30.shape == (45, 4)
     # same as going through the features by hand
     o_a = audio_features(y, sr=sr, fps=25, config=model.feature_config)
@@ -92,18 +95,18 @@ def test_smoothing_the_estimate(rng):
     model = random_model(rng)
     o_a = model.audio_standardization.invert(rng.normal(size=(40, model.n_audio)))
     for method in ("hmmi", "mmse", "viterbi"):
-        raw = model.visual_from_features(o_a, method=method)
-        smooth = model.visual_from_features(o_a, method=method, smoothing=1.5)
+        raw = model.visual_from_features(o_a, conversion=Conversion(method=method))
+        smooth = model.visual_from_features(
+            o_a, conversion=Conversion(method=method, smoothing=1.5)
+        )
         np.testing.assert_allclose(smooth, smooth_trajectory(raw, sigma=1.5), atol=1e-12)
         assert np.abs(np.diff(smooth, axis=0)).sum() < np.abs(np.diff(raw, axis=0)).sum()
 
 
 def test_bad_conversion_arguments(rng):
     model = random_model(rng)
-    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0, got -2"):
-        model.visual_from_features(np.zeros((5, model.n_audio)), smoothing=-2)
-    with pytest.raises(ConfigError, match="method must be one of"):
-        model.visual_from_features(np.zeros((5, model.n_audio)), method="lookup")
+    with pytest.raises(ConfigError, match="conversion must be a Conversion, got dict"):
+        model.visual_from_features(np.zeros((5, model.n_audio)), conversion={"method": "mmse"})
     with pytest.raises(ConfigError, match="columns"):
         model.visual_from_features(np.zeros((5, 3)))
 

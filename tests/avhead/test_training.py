@@ -1,12 +1,15 @@
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from avhead.conversion import Conversion
 from avhead.corpus.format import CorpusWriter
 from avhead.errors import ConfigError, CorpusError
 from avhead.features import FeatureConfig
 from avhead.training import (
+    TrainingSettings,
     UtteranceFeatures,
     corpus_features,
     fit_speech_model,
@@ -56,7 +59,9 @@ def test_feature_rows_match_visual_frames(synthetic_corpus):
 
 def test_missing_split_and_columns(synthetic_corpus):
     with pytest.raises(CorpusError, match="no utterance in split 'dev'"):
-        train_model(synthetic_corpus, n_states=2, n_mixtures=1, split="dev")
+        train_model(
+            synthetic_corpus, split="dev", settings=TrainingSettings(n_states=2, n_mixtures=1)
+        )
     with pytest.raises(
         CorpusError, match=r"the model needs \['AUV0', 'JAW'\] \(missing \['JAW'\]\)"
     ):
@@ -76,7 +81,7 @@ def test_non_finite_visual_parameters(tmp_path, rng):
     visual[3, 1] = np.nan
     writer.add("u1", audio=0.1 * rng.normal(size=13230), sample_rate=11025, visual=visual)
     with pytest.raises(CorpusError, match="'u1': visual parameters hold NaN"):
-        train_model(tmp_path / "c", n_states=2, n_mixtures=1)
+        train_model(tmp_path / "c", settings=TrainingSettings(n_states=2, n_mixtures=1))
 
 
 def test_utterance_shorter_than_the_context(tmp_path, rng):
@@ -89,7 +94,9 @@ def test_utterance_shorter_than_the_context(tmp_path, rng):
             sample_rate=11025,
             visual=rng.normal(size=(n, 4)),
         )
-    model = train_model(tmp_path / "c", n_states=2, n_mixtures=2, n_iter=3)
+    model = train_model(
+        tmp_path / "c", settings=TrainingSettings(n_states=2, n_mixtures=2, n_iter=3)
+    )
     assert np.all(np.isfinite(model.hmm.means))
 
 
@@ -97,21 +104,17 @@ def test_fit_from_features_is_train_model(synthetic_corpus):
     """Precomputed features give the same model as training from the corpus."""
     config = FeatureConfig(context=1)
     feats = corpus_features(synthetic_corpus, split="train", config=config)
-    kwargs = {
-        "n_states": 3,
-        "n_mixtures": 2,
-        "n_iter": 4,
-        "covariance_floor": 0.1,
-        "random_state": 3,
-    }
-    a = train_model(synthetic_corpus, config=config, **kwargs)
+    settings = TrainingSettings(
+        n_states=3, n_mixtures=2, n_iter=4, covariance_floor=0.1, random_state=3
+    )
+    a = train_model(synthetic_corpus, config=config, settings=settings)
     b = fit_speech_model(
         feats,
         config=config,
         visual_names=synthetic_corpus.visual_names,
         fps=synthetic_corpus.fps,
+        settings=settings,
         metadata={"note": "from features"},
-        **kwargs,
     )
     assert a.hmm.allclose(b.hmm, rtol=1e-12)
     assert a.audio_standardization == b.audio_standardization
@@ -126,8 +129,7 @@ def test_fit_from_features_bad_input(synthetic_corpus):
     common = {
         "visual_names": synthetic_corpus.visual_names,
         "fps": 25.0,
-        "n_states": 2,
-        "n_mixtures": 1,
+        "settings": TrainingSettings(n_states=2, n_mixtures=1),
     }
     with pytest.raises(CorpusError, match="no training utterances"):
         fit_speech_model([], config=config, **common)
@@ -149,10 +151,30 @@ def test_default_floor_regularises_an_oversized_model(synthetic_corpus):
 
     assert DEFAULT_COVARIANCE_FLOOR == 1.0
     config = FeatureConfig(context=3)
-    kwargs = {"n_states": 8, "n_mixtures": 3, "config": config, "n_iter": 15}
-    regularised = train_model(synthetic_corpus, **kwargs)
-    overfitted = train_model(synthetic_corpus, covariance_floor=1e-3, **kwargs)
+    settings = TrainingSettings(n_states=8, n_mixtures=3, n_iter=15)
+    regularised = train_model(synthetic_corpus, settings=settings, config=config)
+    overfitted = train_model(
+        synthetic_corpus, settings=replace(settings, covariance_floor=1e-3), config=config
+    )
     assert regularised.metadata["covariance_floor"] == DEFAULT_COVARIANCE_FLOOR
-    good = evaluate_model(regularised, synthetic_corpus, method="mmse")
-    bad = evaluate_model(overfitted, synthetic_corpus, method="mmse")
+    mmse = Conversion(method="mmse")
+    good = evaluate_model(regularised, synthetic_corpus, conversion=mmse)
+    bad = evaluate_model(overfitted, synthetic_corpus, conversion=mmse)
     assert good.acc > 0.9 and good.acc > bad.acc + 0.03 and good.amse < bad.amse
+
+
+def test_training_settings_check_every_field():
+    with pytest.raises(ConfigError, match="n_states must be an integer >= 1, got 0"):
+        TrainingSettings(n_states=0)
+    with pytest.raises(ConfigError, match="covariance must be 'full' or 'diag', got 'tied'"):
+        TrainingSettings(covariance="tied")
+    with pytest.raises(ConfigError, match=r"covariance_floor must be a positive number, got 0"):
+        TrainingSettings(covariance_floor=0)
+    with pytest.raises(ConfigError, match="transition_floor must be < 1"):
+        TrainingSettings(transition_floor=1.0)
+    with pytest.raises(ConfigError, match="random_state must be an integer, got None"):
+        TrainingSettings(random_state=None)
+    with pytest.raises(ConfigError, match="settings must be TrainingSettings, got dict"):
+        train_model("nowhere", settings={"n_states": 2})
+    est = TrainingSettings(n_states=3, n_mixtures=2, covariance="diag").estimator()
+    assert (est.n_states, est.n_mixtures, est.covariance) == (3, 2, "diag")

@@ -46,7 +46,7 @@ def project(tmp_path_factory, data_dir) -> Path:
     """Recordings ba_01..da_02; a corpus of the same names (ba_01, da_01 train) and a model."""
     from avhead.corpus.format import CorpusWriter
     from avhead.synthetic import speech_from_visual, visual_trajectory
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
     from avhead.video import probe
 
     root = tmp_path_factory.mktemp("stim4")
@@ -66,7 +66,9 @@ def project(tmp_path_factory, data_dir) -> Path:
             split="train" if utt.endswith("01") else "test",
             source=f"rec/{utt}.mp4",
         )
-    train_model(root / "corpus", n_states=2, n_mixtures=1, n_iter=3).save(root / "tiny.avhmm")
+    train_model(
+        root / "corpus", settings=TrainingSettings(n_states=2, n_mixtures=1, n_iter=3)
+    ).save(root / "tiny.avhmm")
     for exclude in ("true", "false"):
         (root / f"p-{exclude}.toml").write_text(PROTOCOL.format(exclude=exclude))
     return root

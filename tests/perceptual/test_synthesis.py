@@ -35,7 +35,7 @@ def tiny_model(tmp_path_factory) -> Path:
     """A 2-state AV-HMM trained on a synthetic corpus whose utterances are named like tokens."""
     from avhead.corpus.format import CorpusWriter
     from avhead.synthetic import speech_from_visual, visual_trajectory
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     root = tmp_path_factory.mktemp("model")
     rng = np.random.default_rng(0)
@@ -51,7 +51,9 @@ def tiny_model(tmp_path_factory) -> Path:
             split="train" if i < 3 else "test",
             source=f"rec/{utt}.mp4",
         )
-    model = train_model(root / "corpus", n_states=2, n_mixtures=1, n_iter=3)
+    model = train_model(
+        root / "corpus", settings=TrainingSettings(n_states=2, n_mixtures=1, n_iter=3)
+    )
     return model.save(root / "tiny.avhmm")
 
 
