@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.phonetics import FEATURES, phonetic_table
 from analysis.responses import CONDITIONS, Responses
+from perceptual.phonetics import FEATURES, phonetic_table
 
 __all__ = [
     "LEVELS",

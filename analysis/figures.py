@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.intelligibility import IntelligibilityScores
-from analysis.phonetics import phonetic_table
 from avhead._atomic import atomic_path
+from perceptual.phonetics import phonetic_table
 
 __all__ = [
     "CONDITION_STYLE",

@@ -18,6 +18,7 @@ import pandas as pd
 
 from analysis.errors import AnalysisError
 from analysis.responses import CONDITIONS, Responses
+from perceptual.vocabulary import STIMULI_FORMAT, STIMULI_VERSION
 
 __all__ = ["Manifest", "load_manifest", "check_responses", "manifest_labels"]
 
@@ -60,13 +61,15 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise AnalysisError(f"manifest {path} is not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != "avhead-stimuli":
+    if not isinstance(data, dict) or data.get("format") != STIMULI_FORMAT:
         raise AnalysisError(
-            f"manifest {path}: expected format 'avhead-stimuli', got "
+            f"manifest {path}: expected format {STIMULI_FORMAT!r}, got "
             f"{data.get('format') if isinstance(data, dict) else type(data).__name__!r}"
         )
-    if data.get("version") != 1:
-        raise AnalysisError(f"manifest {path}: expected version 1, got {data.get('version')!r}")
+    if data.get("version") != STIMULI_VERSION:
+        raise AnalysisError(
+            f"manifest {path}: expected version {STIMULI_VERSION}, got {data.get('version')!r}"
+        )
     clips = data.get("clips")
     if not isinstance(clips, list) or not clips:
         raise AnalysisError(f"manifest {path}: 'clips' must be a non-empty list")
@@ -185,7 +188,7 @@ def manifest_labels(manifest: Manifest):
     """
     import tomllib
 
-    from analysis.phonetics import LabelSet, label_set_names, named_label_set
+    from perceptual.phonetics import LabelSet, label_set_names, named_label_set
 
     if manifest.protocol_text:
         try:

@@ -46,11 +46,11 @@ from analysis.confusion import confusion_matrices, feature_scores
 from analysis.errors import AnalysisError
 from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
 from analysis.manifest import Manifest, check_responses
-from analysis.phonetics import phonetic_table
 from analysis.responses import CONDITIONS, Responses
 from analysis.stats import RegressionResult, cluster_logit, gee_logit
 from avhead import __version__
 from avhead._atomic import atomic_write_text
+from perceptual.phonetics import phonetic_table
 
 __all__ = ["ResponseAnalysis", "analyse_responses", "write_response_report", "MARKER"]
 

@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.phonetics import LabelSet, label_set_names, named_label_set
+from perceptual.phonetics import LabelSet, label_set_names, named_label_set
+from perceptual.vocabulary import CONDITIONS
 
 __all__ = [
     "CONDITIONS",
@@ -36,7 +37,6 @@ __all__ = [
 _log = logging.getLogger(__name__)
 
 #: The four conditions of the paper's protocol, in display order.
-CONDITIONS: tuple[str, ...] = ("audio_only", "natural", "synthetic_audio", "synthetic_true")
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "participant",
     "condition",

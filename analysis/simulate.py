@@ -25,8 +25,8 @@ from scipy import optimize, special
 
 from analysis.errors import AnalysisError
 from analysis.intelligibility import SYNTHETIC_CONDITIONS, visual_contribution
-from analysis.phonetics import LabelSet, named_label_set, phonetic_table
 from analysis.responses import CONDITIONS
+from perceptual.phonetics import LabelSet, named_label_set, phonetic_table
 
 __all__ = ["PAPER_TABLE1", "SimulationTruth", "simulate_responses"]
 

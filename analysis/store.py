@@ -18,13 +18,11 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.phonetics import LabelSet
+from perceptual.phonetics import LabelSet
+from perceptual.vocabulary import KINDS, STORE_FORMAT, STORE_VERSION
 
 __all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
 
-STORE_FORMAT = "avhead-responses"
-STORE_VERSION = "1"
-KINDS = ("human", "simulated")
 
 _SQL = """
 SELECT s.participant, s.session, s.kind, t.trial, t.role, t.condition, t.snr_db,
@@ -84,7 +82,7 @@ def read_store(
             raise AnalysisError(
                 f"{path}: expected a store of format {STORE_FORMAT!r}, found {meta.get('format')!r}"
             )
-        if meta.get("version") != STORE_VERSION:
+        if meta.get("version") != str(STORE_VERSION):
             raise AnalysisError(
                 f"{path}: response store version {meta.get('version')!r} is not supported "
                 f"(analysis reads version {STORE_VERSION})"

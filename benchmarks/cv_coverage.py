@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.intelligibility import _cv_of_means, bootstrap_ci
-from analysis.phonetics import named_label_set
 from analysis.simulate import simulate_responses
+from perceptual.phonetics import named_label_set
 
 OUT = Path(__file__).resolve().parent / "results" / "cv_coverage.json"
 

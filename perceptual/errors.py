@@ -1,4 +1,4 @@
-"""The errors of the perceptual package (protocols, stimulus sets, the response store).
+"""The errors of the perceptual package (protocols, stimulus sets, the response store, labels).
 
 They derive from :class:`avhead.errors.AvheadError`, so the ``avhead`` command prints them as one
 line and exits with code 2, like every other error a user can cause.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from avhead.errors import AvheadError
 
-__all__ = ["ProtocolError", "StimulusError", "StoreError"]
+__all__ = ["ProtocolError", "StimulusError", "StoreError", "VocabularyError"]
 
 
 class ProtocolError(AvheadError):
@@ -21,3 +21,7 @@ class StimulusError(AvheadError):
 
 class StoreError(AvheadError):
     """The response store cannot be opened, is corrupted, or a request conflicts with it."""
+
+
+class VocabularyError(AvheadError):
+    """A response label, response set or phonetic table is unknown or malformed."""

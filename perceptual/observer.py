@@ -46,7 +46,7 @@ __all__ = [
     "ObserverModel",
     "SimulatedParticipant",
     "LabelSpace",
-    "DEFAULT_VISEME_CLASSES",
+    "default_viseme_classes",
     "make_panel",
     "run_simulated_session",
     "simulate_experiment",
@@ -54,19 +54,20 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: Consonant -> viseme class: groups of English consonants that look alike on the face.
-DEFAULT_VISEME_CLASSES: Mapping[str, str] = MappingProxyType(
-    {
-        **dict.fromkeys(("p", "b", "m"), "bilabial"),
-        **dict.fromkeys(("f", "v"), "labiodental"),
-        **dict.fromkeys(("th", "dh", "θ", "ð"), "dental"),
-        # Tongue consonants look alike on the lips (Binnie et al. 1974: /t d s z k g n/).
-        **dict.fromkeys(("t", "d", "s", "z", "n", "l", "k", "g", "ng"), "lingual"),
-        **dict.fromkeys(("sh", "zh", "ch", "jh", "ʃ", "ʒ", "tʃ", "dʒ"), "postalveolar"),
-        **dict.fromkeys(("w", "r"), "rounded"),
-        **dict.fromkeys(("y", "j", "h"), "open"),
-    }
-)
+
+def default_viseme_classes() -> Mapping[str, str]:
+    """Consonant -> viseme class, from the shared phonetic table (:mod:`perceptual.phonetics`).
+
+    Keyed by the table's consonant ids (``"sh"``) and by their IPA symbols (``"ʃ"``).
+    """
+    from perceptual.phonetics import phonetic_table
+
+    table = phonetic_table()
+    classes = {}
+    for cid, row in table.consonants.items():
+        classes[cid] = row["viseme"]
+        classes.setdefault(row["ipa"], row["viseme"])
+    return MappingProxyType(classes)
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,7 @@ class ObserverModel:
     threshold_sd_db: float = 1.5
     within_class: Mapping[str, float] = field(default_factory=_default_within)
     vowel_error: float = 0.1
-    viseme_classes: Mapping[str, str] = field(default_factory=lambda: DEFAULT_VISEME_CLASSES)
+    viseme_classes: Mapping[str, str] = field(default_factory=default_viseme_classes)
     rt_mu_ms: float = 700.0
     rt_sigma_ms: float = 120.0
     rt_tau_ms: float = 250.0

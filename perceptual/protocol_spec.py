@@ -13,6 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from perceptual.vocabulary import CONDITIONS, PROTOCOL_VERSION
+
 __all__ = [
     "PROTOCOL_VERSION",
     "CONDITIONS",
@@ -38,8 +40,6 @@ __all__ = [
     "resolve_protocol_path",
 ]
 
-PROTOCOL_VERSION = 1
-CONDITIONS = ("audio_only", "natural", "synthetic_audio", "synthetic_true")
 NEEDS_MODEL = frozenset({"synthetic_audio"})
 NEEDS_HEAD = frozenset({"synthetic_audio", "synthetic_true"})
 SNR_RANGE_DB = (-40.0, 40.0)

@@ -33,6 +33,7 @@ from typing import Any
 
 from avhead._atomic import atomic_write_text
 from perceptual.errors import StimulusError
+from perceptual.vocabulary import STIMULI_FORMAT, STIMULI_VERSION
 
 __all__ = [
     "STIMULI_FORMAT",
@@ -51,8 +52,6 @@ __all__ = [
     "sha256_file",
 ]
 
-STIMULI_FORMAT = "avhead-stimuli"
-STIMULI_VERSION = 1
 MANIFEST_JSON = "manifest.json"
 MANIFEST_CSV = "manifest.csv"
 CLIPS_DIR = "clips"

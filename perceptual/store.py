@@ -41,6 +41,7 @@ from avhead import __version__
 from avhead._atomic import atomic_path
 from perceptual.errors import StoreError
 from perceptual.trials import Trial
+from perceptual.vocabulary import KINDS, STORE_FORMAT, STORE_VERSION
 
 __all__ = [
     "ResponseStore",
@@ -54,10 +55,8 @@ __all__ = [
     "read_responses",
 ]
 
-FORMAT = "avhead-responses"
-VERSION = 1
 STATUSES = ("running", "interrupted", "completed")
-KINDS = ("human", "simulated")
+FORMAT, VERSION = STORE_FORMAT, STORE_VERSION
 INPUTS = ("mouse", "key", "simulated")
 
 _log = logging.getLogger(__name__)

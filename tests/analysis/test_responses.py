@@ -4,8 +4,8 @@ import pandas as pd
 import pytest
 
 from analysis.errors import AnalysisError
-from analysis.phonetics import named_label_set
 from analysis.responses import CONDITIONS, load_responses, responses_from_frame
+from perceptual.phonetics import named_label_set
 
 
 def _write(tmp_path, text, name="r.csv"):

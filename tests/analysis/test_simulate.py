@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from analysis.errors import AnalysisError
-from analysis.phonetics import named_label_set
 from analysis.responses import CONDITIONS, responses_from_frame
 from analysis.simulate import PAPER_TABLE1, simulate_responses
+from perceptual.phonetics import named_label_set
 
 
 def test_design_and_columns():

@@ -209,3 +209,16 @@ def test_simulated_experiment_stores_a_truth_that_analysis_can_recover(tmp_path)
         )  # fmt: skip
         se = np.sqrt(truth * (1 - truth) / len(group))
         assert abs(group["correct"].mean() - truth) < 4 * se + 1e-9, (condition, snr)
+
+
+def test_simulated_confusions_use_the_shared_viseme_classes():
+    # One vocabulary: the observer's classes are the phonetic table's (analysis scores with it).
+    from perceptual.observer import default_viseme_classes
+    from perceptual.phonetics import phonetic_table
+
+    table = phonetic_table()
+    classes = default_viseme_classes()
+    for cid, row in table.consonants.items():
+        assert classes[cid] == row["viseme"]
+        assert classes[row["ipa"]] == row["viseme"]
+    assert classes["j"] == "postalveolar" and classes["t"] == "alveolar_velar"

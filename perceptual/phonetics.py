@@ -1,6 +1,6 @@
 """Response labels and their phonetic features (consonant, vowel, voicing, place, manner, viseme).
 
-The tables are data, in ``analysis/data/phonetics.toml``; this module only reads them. A response
+The tables are data, in ``perceptual/data/phonetics.toml``; this module only reads them. A response
 label is ASCII: a consonant id followed by an optional vowel id (``"ba"``, ``"shi"``), or a bare
 consonant id (``"j"``, the spoken letter J of the GRID-letters protocol). Labels are split by the
 longest consonant prefix whose remainder is a known vowel (or empty): ``"shi"`` is ``sh`` + ``i``.
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from types import MappingProxyType
 
-from analysis.errors import AnalysisError
+from perceptual.errors import VocabularyError
 
 __all__ = [
     "PhoneticTable",
@@ -77,30 +77,30 @@ def _freeze(mapping: Mapping) -> Mapping:
 
 def _parse_table(data: Mapping[str, object], source: str) -> PhoneticTable:
     if data.get("format") != "avhead-phonetics" or data.get("version") != 1:
-        raise AnalysisError(
+        raise VocabularyError(
             f"{source}: expected format 'avhead-phonetics' version 1, "
             f"got {data.get('format')!r} version {data.get('version')!r}"
         )
     features = {name: tuple(values) for name, values in dict(data.get("features", {})).items()}
     for name in FEATURES:
         if name not in features:
-            raise AnalysisError(f"{source}: [features] lacks {name!r}")
+            raise VocabularyError(f"{source}: [features] lacks {name!r}")
     consonants = {}
     for cid, entry in dict(data.get("consonants", {})).items():
         for name, values in features.items():
             value = entry.get(name)
             if value not in values:
-                raise AnalysisError(
+                raise VocabularyError(
                     f"{source}: consonant {cid!r} has {name} = {value!r}, expected one of "
                     f"{', '.join(values)}"
                 )
         if "ipa" not in entry:
-            raise AnalysisError(f"{source}: consonant {cid!r} has no 'ipa'")
+            raise VocabularyError(f"{source}: consonant {cid!r} has no 'ipa'")
         consonants[cid] = _freeze(entry)
     vowels = {}
     for vid, entry in dict(data.get("vowels", {})).items():
         if "ipa" not in entry:
-            raise AnalysisError(f"{source}: vowel {vid!r} has no 'ipa'")
+            raise VocabularyError(f"{source}: vowel {vid!r} has no 'ipa'")
         vowels[vid] = _freeze(entry)
     return PhoneticTable(
         features=_freeze(features),
@@ -115,9 +115,9 @@ def _parse_table(data: Mapping[str, object], source: str) -> PhoneticTable:
 @functools.cache
 def phonetic_table() -> PhoneticTable:
     """The packaged phonetic table (read once)."""
-    ref = resources.files("analysis") / "data" / "phonetics.toml"
+    ref = resources.files("perceptual") / "data" / "phonetics.toml"
     return _parse_table(
-        tomllib.loads(ref.read_text(encoding="utf-8")), "analysis/data/phonetics.toml"
+        tomllib.loads(ref.read_text(encoding="utf-8")), "perceptual/data/phonetics.toml"
     )
 
 
@@ -141,11 +141,11 @@ class LabelSet:
         table = table or phonetic_table()
         labels = tuple(str(x) for x in labels)
         if not labels:
-            raise AnalysisError(f"response set {name or '(unnamed)'}: no labels")
+            raise VocabularyError(f"response set {name or '(unnamed)'}: no labels")
         seen: set[str] = set()
         for label in labels:
             if label in seen:
-                raise AnalysisError(
+                raise VocabularyError(
                     f"response set {name or '(unnamed)'}: label {label!r} appears twice"
                 )
             seen.add(label)
@@ -184,7 +184,7 @@ class LabelSet:
         """Mapping consonant -> value of ``feature`` for this set's consonants."""
         table = table or phonetic_table()
         if feature not in table.features:
-            raise AnalysisError(
+            raise VocabularyError(
                 f"unknown phonetic feature {feature!r}; expected one of {', '.join(table.features)}"
             )
         return {c: table.consonants[c][feature] for c in self.consonants}
@@ -201,7 +201,7 @@ def named_label_set(name: str) -> LabelSet:
     try:
         spec = table.response_sets[name]
     except KeyError:
-        raise AnalysisError(
+        raise VocabularyError(
             f"unknown response set {name!r}; expected one of {', '.join(table.response_sets)} "
             "or a comma-separated list of labels"
         ) from None

@@ -1,7 +1,7 @@
 import pytest
 
-from analysis.errors import AnalysisError
-from analysis.phonetics import (
+from perceptual.errors import VocabularyError
+from perceptual.phonetics import (
     FEATURES,
     LabelSet,
     _parse_table,
@@ -70,27 +70,27 @@ def test_plain_words_do_not_split():
 
 
 def test_unknown_set():
-    with pytest.raises(AnalysisError, match="unknown response set 'cv99'"):
+    with pytest.raises(VocabularyError, match="unknown response set 'cv99'"):
         named_label_set("cv99")
 
 
 def test_duplicate_label():
-    with pytest.raises(AnalysisError, match="label 'ba' appears twice"):
+    with pytest.raises(VocabularyError, match="label 'ba' appears twice"):
         LabelSet.from_labels(["ba", "da", "ba"], name="x")
 
 
 def test_empty_label_set():
-    with pytest.raises(AnalysisError, match="no labels"):
+    with pytest.raises(VocabularyError, match="no labels"):
         LabelSet.from_labels([])
 
 
 def test_unknown_feature():
-    with pytest.raises(AnalysisError, match="unknown phonetic feature 'height'"):
+    with pytest.raises(VocabularyError, match="unknown phonetic feature 'height'"):
         named_label_set("cv27").feature_of("height")
 
 
 def test_table_format_checked():
-    with pytest.raises(AnalysisError, match="expected format 'avhead-phonetics' version 1"):
+    with pytest.raises(VocabularyError, match="expected format 'avhead-phonetics' version 1"):
         _parse_table({"format": "other", "version": 1}, "x.toml")
 
 
@@ -103,11 +103,11 @@ def test_table_values_checked():
             "q": {"ipa": "q", "voicing": "a", "place": "a", "manner": "z", "viseme": "a"}
         },
     }
-    with pytest.raises(AnalysisError, match="consonant 'q' has manner = 'z'"):
+    with pytest.raises(VocabularyError, match="consonant 'q' has manner = 'z'"):
         _parse_table(data, "x.toml")
 
 
 def test_table_needs_every_feature():
     data = {"format": "avhead-phonetics", "version": 1, "features": {"voicing": ["a"]}}
-    with pytest.raises(AnalysisError, match=r"\[features\] lacks 'place'"):
+    with pytest.raises(VocabularyError, match=r"\[features\] lacks 'place'"):
         _parse_table(data, "x.toml")
