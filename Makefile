@@ -37,6 +37,9 @@ $(STAMP): pyproject.toml | deps
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || { \
 	  echo "avhead: '$(PYTHON) -m venv' failed; on Debian: sudo apt-get install -y python3-venv" >&2; exit 1; }
 	$(PY) -m pip install --quiet --upgrade pip
+	@# The plain OpenCV builds share the cv2 package with the contrib build avhead uses: remove
+	@# them first (an environment made by an earlier version has opencv-python-headless).
+	$(PY) -m pip uninstall --quiet --yes opencv-python-headless opencv-python 2>/dev/null || true
 	$(PY) -m pip install --quiet -e '.[test]'
 	@touch $@
 

@@ -36,13 +36,14 @@ from pathlib import Path
 
 from avhead._atomic import atomic_write_text
 from avhead.errors import AvheadError, ConfigError, DataError
+from perceptual.templates import templates_dir
 
 __all__ = ["DemoConfig", "SMALL", "run_demo", "REPO_PROTOCOLS"]
 
 _log = logging.getLogger(__name__)
 
-#: The protocols folder of a source checkout (the demo runs from the repository).
-REPO_PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
+#: The packaged protocol templates (the same folder as a checkout's ``protocols/``).
+REPO_PROTOCOLS = templates_dir()
 
 STATE_FILE = "demo-stages.json"
 HEADS = ("lee-perry-smith", "ict-facekit")

@@ -6,11 +6,12 @@
 #
 #   AVHEAD_DATA=../shared/data bash scripts/readme_walkthrough.sh [WORKDIR]
 #
-# Needs the virtual environment of `make venv` (or an activated one with avhead installed).
+# Needs the virtual environment of `make venv`, or AVHEAD_VENV=DIR: another environment with
+# avhead installed (the packaging test installs the wheel into a fresh one and runs this there).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 work=${1:-$(mktemp -d)}
-export PATH="$repo/.venv/bin:$PATH"
+export PATH="${AVHEAD_VENV:-$repo/.venv}/bin:$PATH"
 : "${AVHEAD_DATA:?set AVHEAD_DATA to the reference data folder}"
 mkdir -p "$work" && cd "$work"
 echo "walkthrough in $work"
@@ -57,7 +58,7 @@ avhead fit my-head.glb --auto -o study/my-head.calibration.json
 avhead animate speech.wav --model study/talker.avhmm --head my-head.glb \
     --calibration study/my-head.calibration.json -o study/talk.mp4
 # 5. protocol
-cp "$repo/protocols/terissi2011.toml" study/test.toml
+avhead protocol new terissi2011 -o study/test.toml
 sed -i 's|^path = "../recordings/terissi2011"|path = "../recordings/syllables"|; s|^path = "../models/terissi2011.avhmm"|path = "talker.avhmm"|' study/test.toml
 avhead protocol check study/test.toml
 # 6. stimuli

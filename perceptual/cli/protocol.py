@@ -1,4 +1,9 @@
-"""``avhead protocol check FILE``: validate an experiment protocol and summarise it."""
+"""``avhead protocol``: start a protocol from a template, list the templates, check a protocol.
+
+avhead protocol new terissi2011 -o study/test.toml
+avhead protocol list
+avhead protocol check study/test.toml [--strict]
+"""
 
 from __future__ import annotations
 
@@ -16,7 +21,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser = subparsers.add_parser(
         "protocol",
         parents=[common_options()],
-        help="check experiment protocols (TOML)",
+        help="start, list and check experiment protocols (TOML)",
         description="Work with experiment protocols (schema: docs/protocols.md).",
     )
     sub = parser.add_subparsers(dest="protocol_command", metavar="ACTION", required=True)
@@ -37,7 +42,48 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="treat missing referenced files (tokens, model, corpus) as errors",
     )
     check.set_defaults(func=run)
+    new = sub.add_parser(
+        "new",
+        parents=[common_options()],
+        help="write a new protocol file from a packaged template",
+        description=(
+            "Copy one of avhead's protocol templates (terissi2011: the paper's 27 CV syllables; "
+            "grid-letters: GRID s1 letter words) to a file of yours. Then edit its [tokens] and "
+            "[model] paths (relative to the new file) and run 'avhead protocol check'."
+        ),
+    )
+    new.add_argument("template", metavar="TEMPLATE", help="template name ('avhead protocol list')")
+    new.add_argument("-o", "--output", required=True, metavar="FILE", help="new protocol (.toml)")
+    new.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    new.set_defaults(func=run_new)
+    listing = sub.add_parser(
+        "list",
+        parents=[common_options()],
+        help="list the packaged protocol templates",
+        description="List avhead's protocol templates with their descriptions.",
+    )
+    listing.set_defaults(func=run_list)
     return parser
+
+
+def run_new(args: argparse.Namespace) -> int:
+    from perceptual.templates import write_template
+
+    out = write_template(args.template, args.output, force=args.force)
+    print(
+        f"wrote {out} from template {args.template}: edit its [tokens] and [model] paths, "
+        f"then run 'avhead protocol check {out}'"
+    )
+    return 0
+
+
+def run_list(args: argparse.Namespace) -> int:
+    from perceptual.protocol import load_protocol
+    from perceptual.templates import template_names, template_path
+
+    for name in template_names():
+        print(f"{name:<16} {load_protocol(template_path(name)).description}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
