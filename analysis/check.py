@@ -103,8 +103,15 @@ def load_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def write_baseline(path: str | os.PathLike[str], baseline: dict[str, Any]) -> Path:
-    """Write a baseline atomically."""
+    """Write a baseline atomically; its model and corpus paths are recorded relative to the
+    baseline's folder (or to the reference-data folder), so that it means the same elsewhere."""
+    from avhead.data import portable_path
+
     path = Path(path)
+    baseline = dict(baseline)
+    for key in ("model", "corpus"):
+        if baseline.get(key):
+            baseline[key] = portable_path(baseline[key], base=path.parent)
     atomic_write_text(path, json.dumps(baseline, indent=2, sort_keys=False) + "\n")
     return path
 

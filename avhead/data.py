@@ -31,6 +31,7 @@ __all__ = [
     "MIRROR_ENV",
     "data_dir",
     "data_path",
+    "portable_path",
     "Dataset",
     "DataFile",
     "Registry",
@@ -59,6 +60,20 @@ def data_dir() -> Path:
     import pooch
 
     return Path(pooch.os_cache("avhead")) / "data"
+
+
+def portable_path(path: str | os.PathLike[str], *, base: str | os.PathLike[str]) -> str:
+    """``path`` as a record that means the same on every machine.
+
+    A file of the reference-data folder becomes ``data:REL`` (the notation protocols use);
+    anything else becomes relative to ``base`` (the repository, or the folder of the file that
+    records it), with ``/`` separators. Only the path's text is used: it need not exist.
+    """
+    target = Path(os.path.abspath(Path(path).expanduser()))
+    root = Path(os.path.abspath(data_dir())) if os.environ.get(DATA_ENV) else None
+    if root is not None and target.is_relative_to(root):
+        return "data:" + target.relative_to(root).as_posix()
+    return Path(os.path.relpath(target, os.path.abspath(base))).as_posix()
 
 
 def data_path(relpath: str, *, must_exist: bool = True) -> Path:

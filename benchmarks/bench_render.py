@@ -35,6 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from avhead.data import portable_path
+
+ROOT = Path(__file__).resolve().parents[1]
+
 OUT = Path(__file__).resolve().parent / "results" / "bench_render.json"
 
 
@@ -182,8 +186,10 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
         "animate_with_model_s": end_to_end,
         "animate_with_model": {
-            "speech": str(speech),
-            "model": str(args.model) if args.model else "synthetic talker, N=28, M=5",
+            "speech": portable_path(speech, base=ROOT),
+            "model": portable_path(args.model, base=ROOT)
+            if args.model
+            else "synthetic talker, N=28, M=5",
         },
         "targets": {
             "rig_setup_s_ict": 5.0,

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from avhead.data import portable_path
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "bench_stimuli_sync.json"
 
@@ -107,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
     lags = Counter(r["lag"] for r in rows)
     record = {
-        "stimuli": str(args.stimuli),
+        "stimuli": portable_path(args.stimuli, base=ROOT),
         "snr_db": snr,
         "tokens": len(rows),
         "lag_histogram": {str(k): v for k, v in sorted(lags.items())},

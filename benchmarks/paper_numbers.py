@@ -55,6 +55,7 @@ from analysis.metrics import acc, amse, utterance_scores
 from avhead._atomic import atomic_write_text
 from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus
+from avhead.data import portable_path
 from avhead.features import FeatureConfig
 from avhead.model import SpeechModel
 from avhead.training import TrainingSettings
@@ -497,7 +498,10 @@ def main(argv=None) -> int:
                 ostore,
                 test,
                 sigma,
-                {"corpus": str(other.root), "person_model": "none (per-clip first frame)"},
+                {
+                    "corpus": portable_path(other.root, base=ROOT),
+                    "person_model": "none (per-clip first frame)",
+                },
             )
         )
     seed_docs = [d for d in docs if d["name"] == "paper"]
@@ -513,7 +517,7 @@ def main(argv=None) -> int:
         }
     test_feats = store.get(paper_cfg, test)
     doc = {
-        "corpus": str(corpus.root),
+        "corpus": portable_path(corpus.root, base=ROOT),
         "paper": PAPER,
         "visual_names": list(corpus.visual_names),
         "n_train": len(train),

@@ -43,6 +43,7 @@ from analysis.metrics import acc, amse
 from avhead._atomic import atomic_write_text
 from avhead.conversion import Conversion
 from avhead.corpus.format import Corpus
+from avhead.data import portable_path
 from avhead.features import FeatureConfig
 from avhead.training import TrainingSettings, UtteranceFeatures, fit_speech_model
 
@@ -364,7 +365,7 @@ def main(argv=None) -> int:
         return 0
     best = max(range(len(docs)), key=lambda i: mmse_acc(docs[i]))
     out = {
-        "corpus": str(corpus.root),
+        "corpus": portable_path(corpus.root, base=ROOT),
         "split": "train",
         "n_utterances": len(ids),
         "n_folds": N_FOLDS,
