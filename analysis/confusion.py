@@ -19,9 +19,9 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from analysis.phonetics import FEATURES, phonetic_table
+from analysis.errors import AnalysisError
 from analysis.responses import CONDITIONS, Responses
-from avhead.errors import AnalysisError
+from perceptual.phonetics import FEATURES, phonetic_table
 
 __all__ = [
     "LEVELS",

@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     from avhead.export.gltf import write_glb
     from avhead.export.livelink import read_weights_json
     from avhead.export.threejs import view_glb
-    from avhead.head import load_head
+    from avhead.face.head import load_head
     from avhead.retarget.arkit import ict_blendshapes
 
     speech = data_path("grid/s1/video/pbai4n.mpg")

@@ -8,6 +8,9 @@ from avhead.cli import common_options
 
 __all__ = ["add_parser", "run", "parse_size"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 100
+
 
 def parse_size(text: str) -> tuple[int, int]:
     """``"640x480"`` -> ``(640, 480)``."""
@@ -139,7 +142,7 @@ def run(args) -> int:
         from avhead.features import load_audio
 
         audio, rate = load_audio(args.speech)
-    from avhead.animation import get_rig, read_params_csv, write_talking_head
+    from avhead.face.animation import get_rig, read_params_csv, write_talking_head
 
     if args.params:
         times, params, names = read_params_csv(args.params)

@@ -9,10 +9,11 @@ interpolation between frames). The speech is not in it: glTF has no audio.
 :func:`read_glb` decodes such a file (any glTF 2.0 file with float accessors, dense or sparse);
 :func:`evaluate_glb` gives every mesh's vertices at a time of its animation;
 :func:`read_morph_targets` gives a head's ARKit-named morph targets as
-:class:`avhead.retarget.arkit.Blendshapes` on the head as :func:`avhead.head.load_head` reads it.
+:class:`avhead.retarget.arkit.Blendshapes` on the head as :func:`avhead.face.head.load_head`
+reads it.
 
 Coordinates are the head's own; texture coordinates follow glTF (v down the image), i.e.
-``v_gltf = 1 - v`` of :class:`avhead.head.Part`'s OpenGL convention.
+``v_gltf = 1 - v`` of :class:`avhead.face.head.Part`'s OpenGL convention.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ _COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
            5126: np.float32}  # fmt: skip
 
-#: A name per role that :func:`avhead.head.guess_role` maps back to the role.
+#: A name per role that :func:`avhead.face.head.guess_role` maps back to the role.
 _ROLE_NAMES = {
     "skin": "skin",
     "eyes": "eye",
@@ -57,9 +58,9 @@ _ROLE_NAMES = {
 
 
 def export_part_name(part, used: set[str]) -> str:
-    """The part's name, unless :func:`avhead.head.guess_role` would read another role from it
+    """The part's name, unless :func:`avhead.face.head.guess_role` would read another role from it
     (a split part such as ``M_GumsTongue:lower``): then a name of its role (``lower_teeth``)."""
-    from avhead.head import guess_role
+    from avhead.face.head import guess_role
 
     guessed = guess_role(part.name, part.material) or "skin"
     name = part.name if guessed == part.role else _ROLE_NAMES[part.role]
@@ -144,23 +145,23 @@ def write_glb(
 
     Parameters
     ----------
-    head : avhead.head.Head
+    head : avhead.face.head.Head
     blendshapes : Blendshapes, optional
         Morph targets (``deltas`` on ``head``'s stacked vertices); each mesh carries the targets
         that move it.
     weights : ndarray, shape (n_frames, len(blendshapes.names)), optional
         Frame ``k`` (time ``k / fps``) of the weight animation.
     vertex_colors : ndarray, shape (n_vertices, 4), optional
-        Colour multipliers (``COLOR_0``), e.g. :func:`avhead.shading.mouth_shading`.
+        Colour multipliers (``COLOR_0``), e.g. :func:`avhead.face.shading.mouth_shading`.
     skin_color : (3,) float, optional
         Base colour of skin parts without a texture.
     hidden : str, optional
         Regular expression: parts whose name matches are left out (e.g.
-        :data:`avhead.render.HIDDEN_PARTS`).
+        :data:`avhead.face.render.HIDDEN_PARTS`).
     extras : dict, optional
         Stored as the scene's ``extras`` (JSON).
-    camera : avhead.render.Camera, optional
-        Added as the scene's perspective camera (e.g. :func:`avhead.render.face_camera`, the
+    camera : avhead.face.render.Camera, optional
+        Added as the scene's perspective camera (e.g. :func:`avhead.face.render.face_camera`, the
         framing of the rendered video), with ``aspect`` (width / height).
     """
     import re
@@ -506,17 +507,16 @@ def evaluate_glb(glb: GlbFile, time: float) -> dict[int, np.ndarray]:
     return out
 
 
-def read_morph_targets(path, head):
-    """The ARKit-named morph targets of a glTF head as Blendshapes on ``head`` (as
-    :func:`avhead.head.load_head` read ``path``). Targets named otherwise are ignored.
+def read_morph_targets(path, head) -> tuple[tuple[str, ...], np.ndarray]:
+    """All morph targets of a glTF head on ``head`` (as :func:`avhead.face.head.load_head`
+    read ``path``): ``(names, deltas (K, head.n_vertices, 3))``, names as in the file
+    (:func:`avhead.retarget.arkit.glb_blendshapes` keeps the ARKit-named ones).
 
     A part is matched to the primitive with the same vertices in the same order (trimesh keeps
     the file's order); a part made by a geometric split takes, per vertex, the target deltas of
     the nearest primitive vertex.
     """
     from scipy.spatial import cKDTree
-
-    from avhead.retarget.arkit import Blendshapes, _arkit_from_named
 
     glb = read_glb(path)
     all_names: list[str] = []
@@ -526,7 +526,7 @@ def read_morph_targets(path, head):
                 all_names.append(n)
     deltas = np.zeros((len(all_names), head.n_vertices, 3))
     if not all_names:
-        return Blendshapes((), deltas, str(path))
+        return (), deltas
     stacked = []
     for m in glb.meshes:
         full = np.zeros((len(all_names), len(m.positions), 3))
@@ -556,7 +556,7 @@ def read_morph_targets(path, head):
             a, b = int(head.offsets[k]), int(head.offsets[k + 1])
             _, near = tree.query(head.parts[k].vertices)
             deltas[:, a:b] = every[:, near]
-    return _arkit_from_named(all_names, deltas, str(path))
+    return tuple(all_names), deltas
 
 
 def glb_json(path) -> dict:

@@ -4,7 +4,7 @@ of the head, and the speech as WAV (``avhead animate ... --export``).
 With ``drive="retarget"`` (the paper's rule, the default) the .glb's morph targets are the
 head's retargeted Candide-3 units (``AUV11`` and, for negative values, ``AUV11_neg``), so that
 its frame k is the rendered frame k; the ARKit weights come from the reference rig
-(:func:`avhead.retarget.arkit.reference_solver`, ICT-FaceKit). With ``drive="blendshapes"`` the
+(:func:`reference_solver`, ICT-FaceKit). With ``drive="blendshapes"`` the
 head's own ARKit morph targets are solved for, drive the rendering, and are the .glb's targets.
 """
 
@@ -16,9 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from avhead._atomic import atomic_path
+from avhead.candide import MOUTH_UNITS
 from avhead.errors import ConfigError
 
-__all__ = ["EXPORT_FORMATS", "export_paths", "unit_blendshapes", "export_animation"]
+__all__ = [
+    "EXPORT_FORMATS",
+    "export_paths",
+    "unit_blendshapes",
+    "reference_solver",
+    "export_animation",
+]
 
 #: What ``--export`` can write, with the file each goes to (``STEM`` = the output's stem).
 EXPORT_FORMATS = {
@@ -80,6 +87,24 @@ def unit_blendshapes(rig, params, names: Sequence[str]):
     )
 
 
+_REFERENCE: dict[tuple, object] = {}
+
+
+def reference_solver(*, smoothness: float = 0.0, units: Sequence[str] = MOUTH_UNITS):
+    """The solver on the reference rig: ICT-FaceKit (automatic calibration, cached rig) and its
+    ARKit expression deltas. Its weights are what avhead exports for heads without their own
+    blendshapes."""
+    from avhead.face.animation import get_rig
+    from avhead.retarget.arkit import ArkitSolver, head_blendshapes
+
+    key = (float(smoothness), tuple(units))
+    if key not in _REFERENCE:
+        rig = get_rig("ict-facekit")
+        shapes = head_blendshapes(rig)
+        _REFERENCE[key] = ArkitSolver(smoothness=smoothness, units=units).fit(rig, shapes)
+    return _REFERENCE[key]
+
+
 def _write_wav(path: Path, audio: np.ndarray, sample_rate: int) -> Path:
     import soundfile as sf
 
@@ -111,11 +136,11 @@ def export_animation(
     angles. ``blendshape_drive`` reuses a :class:`avhead.retarget.arkit.BlendshapeDrive`
     already fitted for the rendering (``drive="blendshapes"``).
     """
-    from avhead.animation import SKIN_TONE, check_params
     from avhead.export.gltf import write_glb
     from avhead.export.livelink import full_weights, write_live_link_csv, write_weights_json
-    from avhead.render import HIDDEN_PARTS
-    from avhead.retarget.arkit import BlendshapeDrive, check_drive, reference_solver
+    from avhead.face.animation import SKIN_TONE, check_params
+    from avhead.face.render import HIDDEN_PARTS
+    from avhead.retarget.arkit import BlendshapeDrive, check_drive
 
     check_drive(drive)
     params = check_params(params, names)
@@ -148,8 +173,8 @@ def export_animation(
             paths["json"], arkit, fps=fps, head_rotation=head_rotation, report=report
         )
     if "glb" in paths:
-        from avhead.render import face_camera
-        from avhead.shading import mouth_shading
+        from avhead.face.render import face_camera
+        from avhead.face.shading import mouth_shading
 
         written["glb"] = write_glb(
             paths["glb"],

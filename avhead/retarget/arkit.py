@@ -4,7 +4,7 @@ ARKit's 52 blendshape names (:data:`ARKIT_NAMES`, in the column order of Epic's 
 recordings) are what game engines and avatar tools consume. A head's *blendshapes*
 (:class:`Blendshapes`: ARKit-named vertex deltas on the head's stacked vertices) come from
 ICT-FaceKit's expression deltas (the reference rig, :func:`ict_blendshapes`) or from a glTF
-file's morph targets (:func:`avhead.export.gltf.read_morph_targets`).
+file's morph targets ((:func:`glb_blendshapes`).
 
 :class:`ArkitSolver` is fitted once per head: over the mouth region, the head's blendshape
 deltas ``B`` (3m x K) and the retargeted Candide-3 unit displacements ``R`` (3m x k) give the
@@ -46,7 +46,7 @@ __all__ = [
     "ict_blendshapes",
     "transfer_blendshapes",
     "head_blendshapes",
-    "reference_solver",
+    "glb_blendshapes",
 ]
 
 _log = logging.getLogger(__name__)
@@ -160,7 +160,7 @@ ICT_DELTAS = "heads/ict-facekit/ict_blendshape_deltas.npz"
 def ict_blendshapes(head, path: str | Path | None = None) -> Blendshapes:
     """ICT-FaceKit's expression deltas as ARKit blendshapes on ``head`` (its loaded OBJ).
 
-    ``head`` must be ICT-FaceKit's neutral mesh as :func:`avhead.head.load_head` reads it: for
+    ``head`` must be ICT-FaceKit's neutral mesh as :func:`avhead.face.head.load_head` reads it: for
     OBJ files the weld ids are the file's own vertex numbers, which index the deltas.
     """
     from avhead.data import data_path
@@ -288,6 +288,16 @@ def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
     return Blendshapes(shapes.names, out, shapes.source)
 
 
+def glb_blendshapes(path, head) -> Blendshapes:
+    """The ARKit-named morph targets of a glTF head file on ``head`` (as
+    :func:`avhead.face.head.load_head` read it); see
+    :func:`avhead.export.gltf.read_morph_targets`."""
+    from avhead.export.gltf import read_morph_targets
+
+    names, deltas = read_morph_targets(path, head)
+    return _arkit_from_named(names, deltas, str(path))
+
+
 def head_blendshapes(rig) -> Blendshapes:
     """The ARKit blendshapes of the rig's head, on ``rig.head`` (the prepared head).
 
@@ -295,7 +305,7 @@ def head_blendshapes(rig) -> Blendshapes:
     targets with ARKit names (:func:`avhead.export.gltf.read_morph_targets`). Raises
     :class:`HeadError` for a head that has none.
     """
-    from avhead.head import REFERENCE_HEADS, load_head, resolve_head
+    from avhead.face.head import REFERENCE_HEADS, load_head, resolve_head
 
     name = rig.calibration.head
     loaded = load_head(name)
@@ -309,9 +319,7 @@ def head_blendshapes(rig) -> Blendshapes:
                 f"reference head ict-facekit; references: {', '.join(REFERENCE_HEADS)}): "
                 "drive it with the retargeting rule"
             )
-        from avhead.export.gltf import read_morph_targets
-
-        shapes = read_morph_targets(path, loaded)
+        shapes = glb_blendshapes(path, loaded)
     if not shapes.names:
         raise HeadError(
             f"head {name!r} has no morph targets with ARKit names (expected e.g. jawOpen, "
@@ -508,23 +516,6 @@ class ArkitSolver:
             "weights_at_unit_0.5": self.weights_per_unit_,
             "smoothness": float(self.smoothness),
         }
-
-
-_REFERENCE: dict[tuple, ArkitSolver] = {}
-
-
-def reference_solver(*, smoothness: float = 0.0, units: Sequence[str] = MOUTH_UNITS):
-    """The solver on the reference rig: ICT-FaceKit (automatic calibration, cached rig) and its
-    ARKit expression deltas. Its weights are what avhead exports for heads without their own
-    blendshapes."""
-    from avhead.animation import get_rig
-
-    key = (float(smoothness), tuple(units))
-    if key not in _REFERENCE:
-        rig = get_rig("ict-facekit")
-        shapes = head_blendshapes(rig)
-        _REFERENCE[key] = ArkitSolver(smoothness=smoothness, units=units).fit(rig, shapes)
-    return _REFERENCE[key]
 
 
 class BlendshapeDrive:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from avhead.errors import ConfigError, HeadError
-from avhead.head import load_head
+from avhead.face.head import load_head
 from avhead.retarget.arkit import (
     ARKIT_NAMES,
     MOUTH_SHAPES,
@@ -128,7 +128,7 @@ def test_blendshape_drive_matches_the_retargeting_it_was_made_of(rig):
 
 
 def test_transfer_to_a_refined_head_commutes_with_refinement(rig):
-    from avhead.mouth import refine_faces
+    from avhead.face.mouth import refine_faces
 
     head = rig.head
     shapes = unit_shapes(rig, distractor=False)

@@ -19,7 +19,7 @@ from avhead.export.livelink import (
     write_live_link_csv,
     write_weights_json,
 )
-from avhead.head import load_head
+from avhead.face.head import load_head
 from avhead.retarget.arkit import ARKIT_NAMES, Blendshapes
 
 #: Live Link Face's header, as its recordings (and the tools that read them) have it.
@@ -124,7 +124,7 @@ def test_glb_round_trip_reproduces_the_rendered_vertices(rig, tmp_path):
 
     from avhead.export.gltf import evaluate_glb, read_glb
     from avhead.export.talk import export_animation
-    from avhead.render import HIDDEN_PARTS
+    from avhead.face.render import HIDDEN_PARTS
 
     params = _params()
     audio = 0.1 * np.sin(np.arange(8000) / 5.0)
@@ -197,15 +197,14 @@ def _arkit_glb(rig, path):
 
 
 def test_head_with_arkit_morph_targets_is_driven_through_them(rig, tmp_path, candide):
-    from avhead.animation import TalkingHead
-    from avhead.export.gltf import read_morph_targets
+    from avhead.face.animation import TalkingHead
     from avhead.retarget import build_rig
-    from avhead.retarget.arkit import BlendshapeDrive, head_blendshapes
+    from avhead.retarget.arkit import BlendshapeDrive, glb_blendshapes, head_blendshapes
     from tests.avhead._synthetic_heads import true_calibration
 
     path = _arkit_glb(rig, tmp_path / "arkit.glb")
     head = load_head(path)
-    shapes = read_morph_targets(path, head)
+    shapes = glb_blendshapes(path, head)
     assert shapes.names == ("eyeBlinkLeft", "jawOpen", "mouthStretchLeft")  # ARKit order
     glb_rig = build_rig(head, true_calibration(head), candide=candide)
     own = head_blendshapes(glb_rig)
