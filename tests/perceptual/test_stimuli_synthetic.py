@@ -132,3 +132,29 @@ def test_overlap_refused_when_not_excluding(project, monkeypatch):
     with pytest.raises(StimulusError, match=r"2 tokens come from 2 utterances .*: ba_01, da_01"):
         build_stimuli(project / "p-false.toml", project / "refused", jobs=1)
     assert not (project / "refused" / "manifest.json").exists()
+
+
+def test_protocol_head_drive_blendshapes_renders_through_the_heads_own_shapes(data_dir):
+    """[head] drive = "blendshapes": the synthetic conditions' head moves through ICT-FaceKit's
+    ARKit expression deltas (avhead.retarget.arkit), and the stimulus fingerprint says so."""
+    from types import SimpleNamespace
+
+    from perceptual import _synthesis
+    from perceptual.protocol_spec import HeadSpec
+
+    def ctx(drive):
+        protocol = SimpleNamespace(
+            name="p", head=HeadSpec(name="ict-facekit", drive=drive), resolve_path=Path
+        )
+        return SimpleNamespace(protocol=protocol, head="ict-facekit", size=(64, 48))
+
+    shapes, rule = _synthesis.talking_head(ctx("blendshapes")), _synthesis.talking_head(ctx(""))
+    assert shapes.drive is not None and "jawOpen" in shapes.drive.names and rule.drive is None
+    jaw = np.array([[0.0, 0.5, 0.0, 0.0]])
+    open_shapes, open_rule = next(shapes.frames(jaw)), next(rule.frames(jaw))
+    assert np.abs(open_shapes.astype(int) - shapes.still().astype(int)).sum() > 0
+    assert np.abs(open_shapes.astype(int) - open_rule.astype(int)).sum() > 0
+    fingerprints = {
+        _synthesis.head_fingerprint(ctx(d).protocol, "ict-facekit") for d in ("", "blendshapes")
+    }
+    assert len(fingerprints) == 2
