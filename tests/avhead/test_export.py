@@ -335,3 +335,21 @@ def test_glb_plays_in_threejs_in_headless_chromium(rig, tmp_path):
     assert closed.shape == (120, 160, 3)
     assert closed.std() > 5  # the head is drawn, not a blank page
     assert np.abs(closed - opened).mean() > 0.5
+
+
+def test_head_rotation_from_a_tracked_parameter_file(tmp_path):
+    from avhead.export.talk import parse_formats, read_head_rotation
+
+    path = tmp_path / "tracked.csv"
+    path.write_text("time,rx,ry,rz,AUV11\n0,0.1,0.2,0.3,0\n0.04,0.0,-0.1,0.0,0.5\n")
+    np.testing.assert_allclose(read_head_rotation(path, 2), [[0.2, 0.1, 0.3], [-0.1, 0.0, 0.0]])
+    assert read_head_rotation(path, 3) is None  # another length: not this animation's rows
+    path.write_text("time,AUV11\n0,0\n")
+    assert read_head_rotation(path, 1) is None
+    path.write_text("time,rx,ry,rz\n0,a,0,0\n")
+    with pytest.raises(ConfigError, match="rx, ry, rz columns must hold numbers"):
+        read_head_rotation(path, 1)
+    assert parse_formats("all") == ("csv", "json", "glb", "wav")
+    assert parse_formats("glb, CSV,glb") == ("glb", "csv")
+    with pytest.raises(ConfigError, match="--export expects"):
+        parse_formats(",")
