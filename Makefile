@@ -50,10 +50,11 @@ venv: $(STAMP)
 # node_modules is missing or older than the lock file.
 NPM_STAMP := node_modules/.avhead-npm-installed
 $(NPM_STAMP): package.json package-lock.json | deps
-	@command -v npm >/dev/null 2>&1 || { \
-	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm)" >&2; exit 1; }
-	npm ci --no-audit --no-fund
-	@touch $@
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --no-audit --no-fund && touch $@; \
+	else \
+	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm): the three.js test will be skipped" >&2; \
+	fi
 
 node: $(NPM_STAMP)
 
