@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -555,8 +555,3 @@ def check_drive(drive: str) -> str:
     if drive not in DRIVES:
         raise ConfigError(f"drive must be one of {', '.join(DRIVES)}, got {drive!r}")
     return drive
-
-
-def as_mapping(names: Sequence[str], weights: np.ndarray) -> Mapping[str, np.ndarray]:
-    """``{name: weights[:, j]}``."""
-    return {n: weights[:, j] for j, n in enumerate(names)}
