@@ -299,7 +299,8 @@ def write_model_report(
     utterances the model has seen (see :func:`training_overlap`).
     """
     from analysis.figures import save_figure
-    from analysis.report import _html_page, _img
+    from analysis.report_builder import embedded_image as _img
+    from analysis.report_builder import html_page as _html_page
     from avhead.corpus.format import Corpus
 
     if corpus is None:

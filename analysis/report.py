@@ -25,7 +25,6 @@ atomically (see :mod:`analysis._folder`). Files (``REPORT/``):
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
 import hashlib
 import html
@@ -46,6 +45,7 @@ from analysis.confusion import confusion_matrices, feature_scores
 from analysis.errors import AnalysisError
 from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
 from analysis.manifest import Manifest, check_responses
+from analysis.report_builder import ReportBuilder, html_page
 from analysis.responses import CONDITIONS, Responses
 from analysis.stats import RegressionResult, cluster_logit, gee_logit
 from avhead import __version__
@@ -201,42 +201,11 @@ def _write_table_formats(
     atomic_write_text(folder / f"{stem}.csv", tables.to_csv(table))
     atomic_write_text(
         folder / f"{stem}.html",
-        _html_page(
+        html_page(
             caption, tables.to_html(table, formatters=fmt, headers=_HEAD_HTML, caption=caption)
         ),
     )
     return [f"{stem}.{ext}" for ext in ("md", "tex", "csv", "html")]
-
-
-_CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;
-margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
-h1{font-size:1.6em}
-h2{font-size:1.25em;border-bottom:1px solid #ddd;padding-bottom:.2em;margin-top:2em}
-h3{font-size:1.05em}
-table.avhead{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em}
-table.avhead caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:.3em}
-table.avhead th,table.avhead td{border-bottom:1px solid #ddd;padding:.25em .7em;text-align:right}
-table.avhead th:first-child{text-align:left}
-table.avhead thead th{border-bottom:2px solid #888}
-img{max-width:100%;height:auto}
-.note{color:#555;font-size:.9em}
-.warning{background:#fff3cd;border-left:4px solid #c90;padding:.5em .8em}
-code{background:#f4f4f4;padding:0 .2em}
-"""
-
-
-def _html_page(title: str, body: str) -> str:
-    return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n{body}\n"
-        "</body></html>\n"
-    )
-
-
-def _img(path: Path, alt: str) -> str:
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
 
 
 def _p_format(value: object) -> str:
@@ -350,239 +319,272 @@ def write_response_report(
     *,
     input_path: str | os.PathLike[str] | None = None,
 ) -> Path:
-    """Write the report folder ``out_dir`` (atomically: all of it or none of it)."""
-    from analysis import figures
+    """Write the report folder ``out_dir`` (atomically: all of it or none of it).
 
+    The page is the sections of :data:`SECTIONS`, in order; the data files (tables as CSV)
+    and ``report.json`` are written beside it.
+    """
     out_dir = Path(out_dir)
-    responses = analysis.responses
-    trials = responses.trials
-    main = analysis.scores["syllable"]
-    body: list[str] = []
-    files: list[str] = []
     with atomic_folder(out_dir, marker=MARKER) as tmp:
-        # ---- tables
-        table1_variants = []
-        for stem, scoring, synthetic, caption in (
-            ("table1", "syllable", "synthetic_audio", "C_S from the speech-driven animation"),
-            ("table1_synthetic_true", "syllable", "synthetic_true", "C_S from the true parameters"),
-            ("table1_consonant", "consonant", "synthetic_audio", "consonant-only scoring"),
-        ):
-            sc = analysis.scores.get(scoring)
-            if sc is None:
-                continue
-            if synthetic not in responses.conditions and stem != "table1":
-                continue
-            t1 = sc.table1(synthetic=synthetic)
-            cap = (
-                "Average intelligibility scores C_A, C_N, C_S and relative visual contribution "
-                f"C_V per SNR ({caption}; {len(responses.participants)} participants)"
-            )
-            files += _write_table_formats(tmp, stem, t1, caption=cap)
-            table1_variants.append((stem, cap, t1))
-        csvs = {
-            "scores.csv": pd.concat(
-                [sc.summary.assign(scoring=k) for k, sc in analysis.scores.items()]
-            ),
-            "cv.csv": pd.concat([sc.cv.assign(scoring=k) for k, sc in analysis.scores.items()]),
-            "per_participant.csv": pd.concat(
-                [sc.per_participant.assign(scoring=k) for k, sc in analysis.scores.items()]
-            ),
-            "cv_participants.csv": pd.concat(
-                [sc.cv_participants.assign(scoring=k) for k, sc in analysis.scores.items()]
-            ),
-            "items.csv": analysis.items.reset_index(),
-        }
-        if analysis.features is not None:
-            csvs["features.csv"] = analysis.features
-        if analysis.confusions is not None:
-            csvs["confusions.csv"] = pd.concat(
-                [
-                    m.stack().rename("count").reset_index().assign(condition=c, snr_db=s)
-                    for (c, s), m in analysis.confusions.items()
-                ]
-            )[["condition", "snr_db", "stimulus", "response", "count"]]
-        fits = {k: v for k, v in analysis.regressions.items() if not isinstance(v, str)}
-        if fits:
-            csvs["regression.csv"] = pd.concat(
-                [r.coefficients.assign(model=k) for k, r in fits.items()]
-            )
-            csvs["regression_terms.csv"] = pd.concat(
-                [r.terms.assign(model=k, test=r.test) for k, r in fits.items()]
-            )
-            csvs["contrasts.csv"] = pd.concat(
-                [r.contrasts.assign(model=k) for k, r in fits.items()]
-            )
-        for name, frame in csvs.items():
-            atomic_write_text(tmp / name, frame.to_csv(index=False, lineterminator="\n"))
-            files.append(name)
-
-        # ---- figures
-        fig = figures.plot_scores(main)
-        figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
-        files += ["fig6.png", "fig6.pdf"]
-        figure_html = [_img(tmp / "fig6.png", "Fig. 6: intelligibility scores vs SNR")]
-        if "consonant" in analysis.scores:
-            fig = figures.plot_scores(analysis.scores["consonant"])
-            figures.save_figure(fig, tmp / "fig6_consonant", formats=("png",))
-            files.append("fig6_consonant.png")
-        if len(main.cv):
-            fig = figures.plot_cv(main)
-            figures.save_figure(fig, tmp / "cv", formats=("png",))
-            files.append("cv.png")
-        confusion_html = []
-        if analysis.confusions is not None:
-            for snr in responses.snrs_db:
-                mats = {c: analysis.confusions[(c, snr)] for c in responses.conditions}
-                fig = figures.plot_confusions(
-                    mats, title=f"Consonant confusions at {_snr_label(snr)} (rows: stimulus)"
-                )
-                name = f"confusions_snr{snr:g}"
-                figures.save_figure(fig, tmp / name, formats=("png",))
-                files.append(name + ".png")
-                confusion_html.append(_img(tmp / f"{name}.png", f"confusions at {snr:g} dB"))
-        if analysis.features is not None:
-            fig = figures.plot_feature_transmission(analysis.features)
-            figures.save_figure(fig, tmp / "features", formats=("png",))
-            files.append("features.png")
-
-        # ---- HTML
-        n_p = len(responses.participants)
-        body.append("<h1>Intelligibility report</h1>")
-        src = html.escape(Path(responses.source).name)
-        proto = ""
-        if analysis.manifest is not None:
-            m = analysis.manifest
-            proto = (
-                f" Stimuli: <code>{html.escape(str(m.path))}</code>, protocol "
-                f"<code>{html.escape(m.protocol_name)}</code> "
-                f"(sha256 {html.escape(m.protocol_sha256[:12])}…)."
-            )
-        body.append(
-            f"<p>Responses: <code>{src}</code> — {n_p} participants, {len(trials)} main trials, "
-            f"conditions {', '.join(responses.conditions)}, SNRs "
-            f"{', '.join(_snr_label(s) for s in responses.snrs_db)}, "
-            f"{len(responses.labels.labels)} response labels"
-            f"{' (' + html.escape(responses.labels.name) + ')' if responses.labels.name else ''}."
-            f"{proto}</p>"
-        )
-        body.append(
-            '<p class="note">Scores are proportions correct per participant, averaged over '
-            "participants (sd over participants, ddof = 1). C<sub>V</sub> = 1 − (C<sub>N</sub> − "
-            "C<sub>S</sub>) / (1 − C<sub>A</sub>) (eq. 8) from the means, as in the paper; "
-            f"intervals: {main.confidence:.0%} BCa bootstrap over participants "
-            f"({main.n_resamples} resamples, seed {main.seed}"
-            + (", with the small-sample expansion" if main.expanded else "")
-            + "), paired (a participant's conditions are resampled together).</p>"
-        )
-        body.append("<h2>Table 1</h2>")
-        for _stem, cap, t1 in table1_variants:
-            body.append(
-                tables.to_html(
-                    t1, formatters={"snr_db": _snr_label}, headers=_HEAD_HTML, caption=cap
-                )
-            )
-        body.append("<h2>Scores (Fig. 6)</h2>")
-        body += figure_html
-        for scoring, sc in analysis.scores.items():
-            body.append(
-                tables.to_html(
-                    _scores_table(sc),
-                    decimals={"n": 0},
-                    formatters={"symbol": str, "condition": str, "SNR": str},
-                    caption=f"Scores per condition, {scoring} scoring (mean, sd, "
-                    f"{sc.confidence:.0%} {_ci_name(sc)} interval of the mean)",
-                )
-            )
-        if "consonant" in analysis.scores:
-            body.append(_img(tmp / "fig6_consonant.png", "scores, consonant-only scoring"))
-        if "cv.png" in files:
-            body.append("<h2>Relative visual contribution C<sub>V</sub></h2>")
-            body.append(_img(tmp / "cv.png", "C_V with intervals"))
-            for scoring, sc in analysis.scores.items():
-                body.append(
-                    tables.to_html(
-                        _cv_table(sc),
-                        decimals={"n": 0, "undefined": 0},
-                        formatters={"synthetic": str, "SNR": str},
-                        caption=f"C_V per SNR, {scoring} scoring: from the means with its "
-                        f"{sc.confidence:.0%} {_ci_name(sc)} interval, and the mean / median "
-                        "of the participants' own C_V",
-                    )
-                )
-        if analysis.features is not None:
-            body.append("<h2>Confusions and information transmitted</h2>")
-            body.append(
-                '<p class="note">Consonant confusions pooled over participants; information '
-                "transmitted (Miller &amp; Nicely 1955) relative to the stimulus-feature entropy; "
-                "the viseme row is viseme-class accuracy and transmission.</p>"
-            )
-            body.append(_img(tmp / "features.png", "information transmitted per feature"))
-            feats = analysis.features.copy()
-            feats["SNR"] = feats["snr_db"].map(_snr_label)
-            acc = feats.pivot_table(
-                index=["level", "SNR"], columns="condition", values="accuracy", sort=False
-            )
-            rel = feats.pivot_table(
-                index=["level", "SNR"], columns="condition", values="relative", sort=False
-            )
-            for frame, cap in (
-                (acc, "Accuracy per level (viseme: viseme-class accuracy)"),
-                (rel, "Relative information transmitted T/H"),
-            ):
-                frame = frame[[c for c in CONDITIONS if c in frame.columns]]
-                frame.index = [f"{a}, {b}" for a, b in frame.index]
-                frame.index.name = "level, SNR"
-                body.append(tables.to_html(frame, decimals=3, caption=cap))
-            body += confusion_html
-        body.append("<h2>Items</h2>")
-        items = analysis.items.copy()
-        table = phonetic_table()
-        items.index = [f"{x} /{table.ipa(x)}/" for x in items.index]
-        items.index.name = "label"
-        body.append(
-            tables.to_html(items, decimals=3, caption="Proportion correct per item (all SNRs)")
-        )
-        body.append("<h2>Statistics</h2>")
-        for name, result in analysis.regressions.items():
-            body.append(_regression_html(name, result))
-        if analysis.notes:
-            body.append("<h2>Notes</h2><ul>")
-            body += [f"<li>{html.escape(n)}</li>" for n in analysis.notes]
-            body.append("</ul>")
+        report = ReportBuilder(tmp, title="Intelligibility report")
+        table1 = _table1_variants(analysis)
+        for stem, cap, t1 in table1:
+            report.files += _write_table_formats(tmp, stem, t1, caption=cap)
+        report.add_csvs(_data_tables(analysis))
+        for section in SECTIONS:
+            section(report, analysis, table1)
         created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
-        body.append(
-            f'<p class="note">avhead {html.escape(__version__)}, {created}. '
-            f"Files: {', '.join(html.escape(f) for f in files)}.</p>"
+        report.finish(
+            footer_html=f'<p class="note">avhead {html.escape(__version__)}, {created}. '
+            f"Files: {', '.join(html.escape(f) for f in report.files)}.</p>"
         )
-        atomic_write_text(
-            tmp / "report.html", _html_page("Intelligibility report", "\n".join(body))
-        )
-        files.append("report.html")
-
-        summary = {
-            "format": REPORT_FORMAT,
-            "version": REPORT_VERSION,
-            "created": created,
-            "avhead_version": __version__,
-            "source": str(responses.source),
-            "source_sha256": _sha256(Path(input_path)) if input_path else None,
-            "manifest": str(analysis.manifest.path) if analysis.manifest else None,
-            "n_participants": n_p,
-            "n_trials": len(trials),
-            "n_practice_dropped": responses.n_practice,
-            "labels": list(responses.labels.labels),
-            "conditions": list(responses.conditions),
-            "snrs_db": list(responses.snrs_db),
-            "bootstrap": {
-                "method": "BCa, expanded" if main.expanded else "BCa",
-                "confidence": main.confidence,
-                "n_resamples": main.n_resamples,
-                "seed": main.seed,
-            },
-            "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1_variants},
-            "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
-            "notes": analysis.notes,
-            "files": sorted([*files, MARKER]),
-        }
+        summary = _summary(analysis, table1, created=created, input_path=input_path)
+        summary["files"] = sorted([*report.files, MARKER])
         atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return out_dir
+
+
+Table1Variants = list[tuple[str, str, pd.DataFrame]]
+
+
+def _table1_variants(analysis: ResponseAnalysis) -> Table1Variants:
+    """(file stem, caption, table) of each Table 1 the responses support."""
+    responses = analysis.responses
+    out = []
+    for stem, scoring, synthetic, caption in (
+        ("table1", "syllable", "synthetic_audio", "C_S from the speech-driven animation"),
+        ("table1_synthetic_true", "syllable", "synthetic_true", "C_S from the true parameters"),
+        ("table1_consonant", "consonant", "synthetic_audio", "consonant-only scoring"),
+    ):
+        sc = analysis.scores.get(scoring)
+        if sc is None or (synthetic not in responses.conditions and stem != "table1"):
+            continue
+        cap = (
+            "Average intelligibility scores C_A, C_N, C_S and relative visual contribution "
+            f"C_V per SNR ({caption}; {len(responses.participants)} participants)"
+        )
+        out.append((stem, cap, sc.table1(synthetic=synthetic)))
+    return out
+
+
+def _data_tables(analysis: ResponseAnalysis) -> dict[str, pd.DataFrame]:
+    """The CSV files behind the figures and tables."""
+    scores = analysis.scores
+    csvs = {
+        "scores.csv": pd.concat([sc.summary.assign(scoring=k) for k, sc in scores.items()]),
+        "cv.csv": pd.concat([sc.cv.assign(scoring=k) for k, sc in scores.items()]),
+        "per_participant.csv": pd.concat(
+            [sc.per_participant.assign(scoring=k) for k, sc in scores.items()]
+        ),
+        "cv_participants.csv": pd.concat(
+            [sc.cv_participants.assign(scoring=k) for k, sc in scores.items()]
+        ),
+        "items.csv": analysis.items.reset_index(),
+    }
+    if analysis.features is not None:
+        csvs["features.csv"] = analysis.features
+    if analysis.confusions is not None:
+        csvs["confusions.csv"] = pd.concat(
+            [
+                m.stack().rename("count").reset_index().assign(condition=c, snr_db=s)
+                for (c, s), m in analysis.confusions.items()
+            ]
+        )[["condition", "snr_db", "stimulus", "response", "count"]]
+    fits = {k: v for k, v in analysis.regressions.items() if not isinstance(v, str)}
+    if fits:
+        csvs["regression.csv"] = pd.concat(
+            [r.coefficients.assign(model=k) for k, r in fits.items()]
+        )
+        csvs["regression_terms.csv"] = pd.concat(
+            [r.terms.assign(model=k, test=r.test) for k, r in fits.items()]
+        )
+        csvs["contrasts.csv"] = pd.concat([r.contrasts.assign(model=k) for k, r in fits.items()])
+    return csvs
+
+
+# -- the sections of the page, in order ---------------------------------------------------
+
+
+def _section_overview(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    responses = analysis.responses
+    main = analysis.scores["syllable"]
+    report.add_title()
+    src = html.escape(Path(responses.source).name)
+    proto = ""
+    if analysis.manifest is not None:
+        m = analysis.manifest
+        proto = (
+            f" Stimuli: <code>{html.escape(str(m.path))}</code>, protocol "
+            f"<code>{html.escape(m.protocol_name)}</code> "
+            f"(sha256 {html.escape(m.protocol_sha256[:12])}…)."
+        )
+    name = responses.labels.name
+    report.add_html(
+        f"<p>Responses: <code>{src}</code> — {len(responses.participants)} participants, "
+        f"{len(responses.trials)} main trials, conditions {', '.join(responses.conditions)}, "
+        f"SNRs {', '.join(_snr_label(s) for s in responses.snrs_db)}, "
+        f"{len(responses.labels.labels)} response labels"
+        f"{' (' + html.escape(name) + ')' if name else ''}.{proto}</p>"
+    )
+    report.add_note(
+        "Scores are proportions correct per participant, averaged over "
+        "participants (sd over participants, ddof = 1). C<sub>V</sub> = 1 − (C<sub>N</sub> − "
+        "C<sub>S</sub>) / (1 − C<sub>A</sub>) (eq. 8) from the means, as in the paper; "
+        f"intervals: {main.confidence:.0%} BCa bootstrap over participants "
+        f"({main.n_resamples} resamples, seed {main.seed}"
+        + (", with the small-sample expansion" if main.expanded else "")
+        + "), paired (a participant's conditions are resampled together)."
+    )
+
+
+def _section_table1(report: ReportBuilder, analysis: ResponseAnalysis, table1) -> None:
+    report.add_section("Table 1")
+    for _stem, cap, t1 in table1:
+        report.add_table(t1, caption=cap, formatters={"snr_db": _snr_label}, headers=_HEAD_HTML)
+
+
+def _section_scores(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    from analysis import figures
+
+    report.add_section("Scores (Fig. 6)")
+    main = analysis.scores["syllable"]
+    report.add_figure(
+        figures.plot_scores(main),
+        "fig6",
+        alt="Fig. 6: intelligibility scores vs SNR",
+        formats=("png", "pdf"),
+    )
+    for scoring, sc in analysis.scores.items():
+        report.add_table(
+            _scores_table(sc),
+            decimals={"n": 0},
+            formatters={"symbol": str, "condition": str, "SNR": str},
+            caption=f"Scores per condition, {scoring} scoring (mean, sd, "
+            f"{sc.confidence:.0%} {_ci_name(sc)} interval of the mean)",
+        )
+    if "consonant" in analysis.scores:
+        report.add_figure(
+            figures.plot_scores(analysis.scores["consonant"]),
+            "fig6_consonant",
+            alt="scores, consonant-only scoring",
+        )
+
+
+def _section_cv(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    from analysis import figures
+
+    main = analysis.scores["syllable"]
+    if not len(main.cv):
+        return
+    report.add_section("Relative visual contribution C<sub>V</sub>")
+    report.add_figure(figures.plot_cv(main), "cv", alt="C_V with intervals")
+    for scoring, sc in analysis.scores.items():
+        report.add_table(
+            _cv_table(sc),
+            decimals={"n": 0, "undefined": 0},
+            formatters={"synthetic": str, "SNR": str},
+            caption=f"C_V per SNR, {scoring} scoring: from the means with its "
+            f"{sc.confidence:.0%} {_ci_name(sc)} interval, and the mean / median "
+            "of the participants' own C_V",
+        )
+
+
+def _section_confusions(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    from analysis import figures
+
+    if analysis.features is None:
+        return
+    responses = analysis.responses
+    report.add_section("Confusions and information transmitted")
+    report.add_note(
+        "Consonant confusions pooled over participants; information "
+        "transmitted (Miller &amp; Nicely 1955) relative to the stimulus-feature entropy; "
+        "the viseme row is viseme-class accuracy and transmission."
+    )
+    report.add_figure(
+        figures.plot_feature_transmission(analysis.features),
+        "features",
+        alt="information transmitted per feature",
+    )
+    feats = analysis.features.copy()
+    feats["SNR"] = feats["snr_db"].map(_snr_label)
+    for value, cap in (
+        ("accuracy", "Accuracy per level (viseme: viseme-class accuracy)"),
+        ("relative", "Relative information transmitted T/H"),
+    ):
+        frame = feats.pivot_table(
+            index=["level", "SNR"], columns="condition", values=value, sort=False
+        )
+        frame = frame[[c for c in CONDITIONS if c in frame.columns]]
+        frame.index = [f"{a}, {b}" for a, b in frame.index]
+        frame.index.name = "level, SNR"
+        report.add_table(frame, decimals=3, caption=cap)
+    if analysis.confusions is not None:
+        for snr in responses.snrs_db:
+            mats = {c: analysis.confusions[(c, snr)] for c in responses.conditions}
+            fig = figures.plot_confusions(
+                mats, title=f"Consonant confusions at {_snr_label(snr)} (rows: stimulus)"
+            )
+            report.add_figure(fig, f"confusions_snr{snr:g}", alt=f"confusions at {snr:g} dB")
+
+
+def _section_items(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    report.add_section("Items")
+    items = analysis.items.copy()
+    table = phonetic_table()
+    items.index = [f"{x} /{table.ipa(x)}/" for x in items.index]
+    items.index.name = "label"
+    report.add_table(items, decimals=3, caption="Proportion correct per item (all SNRs)")
+
+
+def _section_statistics(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    report.add_section("Statistics")
+    for name, result in analysis.regressions.items():
+        report.add_html(_regression_html(name, result))
+
+
+def _section_notes(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    report.add_list("Notes", analysis.notes)
+
+
+#: The sections of the responses report, in page order: ``section(report, analysis, table1)``.
+SECTIONS = (
+    _section_overview,
+    _section_table1,
+    _section_scores,
+    _section_cv,
+    _section_confusions,
+    _section_items,
+    _section_statistics,
+    _section_notes,
+)
+
+
+def _summary(analysis: ResponseAnalysis, table1, *, created: str, input_path) -> dict:
+    """The numbers of the report (``report.json``), without its file list."""
+    responses = analysis.responses
+    main = analysis.scores["syllable"]
+    return {
+        "format": REPORT_FORMAT,
+        "version": REPORT_VERSION,
+        "created": created,
+        "avhead_version": __version__,
+        "source": str(responses.source),
+        "source_sha256": _sha256(Path(input_path)) if input_path else None,
+        "manifest": str(analysis.manifest.path) if analysis.manifest else None,
+        "n_participants": len(responses.participants),
+        "n_trials": len(responses.trials),
+        "n_practice_dropped": responses.n_practice,
+        "labels": list(responses.labels.labels),
+        "conditions": list(responses.conditions),
+        "snrs_db": list(responses.snrs_db),
+        "bootstrap": {
+            "method": "BCa, expanded" if main.expanded else "BCa",
+            "confidence": main.confidence,
+            "n_resamples": main.n_resamples,
+            "seed": main.seed,
+        },
+        "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1},
+        "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
+        "notes": analysis.notes,
+    }
