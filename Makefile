@@ -26,7 +26,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv bench clean
+.PHONY: all demo test check-model lint format deps venv bench clean docs
 
 all: test
 
@@ -40,7 +40,7 @@ $(STAMP): pyproject.toml | deps
 	@# The plain OpenCV builds share the cv2 package with the contrib build avhead uses: remove
 	@# them first (an environment made by an earlier version has opencv-python-headless).
 	$(PY) -m pip uninstall --quiet --yes opencv-python-headless opencv-python 2>/dev/null || true
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,docs]'
 	@touch $@
 
 venv: $(STAMP)
@@ -56,6 +56,7 @@ format: $(STAMP)
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
 test: lint
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
+	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model
 
 # The model-quality regression check on GRID s1 (needs the reference data): build the corpus
@@ -73,6 +74,12 @@ check-model: $(STAMP)
 	$(PY) -m avhead -q train --corpus $(CHECK_DIR)/corpus -o $(CHECK_DIR)/model.avhmm; \
 	$(PY) -m avhead check --model $(CHECK_DIR)/model.avhmm --corpus $(CHECK_DIR)/corpus \
 	  --baseline $(BASELINE)
+
+# The API reference (Sphinx + numpydoc), built with warnings as errors: build/docs/index.html.
+docs: $(STAMP)
+	rm -rf docs/api/generated
+	$(PY) -m sphinx -q -W --keep-going -b html docs/api build/docs
+	@echo "API reference: build/docs/index.html"
 
 demo: $(STAMP)
 	$(PY) -m avhead demo $(DEMO_ARGS)

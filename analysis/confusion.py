@@ -147,10 +147,12 @@ def feature_scores(responses: Responses, *, levels: Sequence[str] | None = None)
 
     Returns
     -------
-    DataFrame with columns ``condition, snr_db, level, n_trials, accuracy, chance, t_bits,
-    h_bits, relative, bias_bits``. ``accuracy`` is the proportion of trials whose response falls
-    in the stimulus's class (for ``viseme``: viseme-class accuracy); ``chance`` is the accuracy of
-    a guesser who answers uniformly over the response set.
+    DataFrame
+        Columns ``condition``, ``snr_db``, ``level``, ``n_trials``, ``accuracy``, ``chance``,
+        ``t_bits``, ``h_bits``, ``relative``, ``bias_bits``. ``accuracy`` is the proportion of
+        trials whose response falls in the stimulus's class (for ``viseme``: viseme-class
+        accuracy); ``chance`` is the accuracy of a guesser who answers uniformly over the
+        response set.
     """
     if not responses.labels.splits:
         raise AnalysisError(

@@ -4,23 +4,18 @@ the regression, in one folder with a self-contained HTML page.
 :func:`analyse_responses` computes everything; :func:`write_response_report` writes the folder
 atomically (see :mod:`analysis._folder`). Files (``REPORT/``):
 
-==========================================  ==================================================
-``report.html``                             everything, images embedded (base64)
-``report.json``                             the numbers (Table 1, C_V intervals, settings)
-``table1.{md,tex,csv,html}``                Table 1: C_A C_N C_S C_V per SNR (C_S from audio)
-``table1_synthetic_true.{md,tex,csv,html}`` the same with C_S from the true parameters
-``table1_consonant.{md,tex,csv,html}``      Table 1 with consonant-only scoring
-``fig6.{png,pdf}``                          scores vs SNR, mean ± sd (the paper's Fig. 6)
-``cv.png``                                  C_V with BCa intervals and per-participant values
-``confusions_snr<S>.png``                   consonant confusion heatmaps per SNR
-``features.png``                            relative information transmitted per feature
-``scores.csv``, ``cv.csv``,                 the tables behind the figures
-``per_participant.csv``,
-``cv_participants.csv``,
-``features.csv``, ``confusions.csv``,
-``items.csv``, ``regression.csv``,
-``regression_terms.csv``, ``contrasts.csv``
-==========================================  ==================================================
+- ``report.html``: everything, images embedded (base64);
+- ``report.json``: the numbers (Table 1, C_V intervals, settings);
+- ``table1.{md,tex,csv,html}``: Table 1, C_A C_N C_S C_V per SNR (C_S from audio);
+- ``table1_synthetic_true.{md,tex,csv,html}``: the same with C_S from the true parameters;
+- ``table1_consonant.{md,tex,csv,html}``: Table 1 with consonant-only scoring;
+- ``fig6.{png,pdf}``: scores vs SNR, mean ± sd (the paper's Fig. 6);
+- ``cv.png``: C_V with BCa intervals and per-participant values;
+- ``confusions_snr<S>.png``: consonant confusion heatmaps per SNR;
+- ``features.png``: relative information transmitted per feature;
+- ``scores.csv``, ``cv.csv``, ``per_participant.csv``, ``cv_participants.csv``,
+  ``features.csv``, ``confusions.csv``, ``items.csv``, ``regression.csv``,
+  ``regression_terms.csv``, ``contrasts.csv``: the tables behind the figures.
 """
 
 from __future__ import annotations

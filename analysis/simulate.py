@@ -178,8 +178,9 @@ def simulate_responses(
 
     Returns
     -------
-    trials : DataFrame with the CSV columns (``participant, session, trial, condition, snr_db,
-        stimulus_label, response, correct, rt_ms, token, stimulus_id, role``), in presentation order
+    trials : DataFrame with the CSV columns (``participant``, ``session``, ``trial``,
+        ``condition``, ``snr_db``, ``stimulus_label``, ``response``, ``correct``, ``rt_ms``,
+        ``token``, ``stimulus_id``, ``role``), in presentation order
     truth : :class:`SimulationTruth`
     """
     if n_participants < 1 or repetitions < 1:

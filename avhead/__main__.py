@@ -1,5 +1,6 @@
 """``python -m avhead`` is the ``avhead`` command."""
 
-from avhead.cli import main
+if __name__ == "__main__":
+    from avhead.cli import main
 
-raise SystemExit(main())
+    raise SystemExit(main())

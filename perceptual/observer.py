@@ -7,7 +7,8 @@ probability
 
 where ``g = 1 / n_labels`` is the guessing rate, ``λ`` the lapse rate, ``θ_c`` and ``σ_c`` the
 threshold and spread (dB) of condition ``c``'s logistic psychometric curve, and ``δ`` the
-participant's own threshold shift, drawn once per participant from N(0, ``threshold_sd_db``²).
+participant's own threshold shift, drawn once per participant from N(0, σ²) with
+σ = ``threshold_sd_db``.
 The default curves are fitted to the paper's Table 1 (C_A, C_N, C_S at −10, −15, −20 dB).
 
 A wrong answer keeps the consonant and changes the vowel with probability ``vowel_error``;

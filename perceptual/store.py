@@ -7,14 +7,14 @@ experiment only moves to the next trial after that.
 
 Tables (``docs/experiment.md`` documents every column):
 
-``meta``       key/value: ``format`` (``avhead-responses``), ``version``, ``created_utc``.
-``sessions``   one row per participant: the pseudonymous id, the protocol's name and sha256, the
-               stimulus manifest's sha256, the order seed, the response labels, the participant
-               dialog's fields, the app version, the status (running / interrupted / completed).
-``trials``     the planned trial list of each session, written once when it starts.
-``responses``  one row per answered trial: response, correct, reaction time, trial onset, the
-               measured clip onset and audio-video offset, timestamps, app version, protocol hash.
-``events``     what happened around the trials: start, resume, breaks, interruption, completion.
+- ``meta``: key/value: ``format`` (``avhead-responses``), ``version``, ``created_utc``.
+- ``sessions``: one row per participant: the pseudonymous id, the protocol's name and sha256, the
+  stimulus manifest's sha256, the order seed, the response labels, the participant dialog's
+  fields, the app version, the status (running / interrupted / completed).
+- ``trials``: the planned trial list of each session, written once when it starts.
+- ``responses``: one row per answered trial: response, correct, reaction time, trial onset, the
+  measured clip onset and audio-video offset, timestamps, app version, protocol hash.
+- ``events``: what happened around the trials: start, resume, breaks, interruption, completion.
 
 The file is created readable and writable by its owner only (mode 0600; SQLite gives its ``-wal``
 and ``-shm`` files the same mode). Participants are identified by pseudonymous ids only

@@ -74,7 +74,7 @@ class Frame:
         return (X - self.shift) / self.scale
 
     def log_jacobian(self) -> float:
-        """log |d x' / d x|: add it to a log-density computed in frame coordinates."""
+        """``log |dx'/dx|``: add it to a log-density computed in frame coordinates."""
         return -float(np.sum(np.log(self.scale)))
 
 
