@@ -15,6 +15,7 @@ import argparse
 from collections.abc import Mapping
 
 __all__ = [
+    "int_at_least",
     "add_training_options",
     "training_from_args",
     "add_conversion_options",
@@ -28,14 +29,23 @@ _INITS = ("conditional", "random")
 _COVARIANCES = ("full", "diag")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def int_at_least(minimum: int):
+    """An argparse ``type`` for whole numbers >= ``minimum`` (a bad one is an argparse error)."""
+    what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+
+    return parse
+
+
+_positive_int = int_at_least(1)
 
 
 def add_training_options(parser: argparse.ArgumentParser, *, structure: bool = True):

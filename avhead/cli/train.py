@@ -5,20 +5,10 @@ from __future__ import annotations
 import argparse
 
 from avhead.cli import common_options
-from avhead.cli.options import add_training_options, training_from_args
+from avhead.cli.options import add_training_options, int_at_least, training_from_args
 
 # Position in 'avhead --help' (data-flow order; see avhead.cli).
 HELP_ORDER = 50
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -36,7 +26,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="MODEL", help="model file (.avhmm)")
     p.add_argument(
         "--context",
-        type=_non_negative_int,
+        type=int_at_least(0),
         default=3,
         help="audio context t_c in frames on each side (default 3)",
     )
