@@ -9,6 +9,7 @@ by UV seams or parts always move together.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -160,22 +161,74 @@ def _front_faces(head: Head, uv: np.ndarray, forward: np.ndarray) -> np.ndarray:
     return np.isfinite(uv[head.faces, 0]).all(1) & (normal @ np.asarray(forward) > 0)
 
 
+@dataclass(frozen=True)
+class _Rows:
+    """Sparse rows of Candide-3 weights: vertex ``ids[i]`` takes ``vals[i]`` of ``cols[i]``."""
+
+    ids: np.ndarray  # (n,)
+    cols: np.ndarray  # (n, 3) Candide-3 vertex ids
+    vals: np.ndarray  # (n, 3)
+
+
 def build_operator(head: Head, calibration: Calibration, candide: Candide):
     """(operator csr (n_vertices, n_candide), control (n_candide,), region (n_welded,) int8,
-    report dict)."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import dijkstra
-    from scipy.spatial import cKDTree
+    report dict).
 
+    In four steps: project Candide-3 onto the head (:func:`_project`); drive the skin inside the
+    control triangles (:func:`_interior_rows`) and fade that motion over the skin outside
+    (:func:`_faded_rows`), with the rigid-motion compensation (:func:`_skin_operator`); then
+    the disconnected parts (:func:`_part_operators`).
+    """
     opts = calibration.options
     rule = str(opts["interpolation"])
     compensate = rule == "barycentric" and bool(opts.get("rigid_compensation", True))
     points = candide_vertices(calibration, candide)
-    n_c = candide.n_vertices
-    faces = candide.faces
     face_height = calibration.pose.scale * float(np.ptp(candide.vertices[:, 1]))
     uv, uv_source = parameterisation(head, calibration, candide)
-    graph = surface_graph(head)
+    projection, face_graph = _project(head, calibration, candide, points, uv)
+    interior, tri_ok, paper_stats = _interior_rows(
+        head, calibration, candide, projection, uv, face_graph, rule=rule
+    )
+    skin_w = np.zeros(head.n_welded, dtype=bool)
+    skin_w[head.weld[head.role_mask("skin")]] = True
+    radius = float(opts["fade_radius"]) * face_height
+    faded, rest_ids = _faded_rows(head, interior, skin_w, radius=radius)
+    frame = affine_frame(points, still_vertices(candide))
+    skin_op = _skin_operator(head, interior, faded, rest_ids, points, frame, compensate)
+    welded_op, role_members = _part_operators(
+        head, skin_op, skin_w, points, frame, candide, calibration, face_height
+    )
+    operator = welded_op[head.weld].tocsr()
+
+    region = np.zeros(head.n_welded, dtype=np.int8)  # REGION_STILL
+    region[faded.ids] = REGION_FADED
+    region[interior.ids] = REGION_FACE
+    for ids in role_members.values():
+        region[ids] = REGION_PART
+    report = {
+        "interpolation": rule,
+        "rigid_compensation": compensate,
+        "uv_source": uv_source,
+        "projection": projection.report,
+        "triangles_used": int(tri_ok.sum()),
+        "triangles_dropped": [int(f) for f in np.nonzero(~tri_ok)[0]],
+        "welded_vertices": int(head.n_welded),
+        "inside": len(interior.ids),
+        "outside_faded": len(faded.ids),
+        "outside_still": len(rest_ids),
+        "fade_radius": radius,
+        "parts": {role: len(ids) for role, ids in role_members.items()},
+        "affine_frame": [int(v) for v in frame],
+        "operator_nnz": int(operator.nnz),
+    }
+    if paper_stats:
+        report["paper_rule"] = paper_stats
+    return operator, projection.control, region, report
+
+
+def _project(head: Head, calibration: Calibration, candide: Candide, points, uv):
+    """Candide-3's vertices projected onto the head, and the face-front surface graph."""
+    opts = calibration.options
     # Geodesics that check the projection run over the face's front: triangles of the UV island
     # that face Candide-3's forward direction. A mouth socket or inner mouth (other island, or
     # facing inwards) would otherwise join the lips behind the mouth.
@@ -184,7 +237,7 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     projection = project_candide(
         head,
         points,
-        faces,
+        candide.faces,
         face_graph,
         candidates=int(opts["candidates"]),
         geodesic_ratio=float(opts["geodesic_ratio"]),
@@ -192,24 +245,31 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         forward=calibration.pose.matrix[:, 2],
         up=calibration.pose.matrix[:, 1],
     )
-    control = projection.control
-    active = projection.active
-    pos = head.welded_vertices
-    n_w = head.n_welded
+    return projection, face_graph
 
+
+def _interior_rows(head, calibration, candide, projection, uv, face_graph, *, rule: str):
+    """Rows of the skin inside the control triangles (and of the control points themselves).
+
+    Returns the rows, the mask of usable Candide-3 triangles and, for the paper's rule, the
+    statistics of its coefficients (eq. 5).
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    from avhead.retarget.projection import slit_side, welded_normals
+
+    faces = candide.faces
+    control, active = projection.control, projection.active
+    pos = head.welded_vertices
     tri_xyz = pos[control[faces]]
     longest = np.max(np.linalg.norm(tri_xyz - np.roll(tri_xyz, 1, axis=1), axis=2), axis=1)
     limit = 1.6 * float(longest.max())
-    row_of = np.full(n_c, -1, dtype=np.int64)
+    row_of = np.full(candide.n_vertices, -1, dtype=np.int64)
     row_of[active] = np.arange(len(active))
     geo = dijkstra(face_graph, indices=control[active], limit=limit)
     tri_uv, tri_ok = triangle_uvs(head, control, faces, uv, candide.vertices[:, :2])
-    candidates = _driven_mask(head) & np.isfinite(uv[:, 0])
-    from avhead.retarget.projection import slit_side, welded_normals
-
     up = calibration.pose.matrix[:, 1]
     param_faces = head.role_mask("skin")[head.faces].all(1) & np.isfinite(uv[head.faces, 0]).all(1)
-    side = slit_side(pos, head.welded_faces[param_faces], up)
     face_of, bary, _dist3 = locate(
         head,
         uv,
@@ -218,51 +278,62 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         tri_xyz,
         geo,
         row_of[faces],
-        candidates=candidates,
+        candidates=_driven_mask(head) & np.isfinite(uv[:, 0]),
         normals=welded_normals(head),
         forward=calibration.pose.matrix[:, 2],
-        side=side,
+        side=slit_side(pos, head.welded_faces[param_faces], up),
         up=up,
     )
-    is_control = np.zeros(n_w, dtype=bool)
+    is_control = np.zeros(head.n_welded, dtype=bool)
     is_control[control[active]] = True
     inside = np.nonzero((face_of >= 0) & ~is_control)[0]
     if len(inside) == 0:
         raise CalibrationError(f"{head.source}: no skin vertex lies in a Candide-3 triangle")
-    # ---- residual rows for inside vertices (3 entries each)
-    in_cols = faces[face_of[inside]]  # (n_in, 3) Candide vertex ids
+    cols = faces[face_of[inside]]  # (n_in, 3) Candide vertex ids
+    paper_stats = None
     if rule == "paper":
         z = tri_xyz[face_of[inside]]  # (n_in, 3 corners, 3 coords)
         zmat = np.transpose(z, (0, 2, 1))  # columns are control points
         cond = np.linalg.cond(zmat)
-        in_vals = np.linalg.solve(zmat, pos[inside][:, :, None])[:, :, 0]
+        vals = np.linalg.solve(zmat, pos[inside][:, :, None])[:, :, 0]
         paper_stats = {
-            "max_abs_gamma": float(np.max(np.abs(in_vals))),
-            "max_abs_gamma_sum_minus_1": float(np.max(np.abs(in_vals.sum(1) - 1.0))),
+            "max_abs_gamma": float(np.max(np.abs(vals))),
+            "max_abs_gamma_sum_minus_1": float(np.max(np.abs(vals.sum(1) - 1.0))),
             "median_condition_number": float(np.median(cond)),
             "max_condition_number": float(np.max(cond)),
         }
     else:
-        in_vals = bary[inside]
-        paper_stats = None
+        vals = bary[inside]
     # control points follow their Candide-3 vertex exactly, whatever triangles they are in
-    inside = np.concatenate([inside, control[active]])
-    in_cols = np.concatenate([in_cols, np.repeat(active[:, None], 3, axis=1)])
-    in_vals = np.concatenate([in_vals, np.tile([1.0, 0.0, 0.0], (len(active), 1))])
+    rows = _Rows(
+        ids=np.concatenate([inside, control[active]]),
+        cols=np.concatenate([cols, np.repeat(active[:, None], 3, axis=1)]),
+        vals=np.concatenate([vals, np.tile([1.0, 0.0, 0.0], (len(active), 1))]),
+    )
+    return rows, tri_ok, paper_stats
 
-    # ---- outside skin: nearest inside vertex along the surface, faded
-    skin_w = np.zeros(n_w, dtype=bool)
-    skin_w[head.weld[head.role_mask("skin")]] = True
-    is_inside = np.zeros(n_w, dtype=bool)
+
+def _faded_rows(head, interior: _Rows, skin_w, *, radius: float):
+    """The skin outside: the nearest inside vertex's row (along the surface), faded to nothing
+    at ``radius``. Returns those rows and the skin vertices left still."""
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    pos = head.welded_vertices
+    inside = interior.ids
+    is_inside = np.zeros(head.n_welded, dtype=bool)
     is_inside[inside] = True
-    radius = float(opts["fade_radius"]) * face_height
     dist, _pred, sources = dijkstra(
-        graph, indices=inside, min_only=True, return_predecessors=True, limit=radius
+        surface_graph(head),
+        indices=inside,
+        min_only=True,
+        return_predecessors=True,
+        limit=radius,
     )
     outside = np.nonzero(skin_w & ~is_inside)[0]
     reached = outside[np.isfinite(dist[outside]) & (sources[outside] >= 0)]
     unreached = np.setdiff1d(outside, reached)
-    slot = np.full(n_w, -1, dtype=np.int64)
+    slot = np.full(head.n_welded, -1, dtype=np.int64)
     slot[inside] = np.arange(len(inside))
     src = slot[sources[reached]]
     f_reached = fade(dist[reached] / radius)
@@ -270,7 +341,6 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
     reached, src, f_reached = reached[keep], src[keep], f_reached[keep]
     # vertices beyond the fade radius (or not reachable along the skin): no residual motion
     rest_ids = np.setdiff1d(outside, reached)
-    far_3d = np.array([], dtype=np.int64)
     if len(unreached):
         # skin that no surface path reaches within the radius: nearest inside vertex in 3D
         d3, nn = cKDTree(pos[inside]).query(pos[unreached])
@@ -281,22 +351,26 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         src = np.concatenate([src, nn[near]])
         f_reached = np.concatenate([f_reached, f3[near]])
         rest_ids = np.setdiff1d(rest_ids, far_3d)
-    out_cols = in_cols[src]
-    out_vals = in_vals[src] * f_reached[:, None]
+    faded = _Rows(
+        ids=reached, cols=interior.cols[src], vals=interior.vals[src] * f_reached[:, None]
+    )
+    return faded, rest_ids
 
-    res_rows = np.concatenate([inside, reached])
-    res_cols = np.concatenate([in_cols, out_cols])
-    res_vals = np.concatenate([in_vals, out_vals])
 
+def _skin_operator(head, interior: _Rows, faded: _Rows, rest_ids, points, frame, compensate):
+    """The skin's rows as one sparse matrix, with the rigid-motion compensation."""
+    import scipy.sparse as sp
+
+    n_w, n_c = head.n_welded, len(points)
+    res_rows = np.concatenate([interior.ids, faded.ids])
+    res_cols = np.concatenate([interior.cols, faded.cols])
+    res_vals = np.concatenate([interior.vals, faded.vals])
     rows_list, cols_list, vals_list = [res_rows.repeat(3)], [res_cols.ravel()], [res_vals.ravel()]
-    frame = affine_frame(points, still_vertices(candide))
-    alpha_c = affine_rows(points, points, frame)  # (n_c, 4)
     if compensate:
+        alpha_c = affine_rows(points, points, frame)  # (n_c, 4)
         skin_ids = np.concatenate([res_rows, rest_ids])
-        alpha_x = affine_rows(pos[skin_ids], points, frame)
-        corr = alpha_x.copy()
-        n_res = len(res_rows)
-        corr[:n_res] -= np.einsum("kj,kjf->kf", res_vals, alpha_c[res_cols])
+        corr = affine_rows(head.welded_vertices[skin_ids], points, frame)
+        corr[: len(res_rows)] -= np.einsum("kj,kjf->kf", res_vals, alpha_c[res_cols])
         rows_list.append(skin_ids.repeat(4))
         cols_list.append(np.tile(frame, len(skin_ids)))
         vals_list.append(corr.ravel())
@@ -305,23 +379,30 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         shape=(n_w, n_c),
     )
     skin_op.sum_duplicates()
+    return skin_op
 
-    # ---- disconnected parts
+
+def _part_operators(head, skin_op, skin_w, points, frame, candide, calibration, face_height):
+    """The whole welded operator: the skin's rows and those of the disconnected parts (eyes and
+    upper teeth rigid with the head, lower teeth and tongue with the jaw, anything else as its
+    nearest skin vertex). Returns it and the parts' vertices by role."""
+    import scipy.sparse as sp
+    from scipy.spatial import cKDTree
+
+    n_w, n_c = head.n_welded, len(points)
+    pos = head.welded_vertices
     role_of = head.vertex_role.astype(str)
     jaw = jaw_vertices(candide)
     h = 0.1 * face_height
-    blocks = [skin_op.multiply(skin_w[:, None]).tocsr()]
-    part_counts = {}
+    alpha_c = affine_rows(points, points, frame)
     role_members: dict[str, np.ndarray] = {}
     for role in ("eyes", "upper_teeth", "lower_teeth", "tongue", "other"):
         ids = np.unique(head.weld[role_of == role])
-        ids = ids[~skin_w[ids]]
-        role_members[role] = ids
-        part_counts[role] = len(ids)
+        role_members[role] = ids[~skin_w[ids]]
     n_roles = np.zeros(n_w)
     for ids in role_members.values():
         n_roles[ids] += 1
-    other_ops = []
+    welded_op = skin_op.multiply(skin_w[:, None]).tocsr()
     for role, ids in role_members.items():
         if len(ids) == 0:
             continue
@@ -343,9 +424,6 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
             _, nn = cKDTree(pos[skin_ids]).query(x)
             sel = skin_op[skin_ids[nn]].tocoo()
             block = sp.csr_matrix((sel.data, (ids[sel.row], sel.col)), shape=(n_w, n_c))
-        other_ops.append(block)
-    welded_op = blocks[0]
-    for block in other_ops:
         welded_op = welded_op + block
     if np.any(n_roles > 1):
         scale = np.where(n_roles > 1, 1.0 / np.maximum(n_roles, 1), 1.0)
@@ -353,29 +431,4 @@ def build_operator(head: Head, calibration: Calibration, candide: Candide):
         welded_op = sp.diags(scale) @ welded_op
     welded_op = welded_op.tocsr()
     welded_op.eliminate_zeros()
-    operator = welded_op[head.weld].tocsr()
-
-    region = np.zeros(n_w, dtype=np.int8)  # REGION_STILL
-    region[reached] = REGION_FADED
-    region[inside] = REGION_FACE
-    for ids in role_members.values():
-        region[ids] = REGION_PART
-    report = {
-        "interpolation": rule,
-        "rigid_compensation": compensate,
-        "uv_source": uv_source,
-        "projection": projection.report,
-        "triangles_used": int(tri_ok.sum()),
-        "triangles_dropped": [int(f) for f in np.nonzero(~tri_ok)[0]],
-        "welded_vertices": int(n_w),
-        "inside": len(inside),
-        "outside_faded": len(reached),
-        "outside_still": len(rest_ids),
-        "fade_radius": radius,
-        "parts": part_counts,
-        "affine_frame": [int(v) for v in frame],
-        "operator_nnz": int(operator.nnz),
-    }
-    if paper_stats:
-        report["paper_rule"] = paper_stats
-    return operator, control, region, report
+    return welded_op, role_members
