@@ -1,5 +1,5 @@
-"""One talking-head animation out to the ecosystem: ARKit weights (CSV, JSON), an animated .glb
-of the head, and the speech as WAV (``avhead animate ... --export``).
+"""One talking-head animation out to the ecosystem: ARKit weights (CSV, JSON), an animated glb
+of the head, and the speech as WAV, as ``avhead animate --export`` writes them.
 
 With ``drive="retarget"`` (the paper's rule, the default) the .glb's morph targets are the
 head's retargeted Candide-3 units (``AUV11`` and, for negative values, ``AUV11_neg``), so that

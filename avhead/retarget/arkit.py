@@ -4,11 +4,11 @@ ARKit's 52 blendshape names (:data:`ARKIT_NAMES`, in the column order of Epic's 
 recordings) are what game engines and avatar tools consume. A head's *blendshapes*
 (:class:`Blendshapes`: ARKit-named vertex deltas on the head's stacked vertices) come from
 ICT-FaceKit's expression deltas (the reference rig, :func:`ict_blendshapes`) or from a glTF
-file's morph targets ((:func:`glb_blendshapes`).
+file's morph targets (:func:`glb_blendshapes`).
 
 :class:`ArkitSolver` is fitted once per head: over the mouth region, the head's blendshape
 deltas ``B`` (3m x K) and the retargeted Candide-3 unit displacements ``R`` (3m x k) give the
-Gram matrix ``G = BᵀB`` and ``C = BᵀR``; a frame of unit values ``u`` then has the weights
+Gram matrix ``G = BᵀB`` and ``C = BᵀR``; a frame of unit values ``u`` then has the weights::
 
     w = argmin_{w in [0, 1]^K} |B w - R u|²  =  argmin |Lᵀ w - L⁻¹ C u|²,   G = L Lᵀ,
 
