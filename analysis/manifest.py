@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.responses import CONDITIONS, Responses
-from avhead.errors import AnalysisError
 from avhead.validation import json_digest, read_versioned_json, sha256_file
+from perceptual.vocabulary import STIMULI_FORMAT, STIMULI_VERSION
 
 __all__ = ["Manifest", "load_manifest", "check_responses", "manifest_labels"]
 
@@ -59,7 +60,7 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
     if not path.is_file():
         raise AnalysisError(f"manifest {path} does not exist")
     data = read_versioned_json(
-        path, format="avhead-stimuli", version=1, what="manifest", error=AnalysisError
+        path, format=STIMULI_FORMAT, version=STIMULI_VERSION, what="manifest", error=AnalysisError
     )
     digest = json_digest(data, exclude=("seal",))
     seal = data.get("seal")
@@ -205,7 +206,7 @@ def manifest_labels(manifest: Manifest):
     """
     import tomllib
 
-    from analysis.phonetics import LabelSet, label_set_names, named_label_set
+    from perceptual.phonetics import LabelSet, label_set_names, named_label_set
 
     if manifest.protocol_text:
         try:

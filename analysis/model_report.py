@@ -3,7 +3,7 @@ distribution over utterances, and a Fig. 5-style plot (waveform on top, the visu
 vs estimated below).
 
 :func:`write_model_report` takes an :class:`analysis.model_eval.ModelEvaluation` and writes
-(atomically, see :mod:`analysis._folder`)::
+(atomically, see :func:`avhead.validation.atomic_folder`)::
 
     REPORT/
       report.html                self-contained (images embedded)
@@ -28,9 +28,9 @@ import numpy as np
 import pandas as pd
 
 from analysis import tables
+from analysis.errors import AnalysisError
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 from avhead.validation import atomic_folder, sha256_file
 
 __all__ = [
@@ -294,7 +294,8 @@ def write_model_report(
     utterances the model has seen (see :func:`training_overlap`).
     """
     from analysis.figures import save_figure
-    from analysis.report import _html_page, _img
+    from analysis.report_builder import embedded_image as _img
+    from analysis.report_builder import html_page as _html_page
     from avhead.corpus.format import Corpus
 
     if corpus is None:

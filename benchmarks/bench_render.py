@@ -35,6 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from avhead.data import portable_path
+
+ROOT = Path(__file__).resolve().parents[1]
+
 OUT = Path(__file__).resolve().parent / "results" / "bench_render.json"
 
 
@@ -47,9 +51,9 @@ def _jaw(n: int) -> np.ndarray:
 
 
 def bench_head(name: str, repeats: int, candide) -> dict:
-    from avhead.calibration import auto_calibrate
-    from avhead.head import load_head
-    from avhead.render import HeadRenderer, face_camera
+    from avhead.face.calibration import auto_calibrate
+    from avhead.face.head import load_head
+    from avhead.face.render import HeadRenderer, face_camera
     from avhead.retarget import build_rig
 
     head = load_head(name)
@@ -96,7 +100,7 @@ def bench_head(name: str, repeats: int, candide) -> dict:
 
 
 def bench_video(rig, repeats: int) -> float:
-    from avhead.animation import write_talking_head
+    from avhead.face.animation import write_talking_head
 
     rate = 16000
     audio = 0.1 * np.sin(2 * np.pi * 150 * np.arange(3 * rate) / rate)
@@ -123,11 +127,11 @@ def bench_model(model: Path | None, speech: Path, head: str, repeats: int) -> fl
     with tempfile.TemporaryDirectory() as tmp:
         if model is None:
             from avhead.synthetic import make_synthetic_corpus
-            from avhead.training import train_model
+            from avhead.training import TrainingSettings, train_model
 
             corpus = make_synthetic_corpus(Path(tmp) / "corpus", n_utterances=24)
             model = Path(tmp) / "synthetic.avhmm"
-            train_model(corpus, n_states=28, n_mixtures=5, n_iter=15).save(model)
+            train_model(corpus, settings=TrainingSettings(n_iter=15)).save(model)
         argv = ["animate", str(speech), "--model", str(model), "--head", head, "-q", "-o"]
         cli([*argv, str(Path(tmp) / "warm.mp4")])  # fills the rig cache
         best = np.inf
@@ -182,8 +186,10 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
         "animate_with_model_s": end_to_end,
         "animate_with_model": {
-            "speech": str(speech),
-            "model": str(args.model) if args.model else "synthetic talker, N=28, M=5",
+            "speech": portable_path(speech, base=ROOT),
+            "model": portable_path(args.model, base=ROOT)
+            if args.model
+            else "synthetic talker, N=28, M=5",
         },
         "targets": {
             "rig_setup_s_ict": 5.0,

@@ -1,8 +1,8 @@
 """The protocol schema (version 1): keys, types, ranges and cross-field rules.
 
-:func:`build_protocol` turns a parsed TOML document into a :class:`~perceptual.protocol.Protocol`,
-recording every problem in a :class:`~perceptual._validate.Validator`. The schema is documented
-in ``docs/protocols.md``.
+:func:`build_protocol` turns a parsed TOML document into a
+:class:`~perceptual.protocol_spec.Protocol`, recording every problem in a
+:class:`~avhead.validation.Validator`. The schema is documented in ``docs/protocols.md``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from types import MappingProxyType
 from typing import Any
 
 from avhead.validation import Validator, kind_name
-from perceptual.protocol import (
+from perceptual.protocol_spec import (
     AUDIO_ONLY_SHOWS,
     CONDITIONS,
     FIELD_KINDS,
@@ -93,7 +93,7 @@ OUTPUT_KEYS = (
     "background",
     "face_margin",
 )
-HEAD_KEYS = ("name", "calibration", "fill")
+HEAD_KEYS = ("name", "calibration", "fill", "drive")
 TOKEN_KEYS = (
     "source",
     "path",
@@ -166,6 +166,7 @@ def build_protocol(
         name=v.get(head_t, "name", "head", "str", ""),
         calibration=v.get(head_t, "calibration", "head", "str", ""),
         fill=v.get(head_t, "fill", "head", "float", HeadSpec().fill, minimum=0.1, maximum=3.0),
+        drive=v.get(head_t, "drive", "head", "str", "", choices=("retarget", "blendshapes")),
     )
     model_t = v.table(raw, "model", "")
     v.check_keys(model_t, MODEL_KEYS, "[model]")

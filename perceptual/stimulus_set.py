@@ -31,8 +31,9 @@ from types import MappingProxyType
 from typing import Any
 
 from avhead._atomic import atomic_write_text
-from avhead.errors import StimulusError
 from avhead.validation import json_digest, read_versioned_json, sha256_file
+from perceptual.errors import StimulusError
+from perceptual.vocabulary import STIMULI_FORMAT, STIMULI_VERSION
 
 __all__ = [
     "STIMULI_FORMAT",
@@ -52,8 +53,6 @@ __all__ = [
     "sha256_file",
 ]
 
-STIMULI_FORMAT = "avhead-stimuli"
-STIMULI_VERSION = 1
 MANIFEST_JSON = "manifest.json"
 MANIFEST_CSV = "manifest.csv"
 CLIPS_DIR = "clips"
@@ -299,7 +298,7 @@ def manifest_digest(meta: Mapping[str, Any]) -> str:
 
 
 def _plan_problems(stim: StimulusSet) -> list[str]:
-    from avhead.errors import ProtocolError
+    from perceptual.errors import ProtocolError
 
     try:
         protocol = stim.protocol()

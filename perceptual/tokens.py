@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from avhead.errors import StimulusError
 from avhead.validation import check_option
+from perceptual.errors import StimulusError
 
 __all__ = [
     "Token",

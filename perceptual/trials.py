@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import StimulusError
 from avhead.validation import check_int, check_option
+from perceptual.errors import StimulusError
 
 __all__ = [
     "Trial",

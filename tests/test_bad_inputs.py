@@ -23,7 +23,8 @@ import psutil
 import pytest
 
 from avhead.cli import main
-from avhead.errors import CorpusError, ProtocolError
+from avhead.errors import CorpusError
+from perceptual.errors import ProtocolError
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}

@@ -3,9 +3,10 @@ import json
 import pytest
 
 from analysis.check import baseline_from_evaluation, compare, load_baseline, write_baseline
+from analysis.errors import AnalysisError
 from analysis.model_eval import evaluate_model
 from avhead.cli import main
-from avhead.errors import AnalysisError, ConfigError
+from avhead.errors import ConfigError
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-
 from analysis.phonetics import LabelSet
+
 from analysis.responses import load_responses, responses_from_frame
 from analysis.simulate import simulate_responses
 from analysis.stats import cluster_logit, gee_logit
@@ -29,7 +29,7 @@ def test_simulated_report_says_so_everywhere(simulated_csv, tmp_path, capsys):
     assert "Table 1 (6 SIMULATED participants" in printed
     page = (out / "report.html").read_text(encoding="utf-8")
     assert "<title>Intelligibility report — SIMULATED participants</title>" in page
-    assert '<p class="simulated"><strong>SIMULATED</strong>' in page
+    assert '<p class="banner">SIMULATED: these responses come from simulated' in page
     assert "SIMULATED participants, not data. Average intelligibility" in page  # Table 1 caption
     assert "SIMULATED participants" in (out / "table1.tex").read_text(encoding="utf-8")
     assert json.loads((out / "report.json").read_text())["kind"] == "simulated"

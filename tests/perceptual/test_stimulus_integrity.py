@@ -122,7 +122,7 @@ def test_practice_clips_must_be_the_planned_ones(built, tmp_path, capsys):
 
 
 def test_altered_manifest_is_refused_on_load(built, tmp_path):
-    from avhead.errors import StimulusError
+    from perceptual.errors import StimulusError
 
     out = _copy(built, tmp_path)
     _edit(out, lambda m: m["clips"][0].update(measured_snr_db=-3.0), reseal=False)

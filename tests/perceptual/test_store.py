@@ -8,7 +8,8 @@ import stat
 import pandas as pd
 import pytest
 
-from avhead.errors import ConfigError, StoreError
+from avhead.errors import ConfigError
+from perceptual.errors import StoreError
 from perceptual.store import (
     CSV_COLUMNS,
     ResponseStore,
