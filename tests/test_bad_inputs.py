@@ -193,7 +193,15 @@ def test_read_only_check_update_baseline(read_only, synthetic_corpus, synthetic_
 
 
 def test_read_only_report(read_only, responses_csv):
-    args = ["report", str(responses_csv), "-o", f"{read_only}/report", "--resamples", "200"]
+    args = [
+        "report",
+        "responses",
+        str(responses_csv),
+        "-o",
+        f"{read_only}/report",
+        "--resamples",
+        "200",
+    ]
     proc = _run(args, unprivileged=True)
     assert proc.returncode == 2, proc.stderr
     _one_line_error(proc.stderr, "Permission denied")

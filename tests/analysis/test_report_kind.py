@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from analysis.phonetics import LabelSet
 
 from analysis.responses import load_responses, responses_from_frame
 from analysis.simulate import simulate_responses
 from analysis.stats import cluster_logit, gee_logit
 from avhead.cli import main
+from perceptual.phonetics import LabelSet
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,9 @@ def simulated_csv(tmp_path_factory):
 
 def test_simulated_report_says_so_everywhere(simulated_csv, tmp_path, capsys):
     out = tmp_path / "report"
-    assert main(["report", str(simulated_csv), "-o", str(out), "--resamples", "200"]) == 0
+    assert (
+        main(["report", "responses", str(simulated_csv), "-o", str(out), "--resamples", "200"]) == 0
+    )
     printed = capsys.readouterr().out
     assert "Table 1 (6 SIMULATED participants" in printed
     page = (out / "report.html").read_text(encoding="utf-8")
@@ -39,7 +41,7 @@ def test_human_report_is_not_marked(simulated_csv, tmp_path, capsys):
     human = tmp_path / "human.csv"
     human.write_text(simulated_csv.read_text().replace(",simulated", ",human"))
     out = tmp_path / "report"
-    assert main(["report", str(human), "-o", str(out), "--resamples", "200"]) == 0
+    assert main(["report", "responses", str(human), "-o", str(out), "--resamples", "200"]) == 0
     assert "SIMULATED" not in capsys.readouterr().out
     assert "SIMULATED" not in (out / "report.html").read_text(encoding="utf-8")
     assert json.loads((out / "report.json").read_text())["kind"] == "human"

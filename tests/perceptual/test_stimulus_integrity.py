@@ -140,6 +140,7 @@ def test_rerun_leaves_the_manifest_byte_identical(built, project, tmp_path):
     assert (out / "manifest.json").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_killed_build_gives_the_manifest_of_a_clean_build(project, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SOURCE_DATE_EPOCH": "1700000000"}
     clean = tmp_path / "clean"
@@ -161,7 +162,7 @@ def test_killed_build_gives_the_manifest_of_a_clean_build(project, tmp_path):
 def test_report_refuses_responses_of_another_manifest(built, project, tmp_path, capsys):
     store = tmp_path / "r.sqlite"
     assert main(["-q", "experiment", "simulate", str(built), "-o", str(store)]) == 0
-    report = ["-q", "report", str(store), "--resamples", "200"]
+    report = ["-q", "report", "responses", str(store), "--resamples", "200"]
     assert main([*report, "-o", str(tmp_path / "ok"), "--manifest", str(built)]) == 0
     capsys.readouterr()
     # the same protocol built again another day: same clip ids, another manifest
