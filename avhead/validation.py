@@ -69,7 +69,24 @@ def suggest(value: object, choices: Iterable[str]) -> str:
 def check_option(
     name: str, value: Any, choices: Iterable[Any], *, error: ErrorType = ConfigError
 ) -> Any:
-    """``value`` if it is one of ``choices``, else ``error`` naming them (with a suggestion)."""
+    """``value`` if it is one of ``choices``, else ``error`` naming them (with a suggestion).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name in the message (``"--method"``, ``"scoring"``).
+    value : object
+        The value given.
+    choices : iterable
+        The allowed values.
+    error : type, optional
+        The exception class (default :class:`~avhead.errors.ConfigError`).
+
+    Returns
+    -------
+    object
+        ``value``.
+    """
     choices = tuple(choices)
     if value not in choices:
         listing = ", ".join(str(c) for c in choices)
@@ -106,7 +123,23 @@ def check_int(
     maximum: int | None = None,
     error: ErrorType = ConfigError,
 ) -> int:
-    """``int(value)`` when it is an integer (not a bool) in ``[minimum, maximum]``."""
+    """``int(value)`` when it is an integer (not a bool) in ``[minimum, maximum]``.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name in the message.
+    value : object
+        The value given (a Python or numpy integer).
+    minimum, maximum : int, optional
+        Inclusive bounds.
+    error : type, optional
+        The exception class (default :class:`~avhead.errors.ConfigError`).
+
+    Returns
+    -------
+    int
+    """
     ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
     if not ok or not _in_range(value, minimum, maximum, None, None):
         raise error(
@@ -126,9 +159,26 @@ def check_number(
     finite: bool = True,
     error: ErrorType = ConfigError,
 ) -> float:
-    """``float(value)`` when it is a real number in the range (``above``/``below``: exclusive).
+    """``float(value)`` when it is a real number in the range.
 
-    ``finite=False`` also accepts infinities (never NaN).
+    Parameters
+    ----------
+    name : str
+        The argument's name in the message.
+    value : object
+        The value given (not a bool, never NaN).
+    minimum, maximum : float, optional
+        Inclusive bounds.
+    above, below : float, optional
+        Exclusive bounds.
+    finite : bool
+        Refuse infinities (default); ``False`` accepts them.
+    error : type, optional
+        The exception class (default :class:`~avhead.errors.ConfigError`).
+
+    Returns
+    -------
+    float
     """
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
     x = float(value) if ok else math.nan
@@ -154,7 +204,27 @@ def check_format(
     what: str = "",
     error: ErrorType = ConfigError,
 ) -> dict[str, Any]:
-    """``data`` if it is an object whose ``format`` and ``version`` are the expected ones."""
+    """``data`` if it is an object whose ``format`` and ``version`` are the expected ones.
+
+    Parameters
+    ----------
+    data : object
+        A parsed JSON document.
+    format : str
+        The expected ``format`` field.
+    version : int or str
+        The expected ``version`` field.
+    where : str or path
+        The file or source named in the message.
+    what : str, optional
+        What the document is ("corpus", "baseline"), for the message.
+    error : type, optional
+        The exception class (default :class:`~avhead.errors.ConfigError`).
+
+    Returns
+    -------
+    dict
+    """
     what = f"{what} " if what else ""
     if not isinstance(data, Mapping) or data.get("format") != format:
         found = data.get("format") if isinstance(data, Mapping) else type(data).__name__
@@ -175,7 +245,19 @@ def read_versioned_json(
     what: str = "",
     error: ErrorType = ConfigError,
 ) -> dict[str, Any]:
-    """Read the JSON object in ``path`` and check its ``format`` and ``version`` fields."""
+    """Read the JSON object in ``path`` and check its ``format`` and ``version`` fields.
+
+    Parameters
+    ----------
+    path : path
+        The JSON file (a missing file, a folder or invalid JSON is ``error``).
+    format, version, what, error
+        As for :func:`check_format`.
+
+    Returns
+    -------
+    dict
+    """
     path = Path(path)
     label = f"{what} {path}" if what else str(path)
     if not path.exists():
@@ -200,7 +282,22 @@ def sha256_file(
     chunk: int = 1 << 20,
     on_bytes: Callable[[int], object] | None = None,
 ) -> str:
-    """Hex sha256 of a file's bytes (read in chunks; ``on_bytes(n)`` after each chunk)."""
+    """Hex sha256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    chunk : int
+        Bytes read at a time.
+    on_bytes : callable, optional
+        Called with the size of each chunk read (e.g. a progress bar's ``update``).
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         while block := fh.read(chunk):
