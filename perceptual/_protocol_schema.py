@@ -13,6 +13,7 @@ from types import MappingProxyType
 from typing import Any
 
 from perceptual._validate import Validator, kind_name
+from perceptual.adaptive import ADAPTIVE_METHODS, AdaptiveSpec
 from perceptual.protocol import (
     AUDIO_ONLY_SHOWS,
     CONDITIONS,
@@ -22,6 +23,7 @@ from perceptual.protocol import (
     NEEDS_HEAD,
     NEEDS_MODEL,
     NOISE_TYPES,
+    PROCEDURES,
     PROTOCOL_VERSION,
     RANDOMISATIONS,
     SNR_RANGE_DB,
@@ -67,6 +69,25 @@ TOP_KEYS = (
     "head",
     "tokens",
     "model",
+    "procedure",
+    "adaptive",
+)
+ADAPTIVE_KEYS = (
+    "method",
+    "target",
+    "start_snr_db",
+    "min_snr_db",
+    "max_snr_db",
+    "snr_step_db",
+    "max_trials",
+    "stop_reversals",
+    "down",
+    "step_db",
+    "initial_step_db",
+    "initial_reversals",
+    "threshold_reversals",
+    "quest_spreads_db",
+    "quest_lapse",
 )
 RESPONSE_KEYS = ("rows", "columns", "labels", "display")
 PRACTICE_KEYS = ("trials", "feedback", "condition", "snr_db")
@@ -126,7 +147,26 @@ def build_protocol(
     seed = v.get(raw, "seed", "", "int", 0, required=True, minimum=0)
     participants = v.get(raw, "participants", "", "int", 1, minimum=1)
     conditions = v.get(raw, "conditions", "", "str_list", CONDITIONS, check=_check_conditions)
-    snrs = v.get(raw, "snrs_db", "", "float_list", (), required=True, check=_check_snrs)
+    procedure = v.get(raw, "procedure", "", "str", "fixed", choices=PROCEDURES)
+    adaptive_raw = v.table(raw, "adaptive", "")
+    if procedure == "adaptive":
+        if "snrs_db" in raw:
+            v.error(
+                'snrs_db must not be given when procedure = "adaptive": the SNRs are the grid '
+                "[adaptive] min_snr_db to max_snr_db in snr_step_db steps"
+            )
+        if "repetitions" in raw or "randomisation" in raw:
+            v.error(
+                'repetitions and randomisation do not apply when procedure = "adaptive" (the '
+                "tracks are interleaved at random; [adaptive] max_trials sets their length)"
+            )
+        snrs = ()
+    else:
+        if adaptive_raw:
+            v.error(
+                '[adaptive] is given but procedure is not "adaptive" (add procedure = "adaptive")'
+            )
+        snrs = v.get(raw, "snrs_db", "", "float_list", (), required=True, check=_check_snrs)
     repetitions = v.get(raw, "repetitions", "", "int", 1, minimum=1)
     randomisation = v.get(raw, "randomisation", "", "str", "full", choices=RANDOMISATIONS)
     instructions = v.get(raw, "instructions", "", "str", _DEFAULT_INSTRUCTIONS)
@@ -169,6 +209,14 @@ def build_protocol(
     model = ModelSpec(path=v.get(model_t, "path", "model", "str", ""))
 
     tokens = _tokens(raw.get("tokens"), v, response)
+    adaptive = None
+    if procedure == "adaptive":
+        adaptive = _adaptive(adaptive_raw, v, n_labels=len(response.labels))
+        if adaptive is not None:
+            snrs = tuple(float(x) for x in adaptive.grid)
+            problem = _check_snrs(snrs)
+            if problem:
+                v.error(f"the adaptive SNR grid {problem}")
 
     protocol = Protocol(
         name=name,
@@ -196,6 +244,8 @@ def build_protocol(
         model=model,
         path=path,
         text=text,
+        procedure=procedure,
+        adaptive=adaptive,
     )
     # Cross-field rules.
     for cond in protocol.conditions:
@@ -217,6 +267,36 @@ def build_protocol(
             f"conditions ({', '.join(protocol.conditions)})"
         )
     return protocol
+
+
+def _adaptive(t: dict[str, Any], v: Validator, *, n_labels: int) -> AdaptiveSpec | None:
+    v.check_keys(t, ADAPTIVE_KEYS, "[adaptive]")
+    d = AdaptiveSpec()
+    s = "adaptive"
+    spec = AdaptiveSpec(
+        method=v.get(t, "method", s, "str", d.method, choices=ADAPTIVE_METHODS),
+        target=v.get(t, "target", s, "float", d.target, minimum=0.0, maximum=1.0),
+        start_snr_db=v.get(t, "start_snr_db", s, "float", d.start_snr_db),
+        min_snr_db=v.get(t, "min_snr_db", s, "float", d.min_snr_db, minimum=-40.0, maximum=40.0),
+        max_snr_db=v.get(t, "max_snr_db", s, "float", d.max_snr_db, minimum=-40.0, maximum=40.0),
+        snr_step_db=v.get(t, "snr_step_db", s, "float", d.snr_step_db, minimum=0.1, maximum=20.0),
+        max_trials=v.get(t, "max_trials", s, "int", d.max_trials, minimum=5, maximum=1000),
+        stop_reversals=v.get(t, "stop_reversals", s, "int", d.stop_reversals, minimum=0),
+        down=v.get(t, "down", s, "int", d.down, minimum=1, maximum=5),
+        step_db=v.get(t, "step_db", s, "float", d.step_db, minimum=0.1, maximum=20.0),
+        initial_step_db=v.get(
+            t, "initial_step_db", s, "float", d.initial_step_db, minimum=0.1, maximum=40.0
+        ),
+        initial_reversals=v.get(t, "initial_reversals", s, "int", d.initial_reversals, minimum=0),
+        threshold_reversals=v.get(
+            t, "threshold_reversals", s, "int", d.threshold_reversals, minimum=2
+        ),
+        quest_spreads_db=tuple(v.get(t, "quest_spreads_db", s, "float_list", d.quest_spreads_db)),
+        quest_lapse=v.get(t, "quest_lapse", s, "float", d.quest_lapse, minimum=0.0, maximum=0.2),
+    )
+    for problem in spec.problems(n_labels=n_labels):
+        v.error(problem)
+    return spec
 
 
 def _ascii_name(value: str) -> str | None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from avhead.errors import ProtocolError
+from perceptual.adaptive import AdaptiveSpec
 
 __all__ = [
     "CONDITIONS",
@@ -52,6 +53,7 @@ LEVEL_REFERENCES = ("noise", "speech", "mixture")
 AUDIO_ONLY_SHOWS = ("still_head", "blank")
 TOKEN_SOURCES = ("grid", "folder")
 FOLDER_LABELLING = ("filename", "csv")
+PROCEDURES = ("fixed", "adaptive")
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,6 +197,13 @@ class Protocol:
     model: ModelSpec = field(default_factory=ModelSpec)
     path: Path | None = None
     text: str = ""
+    procedure: str = "fixed"
+    adaptive: AdaptiveSpec | None = None
+
+    @property
+    def is_adaptive(self) -> bool:
+        """``procedure = "adaptive"``: one SNR track per condition (``snrs_db`` is its grid)."""
+        return self.procedure == "adaptive"
 
     @property
     def base_dir(self) -> Path:
@@ -217,7 +226,12 @@ class Protocol:
 
     @property
     def n_main_trials(self) -> int:
-        """Trials per participant if every label has one token (tokens x conditions x SNRs)."""
+        """Trials per participant if every label has one token (tokens x conditions x SNRs).
+
+        Adaptive protocols: the most trials a session can have (conditions x max_trials).
+        """
+        if self.is_adaptive and self.adaptive is not None:
+            return len(self.conditions) * self.adaptive.max_trials
         return (
             len(self.response.labels) * len(self.conditions) * len(self.snrs_db) * self.repetitions
         )

@@ -86,6 +86,7 @@ class Session:
         if trial is None:
             raise StoreError(f"session {self.session_id} is complete: no trial left to answer")
         start = time.perf_counter()
+        presented = self._presented(trial)
         stored = self.store.record_response(
             self.session_id,
             trial.index,
@@ -95,14 +96,33 @@ class Session:
             trial_onset_utc=trial_onset_utc or utc_now(),
             clip_onset_ms=clip_onset_ms,
             av_offset_ms=av_offset_ms,
+            presented=presented,
         )
         self.commit_ms.append((time.perf_counter() - start) * 1000.0)
         self._answered.add(trial.index)
+        self._after_record(trial, stored)
         self._next = self._first_unanswered(trial.index + 1)
         if self._next is None:
             self.store.set_status(self.session_id, "completed", detail=f"{len(self.trials)} trials")
             self.info = self.store.get_session(self.session_id) or self.info
         return stored
+
+    def upcoming(self) -> Trial | None:
+        """The trial after :attr:`current` if it is known before the current answer (to preload).
+
+        For a fixed list that is simply the next planned trial.
+        """
+        trial = self.current
+        if trial is None or trial.index + 1 >= len(self.trials):
+            return None
+        return self.trials[trial.index + 1]
+
+    def _presented(self, trial: Trial) -> tuple[str, str, float] | None:
+        """What the store records as presented for ``trial`` (adaptive sessions only)."""
+        return None
+
+    def _after_record(self, trial: Trial, stored: Response) -> None:
+        """Hook after an answer is stored (adaptive sessions update their tracks)."""
 
     def log_event(self, kind: str, detail: str = "") -> None:
         self.store.log_event(self.session_id, kind, detail)
@@ -138,6 +158,8 @@ def start_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    protocol: Any = None,
+    stimulus_set: Any = None,
 ) -> Session:
     """Create the session of ``participant`` or, with ``resume=True``, continue it.
 
@@ -168,6 +190,12 @@ def start_session(
             kind=kind,
         )
         _log.info("participant %s: new session %s", participant, record.session)
+        if record.randomisation == "adaptive":
+            from perceptual.adaptive_session import AdaptiveSession
+
+            return AdaptiveSession.from_record(
+                store, record, protocol=protocol, stimulus_set=stimulus_set
+            )
         return Session(store, record)
     done = store.n_answered(existing.session)
     if not resume:
@@ -193,11 +221,17 @@ def start_session(
                 f"cannot resume participant {participant}: the session was started with another "
                 f"{what} (sha256 {theirs[:12]}..., now {ours[:12]}...)"
             )
-    return resume_session(store, participant)
+    return resume_session(store, participant, protocol=protocol, stimulus_set=stimulus_set)
 
 
-def resume_session(store: ResponseStore, participant: str) -> Session:
-    """Continue the stored session of ``participant`` at its first unanswered trial."""
+def resume_session(
+    store: ResponseStore, participant: str, *, protocol: Any = None, stimulus_set: Any = None
+) -> Session:
+    """Continue the stored session of ``participant`` at its first unanswered trial.
+
+    An adaptive session recomputes its tracks from the stored trials; it needs its protocol and
+    stimulus set, which are read from the session's stimulus folder when not given.
+    """
     existing = store.find_session(participant)
     if existing is None:
         raise StoreError(f"cannot resume: participant {participant} has no session in {store.path}")
@@ -212,6 +246,12 @@ def resume_session(store: ResponseStore, participant: str) -> Session:
     )
     record = store.get_session(existing.session)
     assert record is not None
+    if record.randomisation == "adaptive":
+        from perceptual.adaptive_session import AdaptiveSession
+
+        return AdaptiveSession.from_record(
+            store, record, protocol=protocol, stimulus_set=stimulus_set
+        )
     return Session(store, record)
 
 
@@ -236,13 +276,20 @@ def open_session(
 ) -> Session:
     """:func:`start_session` for a :class:`~perceptual.protocol.Protocol` and a stimulus set.
 
-    A new session's list is planned by :func:`perceptual.trials.plan_session`.
+    A new session's list is planned by :func:`perceptual.trials.plan_session` (adaptive
+    protocols: :func:`perceptual.adaptive_session.plan_adaptive_session`).
     """
     folder = Path(stimulus_set.root)
     existing = store.find_session(participant)
     trials = None
+    adaptive = bool(getattr(protocol, "is_adaptive", False))
     if existing is None and not resume:
-        trials = plan_session(protocol, stimulus_set.clips, participant)
+        if adaptive:
+            from perceptual.adaptive_session import plan_adaptive_session
+
+            trials = plan_adaptive_session(protocol, stimulus_set.clips, participant)
+        else:
+            trials = plan_session(protocol, stimulus_set.clips, participant)
     return start_session(
         store,
         participant=participant,
@@ -252,9 +299,11 @@ def open_session(
         stimuli_sha256=manifest_sha256(folder),
         stimuli_path=str(folder.resolve()),
         seed=participant_seed(protocol.seed, participant),
-        randomisation=protocol.randomisation,
+        randomisation="adaptive" if adaptive else protocol.randomisation,
         response_labels=protocol.response.labels,
         participant_info=participant_info,
         kind=kind,
         resume=resume,
+        protocol=protocol,
+        stimulus_set=stimulus_set,
     )

@@ -485,6 +485,16 @@ class ResponseStore:
         )
         return [r[0] for r in rows]
 
+    def answered_history(self, session: str) -> list[tuple[int, str, float | None, bool]]:
+        """(trial, condition, presented SNR, correct) of the answered main trials, in order."""
+        rows = self._con.execute(
+            "SELECT t.trial, t.condition, t.snr_db, r.correct FROM trials t JOIN responses r "
+            "ON r.session = t.session AND r.trial = t.trial "
+            "WHERE t.session = ? AND t.role = 'main' ORDER BY t.trial",
+            (session,),
+        )
+        return [(r[0], r[1], r[2], bool(r[3])) for r in rows]
+
     def n_answered(self, session: str) -> int:
         return self._con.execute(
             "SELECT COUNT(*) FROM responses WHERE session = ?", (session,)
@@ -547,11 +557,16 @@ class ResponseStore:
         clip_onset_ms: float | None = None,
         av_offset_ms: float | None = None,
         response_utc: str | None = None,
+        presented: tuple[str, str, float] | None = None,
     ) -> Response:
         """Store the answer to one planned trial and commit it before returning.
 
         ``correct`` is computed here from the planned label. Raises :class:`StoreError` when the
         trial does not exist, is already answered, or ``response`` is not a response label.
+
+        ``presented`` = (stimulus id, stimulus file, SNR in dB) of an adaptive trial, whose clip
+        is chosen when it is presented: the planned row (stored without them) gets them in the
+        same transaction as the response, so the trials table then says what was presented.
         """
         record = self.get_session(session)
         if record is None:
@@ -573,11 +588,21 @@ class ResponseStore:
             raise StoreError(
                 f"session {session} has no planned trial {trial} (0..{record.n_trials - 1})"
             )
+        if presented is not None and row["stimulus_id"]:
+            raise StoreError(
+                f"trial {trial} of session {session} already has its clip ({row['stimulus_id']}); "
+                "only a trial planned without one (adaptive) takes the presented clip"
+            )
+        if presented is None and not row["stimulus_id"]:
+            raise StoreError(
+                f"trial {trial} of session {session} is adaptive: its presented clip and SNR "
+                "must be given"
+            )
         values = Response(
             session=session,
             trial=int(trial),
             participant=record.participant,
-            stimulus_id=row["stimulus_id"],
+            stimulus_id=presented[0] if presented is not None else row["stimulus_id"],
             response=response,
             correct=response == row["stimulus_label"],
             rt_ms=float(rt_ms),
@@ -589,11 +614,7 @@ class ResponseStore:
             app_version=__version__,
             protocol_sha256=record.protocol_sha256,
         )
-        try:
-            # One statement in autocommit mode = one durable transaction (WAL, synchronous=FULL).
-            self._con.execute(
-                "INSERT INTO responses VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                (
+        row_values = (
                     values.session,
                     values.trial,
                     values.participant,
@@ -608,8 +629,21 @@ class ResponseStore:
                     values.response_utc,
                     values.app_version,
                     values.protocol_sha256,
-                ),
-            )
+        )  # fmt: skip
+        insert = "INSERT INTO responses VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)"
+        try:
+            if presented is None:
+                # One statement in autocommit mode = one durable transaction (WAL, FULL sync).
+                self._con.execute(insert, row_values)
+            else:
+                with self._transaction() as con:
+                    con.execute(
+                        "UPDATE trials SET stimulus_id = ?, stimulus_file = ?, snr_db = ? "
+                        "WHERE session = ? AND trial = ? AND stimulus_id = ''",
+                        (str(presented[0]), str(presented[1]), float(presented[2]), session,
+                         int(trial)),
+                    )  # fmt: skip
+                    con.execute(insert, row_values)
         except sqlite3.IntegrityError as exc:
             raise StoreError(
                 f"trial {trial} of session {session} is already answered ({exc})"

@@ -342,10 +342,12 @@ class ExperimentWindow(QMainWindow):
             self.player.preload(self._clip_path(upcoming))
 
     def _upcoming(self) -> Trial | None:
-        session, trial = self.session, self._trial
-        assert session is not None and trial is not None
-        following = trial.index + 1
-        return session.trials[following] if following < len(session.trials) else None
+        # The next trial if it is known before this answer (an adaptive session's next trial
+        # of the same track is not: its clip is then opened after the answer, during the blank
+        # and the fixation).
+        session = self.session
+        assert session is not None and self._trial is not None
+        return session.upcoming()
 
     def _on_answer(self, label: str, how: str) -> None:
         if self.phase != "response":

@@ -72,20 +72,34 @@ def protocol_text(
     break_every: int = 10,
     randomisation: str = "full",
     seed: int = 5,
+    adaptive: dict | None = None,
 ) -> str:
-    """A valid protocol TOML (docs/protocols.md) for a tiny stimulus set."""
+    """A valid protocol TOML (docs/protocols.md) for a tiny stimulus set.
+
+    ``adaptive``: the keys of an ``[adaptive]`` table (``procedure = "adaptive"``; no
+    ``snrs_db`` or ``randomisation`` then).
+    """
 
     def toml_list(items):
         return "[" + ", ".join(json.dumps(x) for x in items) + "]"
 
     display = '[response.display]\nsh = "ʃ"\n' if "sh" in rows else ""
+    if adaptive is None:
+        design = (
+            f'snrs_db = {toml_list([float(x) for x in snrs])}\nrandomisation = "{randomisation}"'
+        )
+        adaptive_table = ""
+    else:
+        design = 'procedure = "adaptive"'
+        adaptive_table = "[adaptive]\n" + "".join(
+            f"{k} = {json.dumps(v)}\n" for k, v in adaptive.items()
+        )
 
     return f"""version = 1
 name = "{name}"
 seed = {seed}
 conditions = {toml_list(conditions)}
-snrs_db = {toml_list([float(x) for x in snrs])}
-randomisation = "{randomisation}"
+{design}
 instructions = "You will see and hear a syllable in noise. Click the syllable you perceived."
 
 [response]
@@ -114,6 +128,7 @@ kind = "choice"
 choices = ["yes", "no"]
 required = false
 
+{adaptive_table}
 [tokens]
 source = "folder"
 path = "tokens"
@@ -166,7 +181,8 @@ def make_stimulus_set(
     entries = []
     fps = 25
     for n, (role, label, cond, snr) in enumerate(specs):
-        token = f"tok{label}:{n}"
+        # Adaptive sets: one token per label, rendered at every SNR of the grid.
+        token = f"tok{label}" if protocol.is_adaptive and role == "main" else f"tok{label}:{n}"
         clip_id = hashlib.sha256(f"{role}|{token}|{cond}|{snr}".encode()).hexdigest()[:16]
         rel = f"clips/{clip_id}.mp4"
         if clip_writer is None:
