@@ -29,6 +29,8 @@ __all__ = [
     "plot_cv",
     "plot_confusions",
     "plot_feature_transmission",
+    "plot_psychometric",
+    "plot_tracks",
 ]
 
 #: Line styles per condition: the paper's Fig. 6 (C_A grey dashed, C_N black dashed, C_S red
@@ -116,8 +118,15 @@ def _snr_ticks(ax, snrs: Sequence[float]) -> None:
     ax.set_xlabel("SNR (dB)")
 
 
-def plot_scores(scores: IntelligibilityScores, *, title: str | None = None):
-    """Fig. 6: mean score ± sd over participants vs SNR, one line per condition."""
+def plot_scores(
+    scores: IntelligibilityScores, *, title: str | None = None, curves: Mapping | None = None
+):
+    """Fig. 6: mean score ± sd over participants vs SNR, one line per condition.
+
+    ``curves`` (condition -> a fit with ``.curve(x)``, e.g. a pooled
+    :class:`analysis.psychometric.PsychometricFit`) draws the fitted psychometric functions
+    through the points instead of joining them with straight lines.
+    """
     fig = new_figure(6.0, 4.2)
     ax = fig.add_subplot()
     summary = scores.summary
@@ -128,6 +137,14 @@ def plot_scores(scores: IntelligibilityScores, *, title: str | None = None):
     for offset, condition in zip(offsets, conditions, strict=True):
         cell = summary[summary["condition"] == condition].sort_values("snr_db")
         style = dict(CONDITION_STYLE[condition])
+        fit = curves.get(condition) if curves else None
+        if fit is not None:
+            finite = [s for s in snrs if np.isfinite(s)]
+            lo, hi = min(finite), max(finite)
+            pad = 0.12 * ((hi - lo) or 5.0)
+            xs = np.linspace(lo - pad, hi + pad, 200)
+            ax.plot(xs, fit.curve(xs), color=style["color"], linestyle=style["linestyle"], lw=1.6)
+            style["linestyle"] = "none"
         ax.errorbar(
             cell["snr_db"] + offset,
             cell["mean"],
@@ -283,4 +300,135 @@ def plot_feature_transmission(features: pd.DataFrame, *, levels: Sequence[str] |
     axes[0].set_ylabel("relative information transmitted $T/H$")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    return fig
+
+
+def plot_psychometric(fits, *, title: str | None = None):
+    """Fitted psychometric functions over the pooled data, thresholds marked (Fig. 6, fitted).
+
+    ``fits`` is :class:`analysis.psychometric.ConditionFits`. Points: the proportion correct of
+    all participants' trials at each SNR, their area proportional to the number of trials.
+    Curves: the pooled fits. At the target proportion correct each condition's threshold is
+    marked with its 95 % interval.
+    """
+    fig = new_figure(6.4, 4.4)
+    ax = fig.add_subplot()
+    pooled = fits.pooled
+    xs_all = np.concatenate([f.x[f.n > 0] for f in pooled.values()]) if pooled else np.zeros(1)
+    lo, hi = float(xs_all.min()), float(xs_all.max())
+    pad = 0.05 * ((hi - lo) or 5.0)
+    xs = np.linspace(lo - pad, hi + pad, 300)
+    n_max = max((float(f.n.max()) for f in pooled.values()), default=1.0)
+    for i, (cond, fit) in enumerate(
+        sorted(pooled.items(), key=lambda kv: list(CONDITION_STYLE).index(kv[0]))
+    ):
+        style = dict(CONDITION_STYLE.get(cond, {"color": "C0", "linestyle": "-", "marker": "o"}))
+        label = CONDITION_NAMES.get(cond, cond)
+        used = fit.n > 0
+        ax.scatter(
+            fit.x[used],
+            fit.k[used] / fit.n[used],
+            s=8 + 70 * fit.n[used] / n_max,
+            color=style["color"],
+            marker=style.get("marker", "o"),
+            alpha=0.55,
+            linewidths=0,
+        )
+        thr = fit.threshold
+        ax.plot(
+            xs,
+            fit.curve(xs),
+            color=style["color"],
+            linestyle=style["linestyle"],
+            lw=1.8,
+            label=f"{label}: {thr:.1f} dB",
+        )
+        lo_t, hi_t = fit.ci.get("threshold", (np.nan, np.nan))
+        y = fit.target - 0.025 * (i - 1.5)
+        if np.isfinite(thr):
+            ax.errorbar(
+                [thr],
+                [y],
+                xerr=[[thr - lo_t], [hi_t - thr]] if np.isfinite(lo_t) else None,
+                color=style["color"],
+                marker="|",
+                markersize=10,
+                capsize=3,
+                lw=1.2,
+            )
+    ax.axhline(fits.target, color="0.6", lw=0.8, linestyle=":")
+    ax.axhline(fits.guess, color="0.75", lw=0.8, linestyle="-")
+    ax.text(xs[0], fits.guess + 0.01, f"chance 1/{round(1 / fits.guess)}", fontsize=8, color="0.4")
+    ax.text(xs[0], fits.target + 0.01, f"target {fits.target:.3g}", fontsize=8, color="0.4")
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("SNR (dB)")
+    ax.set_ylabel("proportion correct")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(
+        loc="lower right", fontsize=8, frameon=True, title="threshold at target", title_fontsize=8
+    )
+    n_p = len({p for (_, p) in fits.per_participant})
+    ax.set_title(title or f"Psychometric functions, pooled over {n_p} participants", fontsize=11)
+    return fig
+
+
+def plot_tracks(
+    tracks: pd.DataFrame, *, participants: Sequence[str] | None = None, max_panels: int = 6
+):
+    """Adaptive tracks: SNR against trial per condition, one panel per participant.
+
+    Filled markers are correct answers, open ones wrong; reversals are ringed in black.
+    """
+    parts = (
+        list(participants) if participants is not None else sorted(tracks["participant"].unique())
+    )
+    parts = parts[:max_panels]
+    n_cols = 2 if len(parts) > 1 else 1
+    n_rows = int(np.ceil(len(parts) / n_cols))
+    fig = new_figure(5.0 * n_cols, 2.6 * n_rows + 0.4)
+    axes = np.atleast_1d(
+        fig.subplots(n_rows, n_cols, sharex=True, sharey=True, squeeze=False)
+    ).ravel()
+    for ax, part in zip(axes, parts, strict=False):
+        sub = tracks[tracks["participant"] == part]
+        for cond in CONDITION_STYLE:
+            t = sub[sub["condition"] == cond]
+            if t.empty:
+                continue
+            style = CONDITION_STYLE[cond]
+            col = style["color"]
+            ax.plot(
+                t["step"],
+                t["snr_db"],
+                color=col,
+                linestyle=style["linestyle"],
+                lw=1.1,
+                label=CONDITION_NAMES[cond],
+            )
+            ok = t["correct"].to_numpy(bool)
+            ax.scatter(t["step"][ok], t["snr_db"][ok], color=col, s=12, zorder=3)
+            ax.scatter(
+                t["step"][~ok], t["snr_db"][~ok], facecolors="white", edgecolors=col, s=12, zorder=3
+            )
+            rev = t["reversal"].to_numpy(bool)
+            ax.scatter(
+                t["step"][rev],
+                t["snr_db"][rev],
+                facecolors="none",
+                edgecolors="black",
+                s=55,
+                linewidths=0.9,
+                zorder=4,
+            )
+        ax.set_title(str(part), fontsize=9)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[len(parts) :]:
+        ax.set_visible(False)
+    for ax in axes[-n_cols:]:
+        ax.set_xlabel("trial of the track")
+    for ax in axes[::n_cols]:
+        ax.set_ylabel("SNR (dB)")
+    axes[0].legend(fontsize=7, loc="upper right")
+    fig.suptitle("Adaptive tracks (filled: correct, open: wrong, ringed: reversal)", fontsize=10)
     return fig

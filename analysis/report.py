@@ -95,6 +95,9 @@ class ResponseAnalysis:
     manifest: Manifest | None
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    #: Psychometric fits, thresholds and visual benefit in dB
+    #: (:class:`analysis.threshold_report.ThresholdAnalysis`), or None when they failed.
+    thresholds: object | None = None
 
 
 def _item_table(responses: Responses) -> pd.DataFrame:
@@ -117,8 +120,15 @@ def analyse_responses(
     n_resamples: int = 9999,
     seed: int = 0,
     expand: bool = True,
+    target: float = 0.7071,
+    n_boot: int = 400,
+    engine: str = "ml",
 ) -> ResponseAnalysis:
-    """Compute every table of the report (scores, C_V, confusions, features, regressions)."""
+    """Compute every table of the report (scores, C_V, confusions, features, regressions).
+
+    Also the psychometric fits per condition (``target``, ``n_boot``, ``engine``: see
+    :func:`analysis.threshold_report.analyse_thresholds`).
+    """
     start = time.perf_counter()
     notes: list[str] = []
     if responses.n_practice:
@@ -168,7 +178,22 @@ def analyse_responses(
             regressions[name] = str(exc)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
             regressions[name] = f"the fit failed: {exc}"
+    from analysis.threshold_report import analyse_thresholds
+
+    thresholds = None
+    try:
+        thresholds = analyse_thresholds(
+            responses,
+            target=target,
+            n_boot=n_boot,
+            confidence=confidence,
+            seed=seed,
+            engine=engine,
+        )
+    except (AnalysisError, np.linalg.LinAlgError, ValueError) as exc:
+        notes.append(f"psychometric fits failed: {exc}")
     return ResponseAnalysis(
+        thresholds=thresholds,
         responses=responses,
         scores=scores,
         features=features,
@@ -417,7 +442,8 @@ def write_response_report(
             files.append(name)
 
         # ---- figures
-        fig = figures.plot_scores(main)
+        curves = analysis.thresholds.fits.pooled if analysis.thresholds is not None else None
+        fig = figures.plot_scores(main, curves=curves)
         figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
         files += ["fig6.png", "fig6.pdf"]
         figure_html = [_img(tmp / "fig6.png", "Fig. 6: intelligibility scores vs SNR")]
@@ -534,6 +560,16 @@ def write_response_report(
                 frame.index.name = "level, SNR"
                 body.append(tables.to_html(frame, decimals=3, caption=cap))
             body += confusion_html
+        if analysis.thresholds is not None:
+            from analysis.threshold_report import threshold_section
+
+            more, html_parts = threshold_section(analysis.thresholds, tmp, with_figure=False)
+            files += more
+            body.append(
+                '<p class="note">Fig. 6 draws the pooled psychometric fits (below) through the '
+                "points.</p>"
+            )
+            body += html_parts
         body.append("<h2>Items</h2>")
         items = analysis.items.copy()
         table = phonetic_table()
@@ -581,6 +617,16 @@ def write_response_report(
             },
             "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1_variants},
             "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
+            "thresholds": (
+                _records(analysis.thresholds.fits.threshold_table())
+                if analysis.thresholds is not None
+                else None
+            ),
+            "benefit": (
+                _records(analysis.thresholds.fits.benefit)
+                if analysis.thresholds is not None
+                else None
+            ),
             "notes": analysis.notes,
             "files": sorted([*files, MARKER]),
         }

@@ -88,7 +88,7 @@ class AdaptiveSpec:
     @property
     def grid(self) -> np.ndarray:
         """The SNR grid (dB), ascending: every SNR a track can present."""
-        n = int(round((self.max_snr_db - self.min_snr_db) / self.snr_step_db))
+        n = round((self.max_snr_db - self.min_snr_db) / self.snr_step_db)
         return np.round(self.min_snr_db + self.snr_step_db * np.arange(n + 1), 6)
 
     @property
@@ -113,8 +113,9 @@ class AdaptiveSpec:
             n = (self.max_snr_db - self.min_snr_db) / self.snr_step_db
             if abs(n - round(n)) > 1e-6:
                 out.append(
-                    f"adaptive.max_snr_db - adaptive.min_snr_db ({self.max_snr_db - self.min_snr_db:g}"
-                    f" dB) must be a whole number of adaptive.snr_step_db ({self.snr_step_db:g} dB)"
+                    f"adaptive.max_snr_db - adaptive.min_snr_db "
+                    f"({self.max_snr_db - self.min_snr_db:g} dB) must be a whole number of "
+                    f"adaptive.snr_step_db ({self.snr_step_db:g} dB)"
                 )
             elif round(n) + 1 > 161:
                 out.append(

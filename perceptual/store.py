@@ -615,21 +615,21 @@ class ResponseStore:
             protocol_sha256=record.protocol_sha256,
         )
         row_values = (
-                    values.session,
-                    values.trial,
-                    values.participant,
-                    values.stimulus_id,
-                    values.response,
-                    int(values.correct),
-                    values.rt_ms,
-                    values.input,
-                    values.trial_onset_utc,
-                    values.clip_onset_ms,
-                    values.av_offset_ms,
-                    values.response_utc,
-                    values.app_version,
-                    values.protocol_sha256,
-        )  # fmt: skip
+            values.session,
+            values.trial,
+            values.participant,
+            values.stimulus_id,
+            values.response,
+            int(values.correct),
+            values.rt_ms,
+            values.input,
+            values.trial_onset_utc,
+            values.clip_onset_ms,
+            values.av_offset_ms,
+            values.response_utc,
+            values.app_version,
+            values.protocol_sha256,
+        )
         insert = "INSERT INTO responses VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)"
         try:
             if presented is None:
@@ -640,9 +640,14 @@ class ResponseStore:
                     con.execute(
                         "UPDATE trials SET stimulus_id = ?, stimulus_file = ?, snr_db = ? "
                         "WHERE session = ? AND trial = ? AND stimulus_id = ''",
-                        (str(presented[0]), str(presented[1]), float(presented[2]), session,
-                         int(trial)),
-                    )  # fmt: skip
+                        (
+                            str(presented[0]),
+                            str(presented[1]),
+                            float(presented[2]),
+                            session,
+                            int(trial),
+                        ),
+                    )
                     con.execute(insert, row_values)
         except sqlite3.IntegrityError as exc:
             raise StoreError(

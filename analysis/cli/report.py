@@ -65,6 +65,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--resamples", type=int, default=9999, help="bootstrap resamples per interval (9999)"
     )
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (0)")
+    fit = parser.add_argument_group("psychometric fits (thresholds, visual benefit in dB)")
+    fit.add_argument(
+        "--target",
+        type=float,
+        help="proportion correct the threshold is read at (default: the adaptive protocol's "
+        "target from --manifest, else 0.7071)",
+    )
+    fit.add_argument(
+        "--boot", type=int, default=400, help="parametric-bootstrap resamples per fit (400)"
+    )
+    fit.add_argument(
+        "--psychometric-engine",
+        choices=("ml", "psignifit"),
+        default="ml",
+        help="ml: maximum likelihood + parametric bootstrap (default); psignifit: psignifit 4 "
+        "for the pooled fits (Bayesian, credible intervals; seconds per fit)",
+    )
     parser.add_argument(
         "--no-expand",
         dest="expand",
@@ -162,6 +179,12 @@ def run(args: argparse.Namespace) -> int:
 
         labels = manifest_labels(manifest)
     responses = load_responses(args.responses, labels=labels, kind=args.kind)
+    from analysis.psychometric import is_adaptive_design
+    from analysis.threshold_report import protocol_target
+
+    target = args.target if args.target is not None else (protocol_target(manifest) or 0.7071)
+    if is_adaptive_design(responses):
+        return _run_thresholds(args, responses, target=target)
     analysis = analyse_responses(
         responses,
         manifest=manifest,
@@ -169,6 +192,9 @@ def run(args: argparse.Namespace) -> int:
         n_resamples=args.resamples,
         seed=args.seed,
         expand=args.expand,
+        target=target,
+        n_boot=args.boot,
+        engine=args.psychometric_engine,
     )
     out = write_response_report(analysis, args.output, input_path=args.responses)
     table = analysis.scores["syllable"].table1()
@@ -177,6 +203,45 @@ def run(args: argparse.Namespace) -> int:
     for snr, row in table.iterrows():
         cells = " ".join(f"{row[c]:7.4f}" for c in ("C_A", "C_N", "C_S", "C_V"))
         print(f"{snr:>7g} dB {cells}")
+    if analysis.thresholds is not None:
+        _print_thresholds(analysis.thresholds.fits)
     print(f"report written to {Path(out) / 'report.html'}")
     log.info("report built in %.2f s", time.perf_counter() - start)
+    return 0
+
+
+def _print_thresholds(fits) -> None:
+    from analysis.threshold_report import benefit_display, threshold_display
+
+    shown = threshold_display(fits)
+    print(f"Thresholds (pooled fits; target {fits.target:.3g})")
+    for cond, row in shown.iterrows():
+        print(f"  {cond:<32} {row.iloc[0]:<22} slope {row.iloc[2]}")
+    ben = benefit_display(fits)
+    if len(ben):
+        print("Visual benefit (mean over participants, 95 % interval)")
+        for name, row in ben.iterrows():
+            print(f"  {name:<58} {row.iloc[0]:>9} {row.iloc[1]}")
+
+
+def _run_thresholds(args, responses, *, target: float) -> int:
+    from pathlib import Path
+
+    from analysis.threshold_report import analyse_thresholds, write_threshold_report
+
+    analysis = analyse_thresholds(
+        responses,
+        target=target,
+        n_boot=args.boot,
+        confidence=args.confidence,
+        seed=args.seed,
+        engine=args.psychometric_engine,
+    )
+    out = write_threshold_report(analysis, args.output, input_path=args.responses)
+    print(
+        f"Adaptive design: {len(responses.participants)} participants, {len(responses.trials)} "
+        "trials (no Table 1: the SNRs are not fixed)"
+    )
+    _print_thresholds(analysis.fits)
+    print(f"report written to {Path(out) / 'report.html'}")
     return 0

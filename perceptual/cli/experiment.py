@@ -80,6 +80,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--append", action="store_true", help="add to an existing store instead of refusing"
     )
     p_sim.add_argument("--csv", metavar="FILE", help="also export the responses to CSV")
+    p_sim.add_argument(
+        "--curve",
+        action="append",
+        default=[],
+        metavar="CONDITION=THRESHOLD,SPREAD",
+        help="the observers' logistic psychometric curve of a condition: 50 %% point and spread "
+        "in dB (repeatable; default: the fits to the paper's Table 1)",
+    )
+    p_sim.add_argument("--lapse", type=float, help="the observers' lapse rate (default 0.02)")
+    p_sim.add_argument(
+        "--threshold-sd",
+        type=float,
+        help="sd of the participants' threshold shifts in dB (default 1.5)",
+    )
     p_sim.set_defaults(func=run)
 
     p_exp = sub.add_parser(
@@ -190,6 +204,7 @@ def _simulate(args: argparse.Namespace) -> None:
 
     if args.participants < 1:
         raise ConfigError(f"--participants must be >= 1, got {args.participants}")
+    model = _observer_model(args)
     exp = load_experiment(args.stimuli, args.protocol)
     out = Path(args.output)
     log = logging.getLogger("avhead.experiment")
@@ -199,7 +214,7 @@ def _simulate(args: argparse.Namespace) -> None:
         with ResponseStore(out, create=False) as store:
             ids = simulate_experiment(
                 store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
-                n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                n_participants=args.participants, seed=args.seed, prefix=args.prefix, model=model,
             )  # fmt: skip
     else:
         if not out.parent.is_dir():
@@ -211,12 +226,42 @@ def _simulate(args: argparse.Namespace) -> None:
                 ids = simulate_experiment(
                     store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
                     n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                    model=model,
                 )  # fmt: skip
     log.info("%d simulated participants written to %s", len(ids), out)
     if args.csv:
         with ResponseStore(out, create=False) as store:
             store.export_csv(args.csv)
     print(f"{len(ids)} simulated participants ({ids[0]} .. {ids[-1]}) -> {out}")
+
+
+def _observer_model(args: argparse.Namespace):
+    """The simulated observers' model from --curve / --lapse / --threshold-sd (None: default)."""
+    from avhead.errors import ConfigError
+    from perceptual.observer import ObserverModel, PsychometricCurve
+    from perceptual.protocol import CONDITIONS
+
+    if not args.curve and args.lapse is None and args.threshold_sd is None:
+        return None
+    default = ObserverModel()
+    curves = dict(default.curves)
+    for text in args.curve:
+        cond, _, values = text.partition("=")
+        parts = values.split(",")
+        if cond not in CONDITIONS or len(parts) != 2:
+            raise ConfigError(
+                f"--curve expects CONDITION=THRESHOLD,SPREAD with a condition of "
+                f"{', '.join(CONDITIONS)}, got {text!r}"
+            )
+        try:
+            curves[cond] = PsychometricCurve(float(parts[0]), float(parts[1]))
+        except ValueError as exc:
+            raise ConfigError(f"--curve {text!r}: {exc}") from None
+    return ObserverModel(
+        curves=curves,
+        lapse=default.lapse if args.lapse is None else args.lapse,
+        threshold_sd_db=default.threshold_sd_db if args.threshold_sd is None else args.threshold_sd,
+    )
 
 
 def _export(args: argparse.Namespace) -> None:

@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
             f"{a.down}-down 1-up, steps {a.initial_step_db:g} then {a.step_db:g} dB down, "
             f"x{a.up_ratio:.3g} up"
             if a.method == "updown"
-            else f"QUEST+ over threshold and spread ({', '.join(f'{x:g}' for x in a.quest_spreads_db)} dB)"
+            else "QUEST+ over threshold and spread "
+            f"({', '.join(f'{x:g}' for x in a.quest_spreads_db)} dB)"
         )
         stop = f"{a.max_trials} trials" + (
             f" or {a.stop_reversals} reversals" if a.stop_reversals else ""
@@ -74,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         )
         lines[5] = (
             f"  adaptive      one track per condition, interleaved; {rule}; target "
-            f"{a.target:g} (guess 1/{len(r.labels)}); start {a.start_snr_db:g} dB; stop after {stop}"
+            f"{a.target:g} (guess 1/{len(r.labels)}); start {a.start_snr_db:g} dB; "
+            f"stop after {stop}"
             f"; at most {protocol.n_main_trials} main trials, {protocol.practice_trials} practice"
         )
     if protocol.tokens is not None:

@@ -1,0 +1,318 @@
+"""Thresholds in dB: psychometric fits, visual benefit, tracks — a report of their own or a
+section of the Table-1 report.
+
+For an adaptive design (:func:`analysis.psychometric.is_adaptive_design`) ``avhead report``
+writes :func:`write_threshold_report`'s folder:
+
+=====================================  =========================================================
+``report.html``, ``report.json``       everything; the numbers and settings
+``thresholds.{md,tex,csv,html}``       per condition: threshold at the target and at 50 % above
+                                       chance, slope, lapse (pooled fit, 95 % intervals), the
+                                       participants' mean threshold, goodness of fit
+``benefit.{md,tex,csv,html}``          SRT_A − SRT_N, SRT_A − SRT_S (both synthetic variants),
+                                       their ratio; mean over participants, 95 % intervals
+``benefit_participants.csv``           the same per participant
+``fits.csv``                           every fit (pooled and per participant)
+``fig6.{png,pdf}``                     fitted curves over the pooled data points
+``tracks.png``                         SNR against trial per track, reversals marked
+``tracks.csv``                         the tracks behind it
+=====================================  =========================================================
+
+For a fixed-SNR design the Table-1 report gains the same tables (:func:`threshold_section`) and
+draws the fitted curves in Fig. 6.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import html
+import json
+import logging
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import tables
+from analysis._folder import atomic_folder
+from analysis.psychometric import (
+    DEFAULT_TARGET,
+    ConditionFits,
+    fit_conditions,
+    is_adaptive_design,
+    tracks,
+)
+from analysis.responses import Responses
+from avhead import __version__
+from avhead._atomic import atomic_write_text
+from avhead.errors import AnalysisError
+
+__all__ = [
+    "ThresholdAnalysis",
+    "analyse_thresholds",
+    "write_threshold_report",
+    "threshold_section",
+    "protocol_target",
+    "threshold_display",
+    "benefit_display",
+]
+
+_log = logging.getLogger(__name__)
+MARKER = "report.json"
+_ENGINES = {
+    "ml": "maximum likelihood",
+    "psignifit": "psignifit 4 (pooled) and maximum likelihood (participants)",
+}
+
+_NAMES = {
+    "audio_only": "audio only (SRT_A)",
+    "natural": "natural (SRT_N)",
+    "synthetic_audio": "synthetic from audio (SRT_S)",
+    "synthetic_true": "synthetic from true parameters",
+}
+
+
+@dataclass(frozen=True)
+class ThresholdAnalysis:
+    responses: Responses
+    fits: ConditionFits
+    adaptive: bool
+    tracks: pd.DataFrame
+    settings: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def protocol_target(manifest) -> float | None:
+    """The ``[adaptive] target`` of the protocol inside a manifest (None when there is none)."""
+    text = getattr(manifest, "protocol_text", None) if manifest is not None else None
+    if not text:
+        return None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return None
+    table = data.get("adaptive")
+    if data.get("procedure") != "adaptive" or not isinstance(table, dict):
+        return None
+    value = table.get("target", DEFAULT_TARGET)
+    return float(value) if isinstance(value, int | float) else None
+
+
+def analyse_thresholds(
+    responses: Responses,
+    *,
+    target: float = DEFAULT_TARGET,
+    n_boot: int = 400,
+    confidence: float = 0.95,
+    seed: int = 0,
+    engine: str = "ml",
+) -> ThresholdAnalysis:
+    """Fit every condition (pooled and per participant) and compute the visual benefit."""
+    start = time.perf_counter()
+    guess = 1.0 / len(responses.labels.labels)
+    if not guess < target < 1.0:
+        raise AnalysisError(
+            f"the target proportion correct must lie between the guess rate 1/"
+            f"{len(responses.labels.labels)} = {guess:.3f} and 1, got {target:g}"
+        )
+    fits = fit_conditions(
+        responses, target=target, n_boot=n_boot, confidence=confidence, seed=seed, engine=engine
+    )
+    adaptive = is_adaptive_design(responses)
+    return ThresholdAnalysis(
+        responses=responses,
+        fits=fits,
+        adaptive=adaptive,
+        tracks=tracks(responses) if adaptive else pd.DataFrame(),
+        settings={
+            "target": target,
+            "n_boot": n_boot,
+            "confidence": confidence,
+            "seed": seed,
+            "engine": engine,
+        },
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _interval(lo: float, hi: float, digits: int = 1) -> str:
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "–"
+    return f"[{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def threshold_display(fits: ConditionFits) -> pd.DataFrame:
+    """The threshold table as shown (strings with intervals), one row per condition."""
+    t = fits.threshold_table()
+    rows = []
+    for r in t.itertuples():
+        rows.append(
+            {
+                "condition": _NAMES.get(r.condition, r.condition),
+                f"threshold at {fits.target:.3g} (dB)": f"{r.threshold:.1f} "
+                + _interval(r.threshold_low, r.threshold_high),
+                "threshold 50 % above chance (dB)": f"{r.threshold_50:.1f} "
+                + _interval(r.threshold_50_low, r.threshold_50_high),
+                "slope (%/dB)": f"{100 * r.slope:.1f} "
+                + _interval(100 * r.slope_low, 100 * r.slope_high),
+                "lapse": f"{r.lapse:.3f} " + _interval(r.lapse_low, r.lapse_high, 3),
+                "participants' mean threshold (sd)": f"{r.participants_mean_threshold:.1f} "
+                f"({r.participants_sd_threshold:.1f})",
+                "deviance p": "–" if not np.isfinite(r.p_deviance) else f"{r.p_deviance:.2f}",
+                "trials": str(int(r.n_trials)),
+            }
+        )
+    return pd.DataFrame(rows).set_index("condition")
+
+
+def benefit_display(fits: ConditionFits) -> pd.DataFrame:
+    rows = []
+    for r in fits.benefit.itertuples():
+        is_ratio = r.contrast.startswith("ratio")
+        digits = 2 if is_ratio else 1
+        rows.append(
+            {
+                "visual benefit": r.contrast,
+                "mean": f"{r.benefit_db:.{digits}f}" + ("" if is_ratio else " dB"),
+                f"{95}% interval": _interval(r.low, r.high, digits),
+                "sd over participants": "–" if not np.isfinite(r.sd) else f"{r.sd:.1f} dB",
+                "participants": str(int(r.n_participants)),
+            }
+        )
+    return pd.DataFrame(rows).set_index("visual benefit")
+
+
+def threshold_section(
+    analysis: ThresholdAnalysis, tmp: Path, *, with_figure: bool = True
+) -> tuple[list[str], list[str]]:
+    """Write the threshold tables (and, adaptive, the figures) into ``tmp``: (files, html)."""
+    from analysis import figures
+
+    fits = analysis.fits
+    files: list[str] = []
+    body: list[str] = []
+    n_p = len({p for (_, p) in fits.per_participant})
+    shown = threshold_display(fits)
+    cap = (
+        f"Thresholds per condition: pooled psychometric fit (logistic in dB, guess rate 1/"
+        f"{round(1 / fits.guess)} fixed, lapse free in [0, 0.1]; 95 % parametric-bootstrap "
+        f"intervals), the mean (sd) of the {n_p} participants' own thresholds, and the deviance's "
+        "bootstrap p-value (small: the function does not describe the data)"
+    )
+    files += _write_formats(tmp, "thresholds", shown, caption=cap)
+    ben = benefit_display(fits)
+    ben_cap = (
+        f"Visual benefit in dB: the audio-only threshold minus the audio-visual one, per "
+        f"participant (own fits), then the mean over the {n_p} participants with a 95 % BCa "
+        "bootstrap interval over participants (small-sample expanded); ratio = (SRT_A − SRT_S) / "
+        "(SRT_A − SRT_N), the share of the natural face's benefit the head gives"
+    )
+    if len(ben):
+        files += _write_formats(tmp, "benefit", ben, caption=ben_cap)
+    for name, frame in (
+        ("fits.csv", fits.table()),
+        ("thresholds_numeric.csv", fits.threshold_table()),
+        ("benefit_numeric.csv", fits.benefit),
+        ("benefit_participants.csv", fits.benefit_participants),
+    ):
+        atomic_write_text(tmp / name, frame.to_csv(index=False, lineterminator="\n"))
+        files.append(name)
+    body.append("<h2>Thresholds (psychometric fits)</h2>")
+    if with_figure:
+        fig = figures.plot_psychometric(fits)
+        figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
+        files += ["fig6.png", "fig6.pdf"]
+        body.append(_img(tmp / "fig6.png", "fitted psychometric functions"))
+    body.append(tables.to_html(shown, caption=cap))
+    if len(ben):
+        body.append("<h2>Visual benefit in dB</h2>")
+        body.append(tables.to_html(ben, caption=ben_cap))
+    if analysis.adaptive and len(analysis.tracks):
+        fig = figures.plot_tracks(analysis.tracks)
+        figures.save_figure(fig, tmp / "tracks", formats=("png",))
+        atomic_write_text(
+            tmp / "tracks.csv", analysis.tracks.to_csv(index=False, lineterminator="\n")
+        )
+        files += ["tracks.png", "tracks.csv"]
+        body.append("<h2>Adaptive tracks</h2>")
+        body.append(_img(tmp / "tracks.png", "adaptive tracks"))
+    return files, body
+
+
+def _img(path: Path, alt: str) -> str:
+    import base64
+
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+
+
+def _write_formats(tmp: Path, stem: str, frame: pd.DataFrame, *, caption: str) -> list[str]:
+    atomic_write_text(tmp / f"{stem}.md", f"{caption}\n\n" + tables.to_markdown(frame) + "\n")
+    atomic_write_text(tmp / f"{stem}.tex", tables.to_latex(frame, caption=caption) + "\n")
+    atomic_write_text(tmp / f"{stem}.html", tables.to_html(frame, caption=caption) + "\n")
+    atomic_write_text(
+        tmp / f"{stem}.csv", frame.reset_index().to_csv(index=False, lineterminator="\n")
+    )
+    return [f"{stem}.{ext}" for ext in ("md", "tex", "html", "csv")]
+
+
+def write_threshold_report(
+    analysis: ThresholdAnalysis,
+    out_dir: str | os.PathLike[str],
+    *,
+    input_path: str | os.PathLike[str] | None = None,
+) -> Path:
+    """The report folder of an adaptive design (atomically)."""
+    import hashlib
+
+    from analysis.report import _html_page
+
+    out_dir = Path(out_dir)
+    responses = analysis.responses
+    with atomic_folder(out_dir, marker=MARKER) as tmp:
+        files, section = threshold_section(analysis, tmp)
+        n_p = len(responses.participants)
+        body = [
+            "<h1>Speech-in-noise thresholds</h1>",
+            f"<p>Responses: <code>{html.escape(Path(responses.source).name)}</code> — {n_p} "
+            f"participants, {len(responses.trials)} main trials, conditions "
+            f"{', '.join(responses.conditions)}, {len(responses.labels.labels)} response labels; "
+            f"{'adaptive tracks' if analysis.adaptive else 'fixed SNRs'}; target proportion "
+            f"correct {analysis.fits.target:.3g}; fits by "
+            f"{_ENGINES[analysis.settings.get('engine', 'ml')]}"
+            f" with {analysis.settings.get('n_boot')} parametric-bootstrap resamples.</p>",
+            *section,
+        ]
+        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
+        body.append(
+            f'<p class="note">avhead {html.escape(__version__)}, {created}. Files: '
+            f"{', '.join(html.escape(f) for f in files)}.</p>"
+        )
+        atomic_write_text(tmp / "report.html", _html_page("Thresholds", "\n".join(body)))
+        files.append("report.html")
+        sha = hashlib.sha256(Path(input_path).read_bytes()).hexdigest() if input_path else None
+        summary = {
+            "format": "avhead-threshold-report",
+            "version": 1,
+            "created": created,
+            "avhead_version": __version__,
+            "source": str(responses.source),
+            "source_sha256": sha,
+            "design": "adaptive" if analysis.adaptive else "fixed",
+            "n_participants": n_p,
+            "n_trials": len(responses.trials),
+            "settings": analysis.settings,
+            "thresholds": _records(analysis.fits.threshold_table()),
+            "benefit": _records(analysis.fits.benefit),
+            "files": sorted([*files, MARKER]),
+        }
+        atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    return out_dir
+
+
+def _records(frame: pd.DataFrame) -> list[dict]:
+    return json.loads(frame.to_json(orient="records"))
