@@ -400,7 +400,7 @@ def fit_psychometric(
         )
     if not 0.0 < guess < 1.0 or not guess < target < 1.0:
         raise AnalysisError(
-            f"psychometric fit: expected 0 < guess ({guess:g}) < target ({target:g}) < 1"
+            f"psychometric fit: expected 0 < guess ({guess:.3f}) < target ({target:g}) < 1"
         )
     x, k, n = _aggregate(snr, ok)
     if engine == "psignifit":
@@ -436,7 +436,7 @@ def _fit_psignifit(x, k, n, *, guess, target, confidence, condition, participant
         sigmoid="logistic",
         experiment_type="nAFC",
         experiment_choices=round(1 / guess),
-        confidence_intervals=(confidence,),
+        confP=(confidence,),
     )
     est = res.parameter_estimate
     # psignifit's logistic: threshold at F = 0.5, width = distance between F = 0.05 and 0.95.
