@@ -374,61 +374,57 @@ def plot_psychometric(fits, *, title: str | None = None):
 
 
 def plot_tracks(
-    tracks: pd.DataFrame, *, participants: Sequence[str] | None = None, max_panels: int = 6
+    tracks: pd.DataFrame,
+    *,
+    participants: Sequence[str] | None = None,
+    max_participants: int = 3,
+    thresholds: Mapping[tuple[str, str], float] | None = None,
 ):
-    """Adaptive tracks: SNR against trial per condition, one panel per participant.
+    """Adaptive tracks: SNR against trial, one row per participant, one column per condition.
 
     Filled markers are correct answers, open ones wrong; reversals are ringed in black.
+    ``thresholds`` ((condition, participant) -> dB) draws each track's fitted threshold.
     """
     parts = (
         list(participants) if participants is not None else sorted(tracks["participant"].unique())
     )
-    parts = parts[:max_panels]
-    n_cols = 2 if len(parts) > 1 else 1
-    n_rows = int(np.ceil(len(parts) / n_cols))
-    fig = new_figure(5.0 * n_cols, 2.6 * n_rows + 0.4)
-    axes = np.atleast_1d(
-        fig.subplots(n_rows, n_cols, sharex=True, sharey=True, squeeze=False)
-    ).ravel()
-    for ax, part in zip(axes, parts, strict=False):
-        sub = tracks[tracks["participant"] == part]
-        for cond in CONDITION_STYLE:
-            t = sub[sub["condition"] == cond]
-            if t.empty:
-                continue
-            style = CONDITION_STYLE[cond]
-            col = style["color"]
-            ax.plot(
-                t["step"],
-                t["snr_db"],
-                color=col,
-                linestyle=style["linestyle"],
-                lw=1.1,
-                label=CONDITION_NAMES[cond],
-            )
+    parts = parts[:max_participants]
+    conds = [c for c in CONDITION_STYLE if c in set(tracks["condition"])]
+    fig = new_figure(2.6 * len(conds) + 0.4, 2.0 * len(parts) + 0.6)
+    axes = fig.subplots(len(parts), len(conds), sharex=True, sharey=True, squeeze=False)
+    for r, part in enumerate(parts):
+        for c, cond in enumerate(conds):
+            ax = axes[r, c]
+            t = tracks[(tracks["participant"] == part) & (tracks["condition"] == cond)]
+            col = CONDITION_STYLE[cond]["color"]
+            ax.plot(t["step"], t["snr_db"], color=col, lw=1.0)
             ok = t["correct"].to_numpy(bool)
-            ax.scatter(t["step"][ok], t["snr_db"][ok], color=col, s=12, zorder=3)
-            ax.scatter(
-                t["step"][~ok], t["snr_db"][~ok], facecolors="white", edgecolors=col, s=12, zorder=3
-            )
+            step, snr = t["step"].to_numpy(), t["snr_db"].to_numpy()
+            ax.scatter(step[ok], snr[ok], color=col, s=10, zorder=3)
+            ax.scatter(step[~ok], snr[~ok], facecolors="white", edgecolors=col, s=10, zorder=3)
             rev = t["reversal"].to_numpy(bool)
             ax.scatter(
-                t["step"][rev],
-                t["snr_db"][rev],
+                step[rev],
+                snr[rev],
                 facecolors="none",
                 edgecolors="black",
-                s=55,
-                linewidths=0.9,
+                s=42,
+                linewidths=0.8,
                 zorder=4,
             )
-        ax.set_title(str(part), fontsize=9)
-        ax.grid(True, alpha=0.3)
-    for ax in axes[len(parts) :]:
-        ax.set_visible(False)
-    for ax in axes[-n_cols:]:
-        ax.set_xlabel("trial of the track")
-    for ax in axes[::n_cols]:
-        ax.set_ylabel("SNR (dB)")
-    axes[0].legend(fontsize=7, loc="upper right")
-    fig.suptitle("Adaptive tracks (filled: correct, open: wrong, ringed: reversal)", fontsize=10)
+            if thresholds and (cond, part) in thresholds:
+                ax.axhline(thresholds[(cond, part)], color="0.3", lw=0.8, linestyle=":")
+            ax.grid(True, alpha=0.3)
+            if r == 0:
+                ax.set_title(CONDITION_NAMES[cond], fontsize=9)
+            if c == 0:
+                ax.set_ylabel(f"{part}\nSNR (dB)", fontsize=8)
+            if r == len(parts) - 1:
+                ax.set_xlabel("trial of the track", fontsize=8)
+            ax.tick_params(labelsize=7)
+    fig.suptitle(
+        "Adaptive tracks (filled: correct, open: wrong, ringed: reversal"
+        + (", dotted: fitted threshold)" if thresholds else ")"),
+        fontsize=9,
+    )
     return fig

@@ -232,7 +232,8 @@ def threshold_section(
         body.append("<h2>Visual benefit in dB</h2>")
         body.append(tables.to_html(ben, caption=ben_cap))
     if analysis.adaptive and len(analysis.tracks):
-        fig = figures.plot_tracks(analysis.tracks)
+        thr = {key: f.threshold for key, f in fits.per_participant.items()}
+        fig = figures.plot_tracks(analysis.tracks, thresholds=thr)
         figures.save_figure(fig, tmp / "tracks", formats=("png",))
         atomic_write_text(
             tmp / "tracks.csv", analysis.tracks.to_csv(index=False, lineterminator="\n")

@@ -371,6 +371,17 @@ def test_simulated_participants_run_adaptive_sessions_from_the_cli(tiny_set, tmp
         .fetchone()[0]
     )
     assert info["observer_model"]["curves"]["natural"] == {"threshold_db": -10.0, "spread_db": 2.0}
+    csv = tmp_path / "sim.csv"
+    assert main(["experiment", "export", str(out), "-o", str(csv), "--include-unanswered"]) in (
+        0,
+        None,
+    )
+    import pandas as pd
+
+    exported = pd.read_csv(csv)
+    answered = exported[exported["response"].notna()]
+    assert len(answered) == len(frame) and answered["snr_db"].notna().all()
+    assert set(answered.loc[answered["role"] == "main", "snr_db"]) <= set(tiny_set.protocol.snrs_db)
     code = main(
         ["experiment", "simulate", root, "-o", str(tmp_path / "x.sqlite"), "--curve", "natural=-10"]
     )
