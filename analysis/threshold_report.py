@@ -227,10 +227,10 @@ def threshold_section(
         figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
         files += ["fig6.png", "fig6.pdf"]
         body.append(_img(tmp / "fig6.png", "fitted psychometric functions"))
-    body.append(tables.to_html(shown, caption=cap))
+    body.append(tables.to_html(shown, caption=cap, formatters=_as_text(shown)))
     if len(ben):
         body.append("<h2>Visual benefit in dB</h2>")
-        body.append(tables.to_html(ben, caption=ben_cap))
+        body.append(tables.to_html(ben, caption=ben_cap, formatters=_as_text(ben)))
     if analysis.adaptive and len(analysis.tracks):
         thr = {key: f.threshold for key, f in fits.per_participant.items()}
         fig = figures.plot_tracks(analysis.tracks, thresholds=thr)
@@ -251,10 +251,24 @@ def _img(path: Path, alt: str) -> str:
     return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
 
 
+def _as_text(frame: pd.DataFrame) -> dict:
+    """Formatters that print the (already formatted) cells as they are."""
+    return dict.fromkeys(map(str, frame.columns), str)
+
+
 def _write_formats(tmp: Path, stem: str, frame: pd.DataFrame, *, caption: str) -> list[str]:
-    atomic_write_text(tmp / f"{stem}.md", f"{caption}\n\n" + tables.to_markdown(frame) + "\n")
-    atomic_write_text(tmp / f"{stem}.tex", tables.to_latex(frame, caption=caption) + "\n")
-    atomic_write_text(tmp / f"{stem}.html", tables.to_html(frame, caption=caption) + "\n")
+    atomic_write_text(
+        tmp / f"{stem}.md",
+        f"{caption}\n\n" + tables.to_markdown(frame, formatters=_as_text(frame)) + "\n",
+    )
+    atomic_write_text(
+        tmp / f"{stem}.tex",
+        tables.to_latex(frame, caption=caption, formatters=_as_text(frame)) + "\n",
+    )
+    atomic_write_text(
+        tmp / f"{stem}.html",
+        tables.to_html(frame, caption=caption, formatters=_as_text(frame)) + "\n",
+    )
     atomic_write_text(
         tmp / f"{stem}.csv", frame.reset_index().to_csv(index=False, lineterminator="\n")
     )
