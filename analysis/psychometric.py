@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = [
     "psi",

@@ -23,10 +23,10 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, special
 
+from analysis.errors import AnalysisError
 from analysis.intelligibility import SYNTHETIC_CONDITIONS, visual_contribution
-from analysis.phonetics import LabelSet, named_label_set, phonetic_table
 from analysis.responses import CONDITIONS
-from avhead.errors import AnalysisError
+from perceptual.phonetics import LabelSet, named_label_set, phonetic_table
 
 __all__ = ["PAPER_TABLE1", "SimulationTruth", "simulate_responses"]
 
@@ -178,8 +178,9 @@ def simulate_responses(
 
     Returns
     -------
-    trials : DataFrame with the CSV columns (``participant, session, trial, condition, snr_db,
-        stimulus_label, response, correct, rt_ms, token, stimulus_id, role``), in presentation order
+    trials : DataFrame with the CSV columns (``participant``, ``session``, ``trial``,
+        ``condition``, ``snr_db``, ``stimulus_label``, ``response``, ``correct``, ``rt_ms``,
+        ``token``, ``stimulus_id``, ``role``), in presentation order
     truth : :class:`SimulationTruth`
     """
     if n_participants < 1 or repetitions < 1:

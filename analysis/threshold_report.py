@@ -39,6 +39,7 @@ import pandas as pd
 
 from analysis import tables
 from analysis._folder import atomic_folder
+from analysis.errors import AnalysisError
 from analysis.psychometric import (
     DEFAULT_TARGET,
     ConditionFits,
@@ -49,7 +50,6 @@ from analysis.psychometric import (
 from analysis.responses import Responses
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = [
     "ThresholdAnalysis",
@@ -186,15 +186,15 @@ def benefit_display(fits: ConditionFits) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index("visual benefit")
 
 
-def threshold_section(
-    analysis: ThresholdAnalysis, tmp: Path, *, with_figure: bool = True
-) -> tuple[list[str], list[str]]:
-    """Write the threshold tables (and, adaptive, the figures) into ``tmp``: (files, html)."""
+def threshold_section(report, analysis: ThresholdAnalysis, *, with_figure: bool = True) -> None:
+    """Add the threshold tables, files and (``with_figure``) Fig. 6 and the tracks to ``report``.
+
+    ``report`` is an :class:`analysis.report_builder.ReportBuilder`.
+    """
     from analysis import figures
 
     fits = analysis.fits
-    files: list[str] = []
-    body: list[str] = []
+    tmp = report.folder
     n_p = len({p for (_, p) in fits.per_participant})
     shown = threshold_display(fits)
     cap = (
@@ -203,7 +203,7 @@ def threshold_section(
         f"intervals), the mean (sd) of the {n_p} participants' own thresholds, and the deviance's "
         "bootstrap p-value (small: the function does not describe the data)"
     )
-    files += _write_formats(tmp, "thresholds", shown, caption=cap)
+    report.files += _write_formats(tmp, "thresholds", shown, caption=cap)
     ben = benefit_display(fits)
     ben_cap = (
         f"Visual benefit in dB: the audio-only threshold minus the audio-visual one, per "
@@ -212,43 +212,34 @@ def threshold_section(
         "(SRT_A − SRT_N), the share of the natural face's benefit the head gives"
     )
     if len(ben):
-        files += _write_formats(tmp, "benefit", ben, caption=ben_cap)
-    for name, frame in (
-        ("fits.csv", fits.table()),
-        ("thresholds_numeric.csv", fits.threshold_table()),
-        ("benefit_numeric.csv", fits.benefit),
-        ("benefit_participants.csv", fits.benefit_participants),
-    ):
-        atomic_write_text(tmp / name, frame.to_csv(index=False, lineterminator="\n"))
-        files.append(name)
-    body.append("<h2>Thresholds (psychometric fits)</h2>")
+        report.files += _write_formats(tmp, "benefit", ben, caption=ben_cap)
+    report.add_csvs(
+        {
+            "fits.csv": fits.table(),
+            "thresholds_numeric.csv": fits.threshold_table(),
+            "benefit_numeric.csv": fits.benefit,
+            "benefit_participants.csv": fits.benefit_participants,
+        }
+    )
+    report.add_section("Thresholds (psychometric fits)")
     if with_figure:
-        fig = figures.plot_psychometric(fits)
-        figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
-        files += ["fig6.png", "fig6.pdf"]
-        body.append(_img(tmp / "fig6.png", "fitted psychometric functions"))
-    body.append(tables.to_html(shown, caption=cap, formatters=_as_text(shown)))
+        report.add_figure(
+            figures.plot_psychometric(fits),
+            "fig6",
+            alt="fitted psychometric functions",
+            formats=("png", "pdf"),
+        )
+    report.add_table(shown, caption=cap, formatters=_as_text(shown))
     if len(ben):
-        body.append("<h2>Visual benefit in dB</h2>")
-        body.append(tables.to_html(ben, caption=ben_cap, formatters=_as_text(ben)))
+        report.add_section("Visual benefit in dB")
+        report.add_table(ben, caption=ben_cap, formatters=_as_text(ben))
     if analysis.adaptive and len(analysis.tracks):
         thr = {key: f.threshold for key, f in fits.per_participant.items()}
-        fig = figures.plot_tracks(analysis.tracks, thresholds=thr)
-        figures.save_figure(fig, tmp / "tracks", formats=("png",))
-        atomic_write_text(
-            tmp / "tracks.csv", analysis.tracks.to_csv(index=False, lineterminator="\n")
+        report.add_section("Adaptive tracks")
+        report.add_figure(
+            figures.plot_tracks(analysis.tracks, thresholds=thr), "tracks", alt="adaptive tracks"
         )
-        files += ["tracks.png", "tracks.csv"]
-        body.append("<h2>Adaptive tracks</h2>")
-        body.append(_img(tmp / "tracks.png", "adaptive tracks"))
-    return files, body
-
-
-def _img(path: Path, alt: str) -> str:
-    import base64
-
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
+        report.add_csvs({"tracks.csv": analysis.tracks})
 
 
 def _as_text(frame: pd.DataFrame) -> dict:
@@ -284,31 +275,29 @@ def write_threshold_report(
     """The report folder of an adaptive design (atomically)."""
     import hashlib
 
-    from analysis.report import _html_page
+    from analysis.report_builder import ReportBuilder
 
     out_dir = Path(out_dir)
     responses = analysis.responses
     with atomic_folder(out_dir, marker=MARKER) as tmp:
-        files, section = threshold_section(analysis, tmp)
+        report = ReportBuilder(tmp, title="Speech-in-noise thresholds")
+        report.add_title()
         n_p = len(responses.participants)
-        body = [
-            "<h1>Speech-in-noise thresholds</h1>",
+        report.add_html(
             f"<p>Responses: <code>{html.escape(Path(responses.source).name)}</code> — {n_p} "
             f"participants, {len(responses.trials)} main trials, conditions "
             f"{', '.join(responses.conditions)}, {len(responses.labels.labels)} response labels; "
             f"{'adaptive tracks' if analysis.adaptive else 'fixed SNRs'}; target proportion "
             f"correct {analysis.fits.target:.3g}; fits by "
             f"{_ENGINES[analysis.settings.get('engine', 'ml')]}"
-            f" with {analysis.settings.get('n_boot')} parametric-bootstrap resamples.</p>",
-            *section,
-        ]
-        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
-        body.append(
-            f'<p class="note">avhead {html.escape(__version__)}, {created}. Files: '
-            f"{', '.join(html.escape(f) for f in files)}.</p>"
+            f" with {analysis.settings.get('n_boot')} parametric-bootstrap resamples.</p>"
         )
-        atomic_write_text(tmp / "report.html", _html_page("Thresholds", "\n".join(body)))
-        files.append("report.html")
+        threshold_section(report, analysis)
+        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
+        report.finish(
+            footer_html=f'<p class="note">avhead {html.escape(__version__)}, {created}. Files: '
+            f"{', '.join(html.escape(f) for f in report.files)}.</p>"
+        )
         sha = hashlib.sha256(Path(input_path).read_bytes()).hexdigest() if input_path else None
         summary = {
             "format": "avhead-threshold-report",
@@ -323,7 +312,7 @@ def write_threshold_report(
             "settings": analysis.settings,
             "thresholds": _records(analysis.fits.threshold_table()),
             "benefit": _records(analysis.fits.benefit),
-            "files": sorted([*files, MARKER]),
+            "files": sorted([*report.files, MARKER]),
         }
         atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return out_dir

@@ -11,7 +11,7 @@ in 2 dB steps). Every replication is a whole study of ``--participants`` partici
 conditions.
 
 * The tracks are run by :func:`perceptual.adaptive.updown_update` — the very function an
-  :class:`perceptual.adaptive_session.AdaptiveSession` calls after each stored answer — on all
+  :class:`perceptual.session.AdaptiveSession` calls after each stored answer — on all
   replications x participants x conditions at once (the observer has no memory, so the random
   interleaving of the four tracks does not change any track). The observers' accuracy is
   :func:`perceptual.adaptive.p_correct_logistic`, the formula of

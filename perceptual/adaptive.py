@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import ConfigError
+from perceptual.errors import StimulusError
 from perceptual.trials import ClipSpec, Trial, plan_trials
 
 __all__ = [
@@ -58,6 +59,8 @@ __all__ = [
     "Tracks",
     "ClipIndex",
     "plan_adaptive_trials",
+    "plan_adaptive_session",
+    "resolve_trial",
 ]
 
 ADAPTIVE_METHODS = ("updown", "quest_plus")
@@ -571,3 +574,25 @@ def p_correct_logistic(
     """ψ = g + (1 − g − λ) / (1 + exp(−(snr − θ)/σ)) on arrays (the simulated observers' curve)."""
     z = (np.asarray(snr_db, float) - threshold_db) / spread_db
     return guess + (1.0 - guess - lapse) / (1.0 + np.exp(-z))
+
+
+def plan_adaptive_session(protocol: Any, clips: Any, participant: str) -> list[Trial]:
+    """The trial list of ``participant`` for an adaptive ``protocol`` and a set's clips."""
+    from perceptual.trials import participant_seed
+
+    spec = protocol.adaptive
+    index = ClipIndex(clips, spec=spec)
+    practice = [
+        c if isinstance(c, ClipSpec) else ClipSpec.from_clip(c)
+        for c in clips
+        if (getattr(c, "role", "main") or "main") == "practice"
+    ]
+    return plan_adaptive_trials(
+        tokens={c: index.tokens.get(c, {}) for c in protocol.conditions},
+        conditions=protocol.conditions,
+        spec=spec,
+        seed=participant_seed(protocol.seed, participant),
+        practice_clips=practice,
+        practice_trials=protocol.practice_trials,
+        break_every=protocol.break_every,
+    )

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.psychometric import (
     fit_batch,
     fit_conditions,
@@ -19,7 +20,6 @@ from analysis.psychometric import (
     tracks,
 )
 from analysis.responses import responses_from_frame
-from avhead.errors import AnalysisError
 
 G = 1.0 / 9
 LABELS = ["b", "d", "f", "j", "k", "m", "p", "s", "t"]
@@ -162,7 +162,7 @@ def test_the_cli_writes_a_threshold_report_for_an_adaptive_store(rng, tmp_path, 
     csv = tmp_path / "adaptive.csv"
     responses.trials.drop(columns=["item", "correct"]).to_csv(csv, index=False)
     out = tmp_path / "rep"
-    code = main(["report", str(csv), "-o", str(out), "--boot", "100", "--target", "0.75"])
+    code = main(["report", "responses", str(csv), "-o", str(out), "--boot", "100", "--target", "0.75"])
     assert code == 0
     printed = capsys.readouterr().out
     assert "Adaptive design" in printed and "SRT_A - SRT_N" in printed
@@ -179,7 +179,7 @@ def test_the_cli_writes_a_threshold_report_for_an_adaptive_store(rng, tmp_path, 
     summary = json.loads((out / "report.json").read_text())
     assert summary["design"] == "adaptive" and summary["settings"]["target"] == 0.75
     assert len(summary["thresholds"]) == 3
-    code = main(["report", str(csv), "-o", str(tmp_path / "bad"), "--target", "0.05"])
+    code = main(["report", "responses", str(csv), "-o", str(tmp_path / "bad"), "--target", "0.05"])
     assert code == 2
     assert "target proportion correct must lie between the guess rate" in capsys.readouterr().err
 

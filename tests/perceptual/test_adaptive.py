@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avhead.errors import ProtocolError, StimulusError, StoreError
 from perceptual.adaptive import (
     AdaptiveSpec,
     ClipIndex,
@@ -20,6 +19,7 @@ from perceptual.adaptive import (
     updown_threshold,
     updown_update,
 )
+from perceptual.errors import ProtocolError, StimulusError, StoreError
 from perceptual.protocol import load_protocol, parse_protocol
 from tests.perceptual.experiment_helpers import make_stimulus_set, protocol_text
 
