@@ -86,8 +86,9 @@ def fit_batch(
     n: np.ndarray,
     *,
     guess: float,
-    lapse: float | None = None,
+    lapse: float | np.ndarray | None = None,
     lapse_max: float = 0.1,
+    beta: float | np.ndarray | None = None,
     n_iter: int = 40,
 ) -> dict[str, np.ndarray]:
     """Maximum-likelihood fits of many data sets at once.
@@ -98,8 +99,10 @@ def fit_batch(
         SNR (dB), correct answers and trials per level (levels with n = 0 are ignored).
     guess : float
         γ, fixed.
-    lapse : float, optional
-        Fix λ at this value; default free within [0, ``lapse_max``].
+    lapse : float or ndarray (n_fits,), optional
+        Fix λ at this value (per fit); default free within [0, ``lapse_max``].
+    beta : float or ndarray (n_fits,), optional
+        Fix the spread β (per fit), e.g. at a condition's pooled estimate; default free.
 
     Returns
     -------
@@ -118,26 +121,34 @@ def fit_batch(
     span = np.maximum(hi - lo, 1.0)
     a_bounds = (lo - 1.0 * span - 10.0, hi + 1.0 * span + 10.0)
     fixed = lapse is not None
-    lam0 = float(lapse) if fixed else min(0.02, lapse_max)
+    lam_fixed = np.broadcast_to(np.asarray(lapse if fixed else min(0.02, lapse_max), float), (b,))
+    lam0 = lam_fixed[:, None]
+    beta_fixed = None if beta is None else np.broadcast_to(np.asarray(beta, float), (b,))
+    free = [0] + ([1] if beta_fixed is None else []) + ([] if fixed else [2])
 
     # Start: the best point of a coarse grid over (α, β).
     ga = lo[:, None] + (np.linspace(-0.5, 1.5, 21))[None, :] * span[:, None]
-    gb = np.array([0.5, 1.0, 2.0, 4.0, 8.0, 16.0])
+    gb = (
+        [np.full((b, 1), v) for v in (0.5, 1.0, 2.0, 4.0, 8.0, 16.0)]
+        if beta_fixed is None
+        else [beta_fixed[:, None]]
+    )
+    lam0 = lam0[:, :, None]
     best_ll = np.full(b, -np.inf)
     alpha = np.zeros(b)
     beta = np.ones(b)
     for bj in gb:
+        bj = bj[:, :, None]
         p = psi(x[:, None, :], alpha=ga[:, :, None], beta=bj, guess=guess, lapse=lam0)
         ll = _loglik(k[:, None, :], n[:, None, :], p)
         j = np.argmax(ll, axis=1)
         val = ll[np.arange(b), j]
         better = val > best_ll
         alpha = np.where(better, ga[np.arange(b), j], alpha)
-        beta = np.where(better, bj, beta)
+        beta = np.where(better, bj[:, 0, 0], beta)
         best_ll = np.maximum(best_ll, val)
-    lam = np.full(b, lam0)
-    theta = np.stack([alpha, np.log(beta), lam], axis=1)
-    npar = 2 if fixed else 3
+    theta = np.stack([alpha, np.log(beta), lam_fixed.copy()], axis=1)
+    npar = len(free)
 
     def unpack(th):
         return th[:, 0], np.exp(th[:, 1]), th[:, 2]
@@ -145,8 +156,11 @@ def fit_batch(
     def project(th, rows):
         th = th.copy()
         th[:, 0] = np.clip(th[:, 0], a_bounds[0][rows], a_bounds[1][rows])
-        th[:, 1] = np.clip(th[:, 1], math.log(_BETA_BOUNDS[0]), math.log(_BETA_BOUNDS[1]))
-        th[:, 2] = lam0 if fixed else np.clip(th[:, 2], 0.0, lapse_max)
+        if beta_fixed is None:
+            th[:, 1] = np.clip(th[:, 1], math.log(_BETA_BOUNDS[0]), math.log(_BETA_BOUNDS[1]))
+        else:
+            th[:, 1] = np.log(beta_fixed[rows])
+        th[:, 2] = lam_fixed[rows] if fixed else np.clip(th[:, 2], 0.0, lapse_max)
         return th
 
     a, bt, lm = unpack(theta)
@@ -162,24 +176,25 @@ def fit_batch(
         amp = (1.0 - guess - lm)[:, None]
         p = np.clip(guess + amp * f, 1e-9, 1 - 1e-9)
         dfz = f * (1.0 - f)
-        grads = [-amp * dfz / bt[:, None], -amp * dfz * z, -f][:npar]  # dψ/d(α, log β, λ)
-        g = np.stack(grads, axis=-1)  # (b, m, npar)
+        grads = [-amp * dfz / bt[:, None], -amp * dfz * z, -f]  # dψ/d(α, log β, λ)
+        g = np.stack([grads[i] for i in free], axis=-1)  # (b, m, npar)
         w = na / (p * (1.0 - p))
         resid = (ka - na * p) / (p * (1.0 - p))
         score = np.einsum("bm,bmi->bi", resid, g)
         info = np.einsum("bm,bmi,bmj->bij", w, g, g)
         if not fixed:
             # λ on a bound with the score pushing outwards: hold it there.
-            hold = ((lm <= 0.0) & (score[:, 2] < 0)) | ((lm >= lapse_max) & (score[:, 2] > 0))
-            score[hold, 2] = 0.0
-            info[hold, 2, :] = 0.0
-            info[hold, :, 2] = 0.0
-            info[hold, 2, 2] = 1.0
+            j = free.index(2)
+            hold = ((lm <= 0.0) & (score[:, j] < 0)) | ((lm >= lapse_max) & (score[:, j] > 0))
+            score[hold, j] = 0.0
+            info[hold, j, :] = 0.0
+            info[hold, :, j] = 0.0
+            info[hold, j, j] = 1.0
         ridge = 1e-9 * (1.0 + np.abs(np.einsum("bii->b", info)))
         info += np.eye(npar)[None] * ridge[:, None, None]
         step = np.linalg.solve(info, score[..., None])[..., 0]
         full = np.zeros_like(th)
-        full[:, :npar] = step
+        full[:, free] = step
         new_th, new_ll = th.copy(), lla.copy()
         todo = np.arange(active.size)
         for scale in (1.0, 0.5, 0.25, 0.1, 0.03, 0.01):

@@ -54,6 +54,17 @@ def test_the_fit_is_the_maximum_of_the_likelihood(rng):
     assert fit["alpha"][0] == pytest.approx(best.x[0], abs=0.05)
 
 
+def test_spread_and_lapse_can_be_fixed_per_fit(rng):
+    x = np.arange(-20.0, 1.0, 2.0)
+    n = np.full((3, x.size), 10)
+    k = rng.binomial(n, psi(x, alpha=-10, beta=2.5, guess=G, lapse=0.02))
+    fit = fit_batch(x, k, n, guess=G, beta=np.array([1.0, 2.5, 6.0]), lapse=0.05)
+    assert list(fit["beta"]) == pytest.approx([1.0, 2.5, 6.0])
+    assert list(fit["lapse"]) == pytest.approx([0.05] * 3)
+    free = fit_batch(x, k, n, guess=G)
+    assert (free["loglik"] >= fit["loglik"] - 1e-9).all()  # fixing can only lower the optimum
+
+
 def test_thresholds_slope_and_lapse_recover_a_known_curve(rng):
     snr = np.repeat(np.arange(-24.0, 3.0, 3.0), 60)
     ok = rng.random(snr.size) < psi(snr, alpha=-12.0, beta=2.0, guess=G, lapse=0.02)
@@ -162,7 +173,9 @@ def test_the_cli_writes_a_threshold_report_for_an_adaptive_store(rng, tmp_path, 
     csv = tmp_path / "adaptive.csv"
     responses.trials.drop(columns=["item", "correct"]).to_csv(csv, index=False)
     out = tmp_path / "rep"
-    code = main(["report", "responses", str(csv), "-o", str(out), "--boot", "100", "--target", "0.75"])
+    code = main(
+        ["report", "responses", str(csv), "-o", str(out), "--boot", "100", "--target", "0.75"]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "Adaptive design" in printed and "SRT_A - SRT_N" in printed
