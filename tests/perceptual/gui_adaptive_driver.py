@@ -47,7 +47,11 @@ def main() -> None:
     def tick() -> None:
         if win.phase == "participant":
             page = win.participant_page
-            page.inputs["age"].setText("30")
+            for widget in page.inputs.values():  # every field: the protocol may require them
+                if hasattr(widget, "setCurrentIndex"):
+                    widget.setCurrentIndex(widget.count() - 1)
+                else:
+                    widget.setText("30")
             QTest.mouseClick(page.start, Qt.MouseButton.LeftButton)
         elif win.phase in ("instructions", "practice_done", "break"):
             QTest.keyClick(win, Qt.Key.Key_Space)

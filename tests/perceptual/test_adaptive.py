@@ -387,3 +387,34 @@ def test_simulated_participants_run_adaptive_sessions_from_the_cli(tiny_set, tmp
     )
     assert code == 2
     assert "--curve expects CONDITION=THRESHOLD,SPREAD" in capsys.readouterr().err
+
+
+def test_a_quest_plus_session_resumes_with_the_same_next_snr(tmp_path, rng):
+    from perceptual.experiment import load_experiment
+    from perceptual.session import open_session, resume_session
+    from perceptual.store import ResponseStore
+
+    folder, proto = make_stimulus_set(
+        tmp_path / "set",
+        rows=("b", "d"),
+        columns=("a", "i"),
+        conditions=("audio_only", "natural"),
+        practice=0,
+        clip_seconds=0.12,
+        clip_size=(32, 32),
+        adaptive={**TINY, "method": "quest_plus", "quest_spreads_db": [2.0, 4.0]},
+    )
+    exp = load_experiment(folder, proto)
+    with ResponseStore(tmp_path / "r.sqlite") as store:
+        s = open_session(
+            store, protocol=exp.protocol, stimulus_set=exp.stimulus_set, participant="P04"
+        )
+        _answer_all(s, rng, limit=5)
+        nxt = s.current
+        again = resume_session(store, "P04")
+        assert (again.current.index, again.current.snr_db) == (nxt.index, nxt.snr_db)
+        _answer_all(again, rng)
+        frame = store.to_dataframe()
+        assert len(frame) == 2 * TINY["max_trials"]
+        assert set(frame["snr_db"]) <= set(exp.protocol.snrs_db)
+        _check_tracks(frame, exp.protocol.adaptive, exp.protocol.conditions)
