@@ -21,6 +21,7 @@ continues with exactly the SNR the interrupted session would have presented next
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import logging
 import time
@@ -409,7 +410,11 @@ class AdaptiveSession(Session):
         return None if trial is None else self._resolve(trial)
 
     def upcoming(self) -> Trial | None:
-        """The next trial if its SNR does not depend on the current answer (another track's)."""
+        """The next trial, to preload its clip while the current one is answered.
+
+        Another track's next trial does not depend on the current answer; the same track's next
+        one does, and is returned for the more likely answer (correct when ``target >= 0.5``).
+        """
         trial = self.current
         if trial is None:
             return None
@@ -418,7 +423,14 @@ class AdaptiveSession(Session):
             if i in self._answered or self._skipped(nxt):
                 continue
             if nxt.role == "main" and trial.role == "main" and nxt.condition == trial.condition:
-                return None
+                # It depends on this answer: guess the more likely one (right when the target is
+                # above 50 %). A wrong guess only means the clip is opened at presentation.
+                track = copy.deepcopy(self.tracks[nxt.condition])
+                track.update(float(trial.snr_db), self.spec.target >= 0.5)
+                if track.finished:
+                    return None
+                snr = track.next_snr()
+                return resolve_trial(nxt, snr, self.index.clip(nxt.token, nxt.condition, snr))
             if nxt.role != "main":
                 return nxt
             track = self.tracks[nxt.condition]

@@ -277,6 +277,36 @@ def test_sessions_store_the_presented_clip_and_resume_the_tracks(tiny_set, tmp_p
         assert "snr_db" in csv.read_text().splitlines()[0]
 
 
+def test_upcoming_guesses_a_correct_answer_when_the_next_trial_is_of_the_same_track(
+    tiny_set, tmp_path, rng
+):
+    from perceptual.session import open_session
+    from perceptual.store import ResponseStore
+
+    exp = tiny_set
+    with ResponseStore(tmp_path / "r.sqlite") as store:
+        s = open_session(
+            store, protocol=exp.protocol, stimulus_set=exp.stimulus_set, participant="P05"
+        )
+        seen_same = seen_other = 0
+        while s.current is not None:
+            trial, upcoming = s.current, s.upcoming()
+            ok = rng.random() < 0.5
+            s.record(trial.label if ok else s.response_labels[0], rt_ms=1.0, input="simulated")
+            nxt = s.current
+            if nxt is None or upcoming is None:
+                continue
+            assert upcoming.index == nxt.index
+            if trial.role == "main" and nxt.condition == trial.condition:
+                seen_same += 1
+                if trial.label == (trial.label if ok else s.response_labels[0]):
+                    assert upcoming.snr_db == nxt.snr_db  # guessed right: the same clip
+            else:
+                seen_other += 1
+                assert (upcoming.snr_db, upcoming.stimulus_id) == (nxt.snr_db, nxt.stimulus_id)
+        assert seen_same and seen_other
+
+
 def test_a_track_that_stops_by_reversals_leaves_its_planned_trials_out(tmp_path, rng):
     from perceptual.experiment import load_experiment
     from perceptual.session import open_session
