@@ -40,7 +40,25 @@ _SPLIT_OFFSET = 0.2  # standard deviations along the principal axis (HTK HHEd "M
 
 @dataclass
 class Statistics:
-    """Sufficient statistics of one E-step, summed over sequences."""
+    """Sufficient statistics of one E-step, summed over sequences.
+
+    Parameters
+    ----------
+    log_prob : float
+        Total log P(O | λ) of the sequences.
+    start : ndarray, shape (n_states,)
+        Σ_seq γ_1(j), the expected initial-state counts.
+    trans : ndarray, shape (n_states, n_states)
+        Σ_seq Σ_t ξ_t(i, j), the expected transition counts.
+    counts : ndarray, shape (n_states, n_mixtures)
+        Σ_t γ_t(j, k), the expected frame count of each component.
+    first : ndarray, shape (n_states, n_mixtures, n_features)
+        Σ_t γ_t(j, k) x_t.
+    second : ndarray, shape (n_states, n_mixtures, n_pairs)
+        Σ_t γ_t(j, k) x_ti x_tj for the packed pairs of :func:`avhead.hmm.emissions.pair_indices`.
+    n_sequences : int
+        Number of sequences summed.
+    """
 
     log_prob: float
     start: np.ndarray  # (N,) Σ_seq γ_1(j)
@@ -52,7 +70,18 @@ class Statistics:
 
 
 def frame_log_likelihood(log_comp: np.ndarray) -> np.ndarray:
-    """log b_j(o_t) = logsumexp_k log c_jk N_jk(o_t): (T, N, M) -> (T, N)."""
+    """log b_j(o_t) = logsumexp_k log c_jk N_jk(o_t): (T, N, M) -> (T, N).
+
+    Parameters
+    ----------
+    log_comp : ndarray, shape (n_frames, n_states, n_mixtures)
+        Weighted component log-likelihoods log c_jk + log N_jk(o_t).
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_states)
+        The state emission log-likelihoods.
+    """
     return mixture_posteriors(log_comp)[0]
 
 
@@ -84,6 +113,12 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
     X : ndarray, shape (n_frames, n_features)
         All sequences, concatenated.
     lengths : ndarray of int, shape (n_sequences,)
+        Number of frames of each sequence.
+
+    Returns
+    -------
+    Statistics
+        The sufficient statistics summed over the sequences.
     """
     n, m, d = params.means.shape
     log_comp = GaussianEmissions(params).log_likelihood(X)
@@ -107,7 +142,22 @@ def e_step(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> Statistics:
 
 
 def score_sequences(params: HMMParams, X: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """log P(O_s | λ) of every sequence s, shape (n_sequences,)."""
+    """log P(O_s | λ) of every sequence s.
+
+    Parameters
+    ----------
+    params : HMMParams
+        Parameters, in the coordinates of ``X``.
+    X : ndarray, shape (n_frames, n_features)
+        All sequences, concatenated.
+    lengths : ndarray of int, shape (n_sequences,)
+        Number of frames of each sequence.
+
+    Returns
+    -------
+    ndarray, shape (n_sequences,)
+        The log-likelihood of each sequence (forward pass only).
+    """
     log_b = frame_log_likelihood(GaussianEmissions(params).log_likelihood(X))
     post = forward_backward_many(
         log_b, lengths, params.startprob, params.transmat, need_xi=False, backward=False
@@ -119,6 +169,25 @@ def floor_covariances(covars: np.ndarray, floor: float, covariance_type: str) ->
     """Symmetrise and clip the eigenvalues (variances for ``"diag"``) at ``floor``.
 
     This is the maximiser of the Gaussian auxiliary function over covariances ⪰ floor·I.
+
+    Parameters
+    ----------
+    covars : ndarray, shape (..., n_features, n_features) or (..., n_features)
+        Full covariance matrices, or variances for ``"diag"``.
+    floor : float
+        Eigenvalue (variance) floor.
+    covariance_type : {"full", "diag"}
+        Form of ``covars``.
+
+    Returns
+    -------
+    ndarray
+        The floored covariances, same shape as ``covars``.
+
+    Raises
+    ------
+    ConvergenceError
+        If a full covariance matrix holds NaN or infinite values.
     """
     if covariance_type == "diag":
         return np.maximum(covars, floor)
@@ -205,8 +274,35 @@ def m_step(
     constrained maximiser, :func:`floor_probabilities`).
 
     Components with fewer than ``min_count`` expected frames keep their parameters and, when
-    means, covariances and weights are all re-estimated, are re-seeded. Returns the new
-    parameters and the number of re-seeded components.
+    means, covariances and weights are all re-estimated, are re-seeded.
+
+    Parameters
+    ----------
+    stats : Statistics
+        E-step statistics computed with ``old``.
+    old : HMMParams
+        Current parameters; those not re-estimated are kept.
+    params : str
+        Letters of the parameters to re-estimate: s(tart), t(ransitions), m(eans),
+        c(ovariances), w(eights); default all.
+    covariance_floor : float
+        Eigenvalue (variance) floor of the re-estimated covariances.
+    min_count : float
+        Minimum expected frame count of a component for it to be re-estimated.
+    transition_floor : float
+        Lower bound of the initial and transition probabilities, in [0, 1/n_states); default 0.
+
+    Returns
+    -------
+    new : HMMParams
+        The re-estimated parameters.
+    n_reseeded : int
+        Number of re-seeded components.
+
+    Raises
+    ------
+    ConvergenceError
+        If a covariance matrix became NaN or infinite.
     """
     cov_type = old.covariance_type
     startprob, transmat = old.startprob, old.transmat

@@ -46,7 +46,15 @@ _CHUNK_BYTES = 24 * 2**20  # size of one chunk of the feature map
 
 @dataclass(frozen=True, eq=False)
 class Frame:
-    """Per-feature affine coordinates ``x' = (x - shift) / scale`` used for the computations."""
+    """Per-feature affine coordinates ``x' = (x - shift) / scale`` used for the computations.
+
+    Parameters
+    ----------
+    shift : ndarray, shape (n_features,)
+        Subtracted from each feature.
+    scale : ndarray, shape (n_features,)
+        Positive divisor of each shifted feature.
+    """
 
     shift: np.ndarray
     scale: np.ndarray
@@ -79,7 +87,20 @@ class Frame:
 
 
 def pair_indices(n_features: int, covariance_type: str) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i, j) of the second-order part of the feature map (i ≤ j, row-major)."""
+    """Index pairs (i, j) of the second-order part of the feature map (i ≤ j, row-major).
+
+    Parameters
+    ----------
+    n_features : int
+        D, the number of features.
+    covariance_type : {"full", "diag"}
+        ``"full"``: all pairs i ≤ j; ``"diag"``: the pairs (i, i) only.
+
+    Returns
+    -------
+    rows, cols : ndarray of int, shape (n_pairs,)
+        The indices i and j; ``n_pairs`` is D(D+1)/2 for ``"full"`` and D for ``"diag"``.
+    """
     if covariance_type == "full":
         return np.triu_indices(n_features)
     idx = np.arange(n_features)
@@ -173,6 +194,11 @@ class GaussianEmissions:
 
     Built for parameters expressed in the coordinates the data will be given in (see
     :class:`Frame`); Cholesky factors, log-determinants and precisions are computed once.
+
+    Parameters
+    ----------
+    params : HMMParams
+        The model's parameters, in the data's coordinates.
     """
 
     def __init__(self, params: HMMParams):
@@ -258,7 +284,20 @@ def moment_statistics(
 
 
 def unpack_symmetric(packed: np.ndarray, n_features: int) -> np.ndarray:
-    """Symmetric matrices (K, D, D) from their packed upper triangles (K, D(D+1)/2)."""
+    """Symmetric matrices (K, D, D) from their packed upper triangles (K, D(D+1)/2).
+
+    Parameters
+    ----------
+    packed : ndarray, shape (n_matrices, n_features * (n_features + 1) // 2)
+        Upper triangles, row-major (the order of :func:`pair_indices`).
+    n_features : int
+        D, the size of each matrix.
+
+    Returns
+    -------
+    ndarray, shape (n_matrices, n_features, n_features)
+        The symmetric matrices.
+    """
     rows, cols = pair_indices(n_features, "full")
     out = np.empty((packed.shape[0], n_features, n_features))
     out[:, rows, cols] = packed

@@ -36,7 +36,30 @@ _LETTERS = "stmcw"
 
 
 def check_sequences(X, lengths=None, *, n_features: int | None = None):
-    """Validate ``(X, lengths)``; returns float64 ``X`` and an int array of lengths."""
+    """Validate ``(X, lengths)``; returns float64 ``X`` and an int array of lengths.
+
+    Parameters
+    ----------
+    X : array_like, shape (n_frames, n_features)
+        Concatenated sequences.
+    lengths : array_like of int, shape (n_sequences,), optional
+        Number of frames of each sequence; default one sequence of all frames.
+    n_features : int, optional
+        Required number of features (the model's); not checked when None.
+
+    Returns
+    -------
+    X : ndarray of float64, shape (n_frames, n_features)
+        The frames.
+    lengths : ndarray of int64, shape (n_sequences,)
+        The sequence lengths.
+
+    Raises
+    ------
+    ConfigError
+        If ``X`` is not a non-empty 2-D finite array with ``n_features`` columns, or
+        ``lengths`` are not positive integers summing to ``n_frames``.
+    """
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] == 0:
         raise ConfigError(f"expected X of shape (n_frames >= 1, n_features >= 1), got {X.shape}")

@@ -42,7 +42,7 @@ _TINY = 1e-250
 class Posterior:
     """Result of forward-backward.
 
-    Attributes
+    Parameters
     ----------
     log_prob : float or ndarray, shape (n_sequences,)
         log P(O | λ) (per sequence for :func:`forward_backward_many`).
@@ -234,9 +234,22 @@ def forward_backward(
     log_b : ndarray, shape (n_frames, n_states)
         log b_j(o_t), the emission log-likelihood of each frame in each state.
     startprob : ndarray, shape (n_states,)
+        Initial state probabilities.
     transmat : ndarray, shape (n_states, n_states)
+        Transition probabilities (rows sum to 1).
     need_xi : bool
         Also compute the expected transition counts (training needs them, inference not).
+
+    Returns
+    -------
+    Posterior
+        ``log_prob`` (float), ``gamma``, and with ``need_xi`` ``xi_sum`` and ``start``.
+
+    Raises
+    ------
+    ModelError
+        If ``log_b`` has the wrong shape, holds NaN or +inf, or the sequence is impossible
+        under the model.
     """
     from avhead.hmm import _compiled
 
@@ -269,7 +282,27 @@ def forward_backward(
 
 
 def log_probability(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> float:
-    """log P(O | λ) of one sequence (the forward pass only; -inf if impossible)."""
+    """log P(O | λ) of one sequence (the forward pass only; -inf if impossible).
+
+    Parameters
+    ----------
+    log_b : ndarray, shape (n_frames, n_states)
+        log b_j(o_t), the emission log-likelihood of each frame in each state.
+    startprob : ndarray, shape (n_states,)
+        Initial state probabilities.
+    transmat : ndarray, shape (n_states, n_states)
+        Transition probabilities.
+
+    Returns
+    -------
+    float
+        The log-likelihood of the sequence, -inf if every state path is impossible.
+
+    Raises
+    ------
+    ModelError
+        If ``log_b`` has the wrong shape or holds NaN or +inf.
+    """
     from avhead.hmm import _compiled
 
     log_b = _check(log_b, startprob, transmat)
@@ -287,7 +320,29 @@ def log_probability(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarr
 def viterbi(
     log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray
 ) -> tuple[float, np.ndarray]:
-    """The most likely state path of one sequence: ``(log P(O, Q* | λ), Q*)`` (compiled)."""
+    """The most likely state path of one sequence: ``(log P(O, Q* | λ), Q*)`` (compiled).
+
+    Parameters
+    ----------
+    log_b : ndarray, shape (n_frames, n_states)
+        log b_j(o_t), the emission log-likelihood of each frame in each state.
+    startprob : ndarray, shape (n_states,)
+        Initial state probabilities.
+    transmat : ndarray, shape (n_states, n_states)
+        Transition probabilities.
+
+    Returns
+    -------
+    log_prob : float
+        log P(O, Q* | λ).
+    path : ndarray of int, shape (n_frames,)
+        The state of each frame.
+
+    Raises
+    ------
+    ModelError
+        If ``log_b`` has the wrong shape, holds NaN or +inf, or the sequence is impossible.
+    """
     from avhead.hmm import _compiled
 
     log_b = _check(log_b, startprob, transmat)

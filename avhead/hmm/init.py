@@ -84,6 +84,11 @@ def kmeans_init(
     smoothing : int
         States are clustered on frames averaged over ±``smoothing`` neighbours: a state's
         mixtures alternate frame by frame, their local average identifies the state.
+
+    Returns
+    -------
+    HMMParams
+        The initial parameters, in the coordinates of ``X``.
     """
     t, d = X.shape
     state_labels, _ = _kmeans(_smooth(X, lengths, smoothing), n_states, rng)

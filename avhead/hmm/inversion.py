@@ -280,7 +280,28 @@ def invert_visual(
 
 @single_threaded
 def mmse_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
-    """E[o_v | O_a, λ] under the audio-marginal HMM, shape (n_frames, n_visual)."""
+    """E[o_v | O_a, λ] under the audio-marginal HMM, shape (n_frames, n_visual).
+
+    Parameters
+    ----------
+    o_a : ndarray, shape (n_frames, n_audio)
+        Audio features of one utterance, in the model's units.
+    params : HMMParams
+        The joint AV-HMM over ``n_audio + n_visual`` features (audio first).
+    n_visual : int
+        Number of visual features (the last ones of the model).
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_visual)
+        The estimated visual features, in the model's units.
+
+    Raises
+    ------
+    ConfigError
+        If ``n_visual`` is not in [1, n_features - 1] or ``o_a`` is not a finite array of
+        shape (n_frames >= 1, n_audio).
+    """
     o_a, n_audio = _check(o_a, params, n_visual)
     prep = _prepare(params, n_audio)
     terms = _audio_terms(prep, o_a)
@@ -290,7 +311,28 @@ def mmse_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
 
 @single_threaded
 def viterbi_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
-    """Conditional mean along the Viterbi state path of the audio, shape (n_frames, n_visual)."""
+    """Conditional mean along the Viterbi state path of the audio, shape (n_frames, n_visual).
+
+    Parameters
+    ----------
+    o_a : ndarray, shape (n_frames, n_audio)
+        Audio features of one utterance, in the model's units.
+    params : HMMParams
+        The joint AV-HMM over ``n_audio + n_visual`` features (audio first).
+    n_visual : int
+        Number of visual features (the last ones of the model).
+
+    Returns
+    -------
+    ndarray, shape (n_frames, n_visual)
+        The estimated visual features, in the model's units.
+
+    Raises
+    ------
+    ConfigError
+        If ``n_visual`` is not in [1, n_features - 1] or ``o_a`` is not a finite array of
+        shape (n_frames >= 1, n_audio).
+    """
     o_a, n_audio = _check(o_a, params, n_visual)
     prep = _prepare(params, n_audio)
     terms = _audio_terms(prep, o_a)
@@ -304,7 +346,27 @@ def viterbi_visual(o_a, params: HMMParams, *, n_visual: int) -> np.ndarray:
 
 
 def joint_log_likelihood(o_a, o_v, params: HMMParams) -> float:
-    """log P(O_a, O_v | λ) of one utterance (the objective HMMI maximises)."""
+    """log P(O_a, O_v | λ) of one utterance (the objective HMMI maximises).
+
+    Parameters
+    ----------
+    o_a : ndarray, shape (n_frames, n_audio)
+        Audio features, in the model's units.
+    o_v : ndarray, shape (n_frames, n_visual)
+        Visual features, in the model's units.
+    params : HMMParams
+        The joint AV-HMM (audio features first).
+
+    Returns
+    -------
+    float
+        The joint log-likelihood.
+
+    Raises
+    ------
+    ConfigError
+        If the shapes do not match the model or ``o_a`` is not finite.
+    """
     from avhead.hmm import AVHMM
 
     o_v = np.asarray(o_v, dtype=np.float64)

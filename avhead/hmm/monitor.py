@@ -17,7 +17,7 @@ ROUNDING = 1e-9
 class ConvergenceMonitor:
     """History of one EM run.
 
-    Attributes
+    Parameters
     ----------
     tol : float
         Convergence threshold on the relative log-likelihood change
