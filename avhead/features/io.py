@@ -163,7 +163,25 @@ def _to_mono(data: np.ndarray, path: Path) -> np.ndarray:
 
 
 def validate_waveform(y, *, name: str = "y") -> np.ndarray:
-    """Check that ``y`` is a non-empty, finite, 1-D waveform; return it as float64."""
+    """Check that ``y`` is a non-empty, finite, 1-D waveform; return it as float64.
+
+    Parameters
+    ----------
+    y : array_like, shape (n_samples,)
+        Mono audio samples.
+    name : str
+        Name of the waveform in error messages; default ``"y"``.
+
+    Returns
+    -------
+    ndarray of float64, shape (n_samples,)
+        The waveform (not copied when already float64).
+
+    Raises
+    ------
+    AudioError
+        If ``y`` is not 1-D, is empty, is not real-valued, or holds NaN or infinite samples.
+    """
     y = np.asarray(y)
     if y.ndim != 1:
         raise AudioError(
@@ -185,7 +203,27 @@ def validate_waveform(y, *, name: str = "y") -> np.ndarray:
 
 
 def resample(y: np.ndarray, *, orig_sr: float, target_sr: float) -> np.ndarray:
-    """Resample with soxr (high quality, linear phase: sample 0 keeps its time)."""
+    """Resample with soxr (high quality, linear phase: sample 0 keeps its time).
+
+    Parameters
+    ----------
+    y : ndarray, shape (n_samples,)
+        Waveform.
+    orig_sr : float
+        Its sample rate, in Hz.
+    target_sr : float
+        The wanted sample rate, in Hz.
+
+    Returns
+    -------
+    ndarray, shape (n_resampled,)
+        The resampled waveform, same dtype as ``y`` (``y`` itself when the rates are equal).
+
+    Raises
+    ------
+    ConfigError
+        If a sample rate is not a positive finite number.
+    """
     import librosa
 
     for label, value in (("orig_sr", orig_sr), ("target_sr", target_sr)):

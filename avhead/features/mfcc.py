@@ -46,20 +46,80 @@ def _check_config(config) -> None:
 
 
 def n_video_frames(n_samples: int, *, sr: float, fps: float) -> int:
-    """Number of whole video frames that ``n_samples`` of audio span: floor(n fps / sr)."""
+    """Number of whole video frames that ``n_samples`` of audio span: floor(n fps / sr).
+
+    Parameters
+    ----------
+    n_samples : int
+        Number of audio samples.
+    sr : float
+        Audio sample rate, in Hz.
+    fps : float
+        Video frame rate, in frames per second.
+
+    Returns
+    -------
+    int
+        The number of whole video frames.
+
+    Raises
+    ------
+    ConfigError
+        If ``sr`` or ``fps`` is not a positive finite number.
+    """
     sr, fps = _check_rate("sr", sr), _check_rate("fps", fps)
     # A tolerance of 1e-6 frame absorbs the rounding of n * fps / sr (75.0 must not be 74.999).
     return math.floor(n_samples * fps / sr + 1e-6)
 
 
 def frame_times(n_frames: int, *, fps: float) -> np.ndarray:
-    """Centres of the video frames' intervals, ``(k + 0.5) / fps`` seconds, shape (n_frames,)."""
+    """Centres of the video frames' intervals, ``(k + 0.5) / fps`` seconds, shape (n_frames,).
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of video frames.
+    fps : float
+        Video frame rate, in frames per second.
+
+    Returns
+    -------
+    ndarray, shape (n_frames,)
+        The centre time of each frame, in seconds.
+
+    Raises
+    ------
+    ConfigError
+        If ``fps`` is not a positive finite number.
+    """
     fps = _check_rate("fps", fps)
     return (np.arange(n_frames) + 0.5) / fps
 
 
 def window_starts(n_frames: int, *, sr: float, fps: float, length: int) -> np.ndarray:
-    """First sample of each frame's analysis window (may be negative), shape (n_frames,)."""
+    """First sample of each frame's analysis window (may be negative), shape (n_frames,).
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of video frames.
+    sr : float
+        Audio sample rate, in Hz.
+    fps : float
+        Video frame rate, in frames per second.
+    length : int
+        Length of the analysis window, in samples (centred on the frame's centre).
+
+    Returns
+    -------
+    ndarray of int64, shape (n_frames,)
+        The index of each window's first sample.
+
+    Raises
+    ------
+    ConfigError
+        If ``sr`` or ``fps`` is not a positive finite number.
+    """
     sr, fps = _check_rate("sr", sr), _check_rate("fps", fps)
     centres = (np.arange(n_frames) + 0.5) * (sr / fps)
     return np.floor(centres - length / 2 + 0.5).astype(np.int64)
