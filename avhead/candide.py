@@ -52,8 +52,18 @@ _SECTIONS = (
 class Unit:
     """One animation or shape unit: per-vertex displacements for a unit parameter value.
 
-    ``name`` is the short id (``"AUV11"``, ``"FAP3"``, or the shape unit's title),
-    ``description`` the rest of its header line, ``fapu`` the MPEG-4 FAP unit line if any.
+    Parameters
+    ----------
+    name : str
+        The short id (``"AUV11"``, ``"FAP3"``, or the shape unit's title).
+    description : str
+        The rest of its header line.
+    vertices : ndarray of int, shape (k,)
+        Indices of the vertices the unit moves.
+    deltas : ndarray, shape (k, 3)
+        Their displacements for unit value 1, in model units.
+    fapu : str or None
+        The MPEG-4 FAP unit line, if any.
     """
 
     name: str
@@ -71,7 +81,24 @@ class Unit:
 
 @dataclass(frozen=True, eq=False)
 class Candide:
-    """The parsed model. ``shape()`` evaluates g(σ, α) = ḡ + Sσ + Aα."""
+    """The parsed model. ``shape()`` evaluates g(σ, α) = ḡ + Sσ + Aα.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n_vertices, 3)
+        ḡ, the neutral vertices in model coordinates.
+    faces : ndarray of int, shape (n_faces, 3)
+        Vertex indices of the triangles.
+    animation_units : tuple of Unit
+        The animation units (columns of A).
+    shape_units : tuple of Unit
+        The shape units (columns of S).
+    global_motion : ndarray, shape (3, 3)
+        Rows rotation, scale and translation of the file's GLOBAL MOTION section; default
+        identity.
+    source : str
+        Where the model was read from (for messages).
+    """
 
     vertices: np.ndarray  # ḡ, (n_vertices, 3)
     faces: np.ndarray  # (n_faces, 3) int
@@ -169,7 +196,17 @@ class Candide:
 
 @dataclass(frozen=True)
 class Pose:
-    """Global pose: ``x' = scale * R(rx, ry, rz) x + translation``; angles in radians."""
+    """Global pose: ``x' = scale * R(rx, ry, rz) x + translation``; angles in radians.
+
+    Parameters
+    ----------
+    rotation : tuple of float
+        ``(rx, ry, rz)``, in radians (see :func:`rotation_matrix`); default no rotation.
+    scale : float
+        Uniform scale; default 1.
+    translation : tuple of float
+        ``(tx, ty, tz)``, in the units of the transformed points; default 0.
+    """
 
     rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
@@ -186,7 +223,18 @@ class Pose:
 
 
 def rotation_matrix(rx: float, ry: float, rz: float) -> np.ndarray:
-    """R = Rz(rz) @ Ry(ry) @ Rx(rx): pitch about x, then yaw about y, then roll about z."""
+    """R = Rz(rz) @ Ry(ry) @ Rx(rx): pitch about x, then yaw about y, then roll about z.
+
+    Parameters
+    ----------
+    rx, ry, rz : float
+        Rotation angles about x, y and z, in radians.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        The rotation matrix.
+    """
     cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
     r_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     r_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
@@ -203,8 +251,23 @@ def weak_perspective(
 ) -> np.ndarray:
     """Weak-perspective projection to image pixels (x right, y down).
 
-    ``u = tx + scale * (R p)_x``, ``v = ty - scale * (R p)_y``: ``scale`` is in pixels per model
-    unit and ``translation`` the image position of the model origin.
+    ``u = tx + scale * (R p)_x``, ``v = ty - scale * (R p)_y``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., 3)
+        Points in model coordinates.
+    rotation : sequence of float
+        ``(rx, ry, rz)`` in radians (see :func:`rotation_matrix`); default none.
+    scale : float
+        Pixels per model unit.
+    translation : sequence of float
+        ``(tx, ty)``, the image position of the model origin, in pixels.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Pixel coordinates.
     """
     rotated = np.asarray(points, dtype=float) @ rotation_matrix(*rotation).T
     out = np.empty((*rotated.shape[:-1], 2))
@@ -219,7 +282,28 @@ def pinhole(
     """Perspective projection of model points placed by ``pose`` in front of a camera.
 
     The camera looks down the -z axis from the origin (OpenGL convention, as pyrender), so
-    visible points have negative z after ``pose``. Returns pixels (x right, y down).
+    visible points have negative z after ``pose``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., 3)
+        Points in model coordinates.
+    focal : float
+        Focal length, in pixels.
+    center : sequence of float
+        ``(cx, cy)``, the principal point, in pixels.
+    pose : Pose
+        Places the points in camera coordinates; default identity.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Pixel coordinates (x right, y down).
+
+    Raises
+    ------
+    ConfigError
+        If some point is at or behind the camera (z >= 0 after the pose).
     """
     p = pose.apply(points)
     z = -p[..., 2]
@@ -337,7 +421,26 @@ def _parse_units(lines: _Lines, kind: str, n_vertices: int) -> tuple[Unit, ...]:
 
 
 def parse_wfm(text: str, *, source: str = "<wfm>") -> Candide:
-    """Parse the text of a Candide WFM file; errors name the line."""
+    """Parse the text of a Candide WFM file; errors name the line.
+
+    Parameters
+    ----------
+    text : str
+        Contents of the WFM file.
+    source : str
+        Name of the file, used in error messages and stored in the model.
+
+    Returns
+    -------
+    Candide
+        The parsed model.
+
+    Raises
+    ------
+    DataError
+        If the text is malformed (unknown or repeated section, bad numbers, vertex indices out
+        of range, missing required section).
+    """
     lines = _Lines(text, source)
     sections: dict[str, object] = {}
     while (item := lines.peek()) is not None:
@@ -418,7 +521,23 @@ def parse_wfm(text: str, *, source: str = "<wfm>") -> Candide:
 
 
 def load_candide(path: str | Path | None = None) -> Candide:
-    """Read a WFM file (default: Candide-3 from the reference data folder)."""
+    """Read a WFM file (default: Candide-3 from the reference data folder).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The WFM file; default ``candide3/candide3.wfm`` of the data folder.
+
+    Returns
+    -------
+    Candide
+        The parsed model.
+
+    Raises
+    ------
+    DataError
+        If the file cannot be read or is malformed.
+    """
     if path is None:
         from avhead.data import data_path
 
