@@ -40,7 +40,7 @@ SUFFIX = ".avhmm"
 class SpeechModel:
     """A trained speech-to-visual model.
 
-    Attributes
+    Parameters
     ----------
     hmm : HMMParams
         The AV-HMM over standardised features, audio first (``n_audio`` then ``n_visual``).
@@ -54,6 +54,12 @@ class SpeechModel:
         Frame rate of the training data (the HMM's dynamics are per frame at this rate).
     metadata : dict
         JSON-compatible training information (corpus, sizes, EM history, versions...).
+
+    Raises
+    ------
+    ModelError
+        If the feature counts of the HMM, the standardisations and the names disagree, or
+        ``fps`` is not a positive number.
     """
 
     hmm: HMMParams
@@ -250,5 +256,22 @@ class SpeechModel:
 
 
 def load_model(path: str | Path) -> SpeechModel:
-    """Load a :class:`SpeechModel` from an ``.avhmm`` file."""
+    """Load a :class:`SpeechModel` from an ``.avhmm`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The model file.
+
+    Returns
+    -------
+    SpeechModel
+        The model.
+
+    Raises
+    ------
+    ModelError
+        If the file cannot be read, is not an avhead model of a supported version, or is
+        inconsistent.
+    """
     return SpeechModel.load(path)
