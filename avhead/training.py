@@ -120,7 +120,17 @@ class TrainingSettings:
 
 @dataclass(frozen=True, eq=False)
 class UtteranceFeatures:
-    """Unstandardised audio features and visual parameters of one utterance."""
+    """Unstandardised audio features and visual parameters of one utterance.
+
+    Parameters
+    ----------
+    id : str
+        The utterance id.
+    audio : ndarray, shape (n_frames, n_audio)
+        Audio features (:func:`avhead.features.audio_features`).
+    visual : ndarray, shape (n_frames, n_visual)
+        Visual parameters, one row per video frame.
+    """
 
     id: str
     audio: np.ndarray  # (n_frames, n_audio)
@@ -128,7 +138,25 @@ class UtteranceFeatures:
 
 
 def visual_columns(corpus: Corpus, names: Sequence[str]) -> list[int]:
-    """Column indices of ``names`` in the corpus's visual arrays."""
+    """Column indices of ``names`` in the corpus's visual arrays.
+
+    Parameters
+    ----------
+    corpus : Corpus
+        The corpus.
+    names : sequence of str
+        Visual parameter names.
+
+    Returns
+    -------
+    list of int
+        The index of each name in ``corpus.visual_names``.
+
+    Raises
+    ------
+    CorpusError
+        If the corpus lacks some of the names.
+    """
     missing = [n for n in names if n not in corpus.visual_names]
     if missing:
         raise CorpusError(
@@ -141,7 +169,28 @@ def visual_columns(corpus: Corpus, names: Sequence[str]) -> list[int]:
 def utterance_features(
     utt: Utterance, *, config: FeatureConfig, columns: Sequence[int] | None = None
 ) -> UtteranceFeatures:
-    """Audio features (``n_frames`` of them) and visual parameters of one utterance."""
+    """Audio features (``n_frames`` of them) and visual parameters of one utterance.
+
+    Parameters
+    ----------
+    utt : Utterance
+        The corpus utterance.
+    config : FeatureConfig
+        Audio feature configuration.
+    columns : sequence of int, optional
+        Visual columns to keep (see :func:`visual_columns`); default all.
+
+    Returns
+    -------
+    UtteranceFeatures
+        The unstandardised features.
+
+    Raises
+    ------
+    CorpusError
+        If the visual parameters hold NaN or infinite values (or the utterance's files cannot
+        be read).
+    """
     y, sr = utt.load_audio()
     audio = audio_features(y, sr=sr, fps=utt.fps, n_frames=utt.n_frames, config=config)
     visual = utt.load_visual().visual
@@ -155,7 +204,24 @@ def utterance_features(
 def corpus_features(
     corpus: Corpus, *, split: str | None, config: FeatureConfig, verbose: bool = False
 ) -> list[UtteranceFeatures]:
-    """Features of every utterance of a split (with a progress bar if ``verbose``)."""
+    """Features of every utterance of a split (with a progress bar if ``verbose``).
+
+    Parameters
+    ----------
+    corpus : Corpus
+        The corpus.
+    split : str or None
+        The split (e.g. ``"train"``); None for every utterance.
+    config : FeatureConfig
+        Audio feature configuration.
+    verbose : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    list of UtteranceFeatures
+        One entry per utterance of the split, in corpus order.
+    """
     utts = corpus.split(split)
     if verbose:
         utts = progress(utts, desc=f"features ({split or 'all'})", unit="utt")
@@ -175,6 +241,7 @@ def train_model(
     Parameters
     ----------
     corpus : Corpus or path
+        The corpus, or its folder (opened with :meth:`Corpus.open`).
     settings : TrainingSettings, optional
         N, M, covariance type, EM limits, floors and seed (default ``TrainingSettings()``: the
         paper's N = 28, M = 5, full covariances).
@@ -184,6 +251,18 @@ def train_model(
         The corpus split to train on.
     verbose : bool
         Progress bars (features, EM iterations).
+
+    Returns
+    -------
+    SpeechModel
+        The trained model (standardisations, AV-HMM and training metadata).
+
+    Raises
+    ------
+    ConfigError
+        If ``settings`` or ``config`` has the wrong type.
+    CorpusError
+        If the split has no utterances or its data are invalid.
     """
     settings = _settings(settings)
     if not isinstance(corpus, Corpus):
@@ -251,6 +330,19 @@ def fit_speech_model(
         Extra JSON-compatible training information stored in the model.
     started : float, optional
         ``time.perf_counter()`` at the start of the work (for the recorded training time).
+
+    Returns
+    -------
+    SpeechModel
+        The trained model.
+
+    Raises
+    ------
+    ConfigError
+        If ``settings`` or ``config`` has the wrong type or the features' shapes do not match
+        ``config`` and ``visual_names``.
+    CorpusError
+        If ``feats`` is empty or the visual parameters hold NaN or infinite values.
     """
     tic = time.perf_counter() if started is None else started
     settings = _settings(settings)
