@@ -53,7 +53,13 @@ _log = logging.getLogger(__name__)
 
 
 def data_dir() -> Path:
-    """The data folder: ``$AVHEAD_DATA`` if set, else the per-user cache folder."""
+    """The data folder: ``$AVHEAD_DATA`` if set, else the per-user cache folder.
+
+    Returns
+    -------
+    Path
+        The folder (it need not exist).
+    """
     env = os.environ.get(DATA_ENV)
     if env:
         return Path(env).expanduser().resolve()
@@ -68,6 +74,18 @@ def portable_path(path: str | os.PathLike[str], *, base: str | os.PathLike[str])
     A file of the reference-data folder becomes ``data:REL`` (the notation protocols use);
     anything else becomes relative to ``base`` (the repository, or the folder of the file that
     records it), with ``/`` separators. Only the path's text is used: it need not exist.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The path to record.
+    base : str or os.PathLike
+        Folder that relative records are relative to.
+
+    Returns
+    -------
+    str
+        ``data:REL`` for a file under ``$AVHEAD_DATA``, else the path relative to ``base``.
     """
     target = Path(os.path.abspath(Path(path).expanduser()))
     root = Path(os.path.abspath(data_dir())) if os.environ.get(DATA_ENV) else None
@@ -77,7 +95,25 @@ def portable_path(path: str | os.PathLike[str], *, base: str | os.PathLike[str])
 
 
 def data_path(relpath: str, *, must_exist: bool = True) -> Path:
-    """Absolute path of a reference file given its path relative to the data folder."""
+    """Absolute path of a reference file given its path relative to the data folder.
+
+    Parameters
+    ----------
+    relpath : str
+        Path relative to the data folder (``/`` separators).
+    must_exist : bool
+        Raise if the file does not exist; default True.
+
+    Returns
+    -------
+    Path
+        The absolute path.
+
+    Raises
+    ------
+    DataError
+        If ``must_exist`` and the file is not in the data folder.
+    """
     path = data_dir() / relpath
     if must_exist and not path.exists():
         raise DataError(
@@ -92,7 +128,25 @@ def data_path(relpath: str, *, must_exist: bool = True) -> Path:
 
 @dataclass(frozen=True)
 class Dataset:
-    """A group of reference files sharing a folder, a licence and a citation."""
+    """A group of reference files sharing a folder, a licence and a citation.
+
+    Parameters
+    ----------
+    name : str
+        Registry key of the dataset.
+    folder : str
+        Its folder, relative to the data folder.
+    title : str
+        Human-readable title.
+    licence : str
+        Licence of the files.
+    citation : str
+        How to cite them.
+    homepage : str
+        URL of the dataset's home page.
+    needed_by : str
+        Which parts of avhead use it.
+    """
 
     name: str
     folder: str
@@ -111,6 +165,23 @@ class DataFile:
     ``"inferred"`` (a raw file at a documented place SOURCE.md does not name for it),
     ``"landing"`` (a page that publishes the file; no direct download) or ``"derived"`` (the
     upstream files it was computed from). Only the first two are downloaded from upstream.
+
+    Parameters
+    ----------
+    path : str
+        Path relative to the data folder.
+    dataset : Dataset
+        The dataset the file belongs to.
+    size : int
+        Size, in bytes.
+    sha256 : str
+        Hex digest of the contents.
+    url : str
+        Where the file comes from (see above).
+    url_kind : {"raw", "inferred", "landing", "derived"}
+        What ``url`` is.
+    note : str
+        Free-text remark; default empty.
     """
 
     path: str
@@ -137,7 +208,15 @@ class DataFile:
 
 @dataclass(frozen=True)
 class Registry:
-    """Every reference file, grouped into datasets."""
+    """Every reference file, grouped into datasets.
+
+    Parameters
+    ----------
+    datasets : dict of str to Dataset
+        The datasets, by name.
+    files : tuple of DataFile
+        Every reference file.
+    """
 
     datasets: dict[str, Dataset]
     files: tuple[DataFile, ...]
@@ -217,6 +296,24 @@ def file_status(
     """``(status, detail)`` of one file: status ``"ok"``, ``"missing"`` or ``"corrupted"``.
 
     Without ``verify`` only presence and size are checked (fast).
+
+    Parameters
+    ----------
+    entry : DataFile
+        The registry entry.
+    root : Path, optional
+        The data folder; default :func:`data_dir`.
+    verify : bool
+        Also compare the sha256 digest; default True.
+    on_bytes : callable, optional
+        Called with the number of bytes of each block read while hashing (progress).
+
+    Returns
+    -------
+    status : {"ok", "missing", "corrupted"}
+        The file's state.
+    detail : str
+        Why it is missing or corrupted (empty when ok).
     """
     path = (root or data_dir()) / entry.path
     if not path.is_file():
@@ -236,7 +333,19 @@ def file_status(
 
 @dataclass
 class CheckResult:
-    """Outcome of :func:`check`: files that are fine, missing, or corrupted (with a reason)."""
+    """Outcome of :func:`check`: files that are fine, missing, or corrupted (with a reason).
+
+    Parameters
+    ----------
+    root : Path
+        The checked data folder.
+    ok : list of DataFile
+        Files present with the right size (and digest).
+    missing : list of DataFile
+        Files not found.
+    corrupted : list of tuple of (DataFile, str)
+        Files of the wrong size or digest, with the reason.
+    """
 
     root: Path
     ok: list[DataFile] = field(default_factory=list)
@@ -254,7 +363,27 @@ def check(
     root: str | os.PathLike[str] | None = None,
     verify: bool = True,
 ) -> CheckResult:
-    """Check presence, size and (with ``verify``) sha256 of the files of ``datasets``."""
+    """Check presence, size and (with ``verify``) sha256 of the files of ``datasets``.
+
+    Parameters
+    ----------
+    datasets : sequence of str, optional
+        Dataset names; default all.
+    root : str or os.PathLike, optional
+        The folder to check; default :func:`data_dir`.
+    verify : bool
+        Also compare sha256 digests (slow); default True.
+
+    Returns
+    -------
+    CheckResult
+        The files sorted into ok, missing and corrupted.
+
+    Raises
+    ------
+    DataError
+        If a dataset name is unknown.
+    """
     from avhead._progress import progress
 
     root = Path(root) if root is not None else data_dir()
@@ -287,7 +416,19 @@ def check(
 
 @dataclass
 class FetchResult:
-    """Outcome of :func:`fetch`."""
+    """Outcome of :func:`fetch`.
+
+    Parameters
+    ----------
+    root : Path
+        The destination folder.
+    present : list of DataFile
+        Files already there and verified.
+    downloaded : list of DataFile
+        Files downloaded (or copied from the mirror) and verified.
+    manual : list of DataFile
+        Files without an upstream download; they need a mirror.
+    """
 
     root: Path
     present: list[DataFile] = field(default_factory=list)  # already there and verified
@@ -390,6 +531,11 @@ def fetch(
     mirror : str, optional
         URL (``http(s)://``) or folder laid out like the data folder; default
         ``$AVHEAD_DATA_MIRROR``, else the upstream sources.
+
+    Returns
+    -------
+    FetchResult
+        The files found present, downloaded, or left for a mirror.
 
     Raises
     ------
