@@ -51,11 +51,26 @@ def visual_trajectory(
 ) -> tuple[np.ndarray, list[tuple[int, int, str]]]:
     """Random mouth trajectory and its viseme segments.
 
+    Parameters
+    ----------
+    n_frames : int
+        Number of video frames (>= 1).
+    fps : float
+        Video frame rate, in frames per second (segment lengths and smoothing scale with it).
+    rng : numpy.random.Generator
+        Source of randomness.
+
     Returns
     -------
     visual : ndarray, shape (n_frames, 4)
         AUV0, AUV11, AUV2, AUV14 per video frame.
     segments : list of (start_frame, end_frame, viseme)
+        The viseme segments (end exclusive), starting with a rest.
+
+    Raises
+    ------
+    ConfigError
+        If ``n_frames < 1``.
     """
     if n_frames < 1:
         raise ConfigError(f"n_frames must be >= 1, got {n_frames}")
@@ -107,12 +122,20 @@ def speech_from_visual(
     Parameters
     ----------
     visual : ndarray, shape (n_frames, 4)
+        AUV0, AUV11, AUV2, AUV14 per video frame.
     segments : list of (start_frame, end_frame, viseme)
-    fps, sample_rate : float, int
+        The viseme segments (as :func:`visual_trajectory` returns them).
+    fps : float
+        Video frame rate, in frames per second.
+    sample_rate : int
+        Audio sample rate, in Hz.
+    rng : numpy.random.Generator
+        Source of randomness (f0 drift, jitter, noise).
 
     Returns
     -------
     y : ndarray, shape (ceil(n_frames / fps * sample_rate),), float32 in [-1, 1]
+        The waveform, peak-normalised to 0.5.
     """
     n_frames = len(visual)
     n = int(np.ceil(n_frames / fps * sample_rate))
@@ -162,6 +185,33 @@ def make_synthetic_corpus(
 
     The last ``round(test_fraction * n_utterances)`` utterances (at least one) form the
     ``test`` split, the others ``train``.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the new corpus.
+    n_utterances : int
+        Number of utterances (>= 2); default 24.
+    test_fraction : float
+        Fraction of utterances in the ``test`` split, in (0, 1); default 0.25.
+    duration_s : tuple of float
+        ``(min, max)`` duration of an utterance, in seconds; default (2, 4).
+    fps : float
+        Video frame rate, in frames per second; default 25.
+    sample_rate : int
+        Audio sample rate, in Hz; default 11025.
+    random_state : int, numpy.random.Generator or None
+        Seed of the generator; default 0.
+
+    Returns
+    -------
+    Corpus
+        The written corpus, opened.
+
+    Raises
+    ------
+    ConfigError
+        If ``n_utterances``, ``test_fraction`` or ``duration_s`` is out of range.
     """
     if not isinstance(n_utterances, int) or n_utterances < 2:
         raise ConfigError(f"n_utterances must be an integer >= 2, got {n_utterances!r}")
