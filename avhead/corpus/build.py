@@ -74,7 +74,31 @@ _FPS_TOLERANCE = 1e-3  # relative
 
 @dataclass(frozen=True)
 class BuildReport:
-    """What a :func:`build_corpus` run did."""
+    """What a :func:`build_corpus` run did.
+
+    Parameters
+    ----------
+    root : Path
+        The corpus folder.
+    n_utterances : int
+        Utterances in the corpus after the run.
+    n_new : int
+        Utterances written by this run.
+    n_skipped : int
+        Clips already in the corpus (not tracked again).
+    failed : dict of str to str
+        Error message of every clip that failed, by id.
+    counts : dict of str to int
+        Number of utterances in each split.
+    elapsed_s : float
+        Wall-clock duration of the run, in seconds.
+    n_new_frames : int
+        Video frames of the new utterances.
+    lost_fraction : float
+        Fraction of the corpus's frames where tracking was lost (NaN without frames).
+    jobs : int
+        Worker processes used.
+    """
 
     root: Path
     n_utterances: int
@@ -105,7 +129,13 @@ class BuildReport:
 
 
 def default_jobs() -> int:
-    """The number of cores this process may use."""
+    """The number of cores this process may use.
+
+    Returns
+    -------
+    int
+        The number of usable cores (at least 1).
+    """
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
@@ -347,6 +377,11 @@ def build_corpus(
         a corpus built with other settings, or no utterance at all could be built.
     ConfigError
         Bad ``jobs``, ``max_lost`` or ``sample_rate``.
+
+    Returns
+    -------
+    BuildReport
+        What the run did (see :meth:`BuildReport.summary`).
     """
     from avhead._progress import progress
 

@@ -50,7 +50,18 @@ def interpolate_lost(values: np.ndarray, lost: np.ndarray) -> np.ndarray:
 
 
 def longest_run(flags: np.ndarray) -> int:
-    """Length of the longest run of ``True`` in a boolean vector."""
+    """Length of the longest run of ``True`` in a boolean vector.
+
+    Parameters
+    ----------
+    flags : array_like of bool, shape (n,)
+        The vector.
+
+    Returns
+    -------
+    int
+        The length of the longest run (0 if none is ``True``).
+    """
     flags = np.asarray(flags, dtype=bool)
     if not flags.any():
         return 0
@@ -131,7 +142,29 @@ def process_clip(
 ) -> dict[str, Any]:
     """Track one clip and read its audio; an :class:`AvheadError` is returned, not raised.
 
-    Returns ``{"id", "ok": True, ...arrays...}`` or ``{"id", "ok": False, "error": message}``.
+    Parameters
+    ----------
+    source : ClipSource
+        The clip.
+    tracker : callable
+        ``tracker(path, *, config, progress, [person]) -> TrackResult``.
+    tracker_config : object
+        Passed to the tracker as ``config``.
+    fps : float
+        Frame rate of the corpus, in frames per second (the audio is cut or zero-padded to
+        the tracked frames' duration).
+    sample_rate : int or None
+        Resample the audio to this rate, in Hz; None keeps the clip's rate.
+    visual_names : sequence of str
+        The tracked units stored as ``visual`` (lost frames interpolated).
+    person : object, optional
+        Person model passed to the tracker; default none.
+
+    Returns
+    -------
+    dict
+        ``{"id", "ok": True, ...arrays...}`` (audio, sample rate, visual, the tracker's
+        output) or ``{"id", "ok": False, "error": message}``.
     """
     from avhead.features import load_audio
 

@@ -62,7 +62,17 @@ DEFAULT_VISUAL_NAMES = ("AUV0", "AUV11", "AUV2", "AUV14")
 
 @dataclass(frozen=True)
 class Word:
-    """One aligned word: times in seconds from the start of the audio."""
+    """One aligned word: times in seconds from the start of the audio.
+
+    Parameters
+    ----------
+    start : float
+        Start time, in seconds.
+    end : float
+        End time, in seconds.
+    word : str
+        The word.
+    """
 
     start: float
     end: float
@@ -71,7 +81,25 @@ class Word:
 
 @dataclass(frozen=True)
 class VisualTrack:
-    """The visual parameters of one utterance (see the module docstring for the fields)."""
+    """The visual parameters of one utterance (see the module docstring for the fields).
+
+    Parameters
+    ----------
+    visual : ndarray, shape (n_frames, n_visual)
+        The visual parameters, one row per video frame.
+    names : tuple of str
+        Names of the columns of ``visual``.
+    pose : ndarray, shape (n_frames, 6), optional
+        rx, ry, rz in radians, scale, tx, ty in pixels.
+    units : ndarray, shape (n_frames, n_units), optional
+        Every tracked animation unit.
+    unit_names : tuple of str
+        Names of the columns of ``units``.
+    lost : ndarray of bool, shape (n_frames,), optional
+        Frames where tracking was lost.
+    residual : ndarray, shape (n_frames,), optional
+        Tracker residual per frame.
+    """
 
     visual: np.ndarray
     names: tuple[str, ...]
@@ -88,7 +116,29 @@ class VisualTrack:
 
 @dataclass(frozen=True)
 class Utterance:
-    """A manifest entry; :meth:`load_audio` and :meth:`load_visual` read its files."""
+    """A manifest entry; :meth:`load_audio` and :meth:`load_visual` read its files.
+
+    Parameters
+    ----------
+    id : str
+        The utterance id.
+    split : str
+        Its split (``"train"``, ``"test"``, ...).
+    n_frames : int
+        Number of video frames.
+    audio_path : Path
+        The audio file.
+    visual_path : Path
+        The ``.npz`` file of the visual parameters.
+    fps : float
+        Video frame rate, in frames per second.
+    words : tuple of Word
+        Word alignment (may be empty).
+    source : str or None
+        The clip the utterance came from.
+    info : dict
+        Free-form information of the manifest entry.
+    """
 
     id: str
     split: str
@@ -150,7 +200,21 @@ class Utterance:
 
 @dataclass(frozen=True)
 class Corpus:
-    """An opened corpus folder."""
+    """An opened corpus folder (see :meth:`open`).
+
+    Parameters
+    ----------
+    root : Path
+        The corpus folder.
+    fps : float
+        Video frame rate, in frames per second.
+    visual_names : tuple of str
+        Names of the visual parameters (columns of every ``visual`` array).
+    utterances : tuple of Utterance
+        The manifest's utterances, in order.
+    meta : dict
+        The manifest's descriptive fields (``source``, ``split`` and any others).
+    """
 
     root: Path
     fps: float

@@ -49,7 +49,21 @@ GRAMMAR: tuple[tuple[str, dict[str, str]], ...] = (
 
 @dataclass(frozen=True)
 class GridClip:
-    """One GRID sentence: its clip, alignment and the aligned words (silences excluded)."""
+    """One GRID sentence: its clip, alignment and the aligned words (silences excluded).
+
+    Parameters
+    ----------
+    id : str
+        The clip id (e.g. ``"bbaf2n"``).
+    speaker : str
+        The speaker folder (e.g. ``"s1"``).
+    video : Path
+        The ``.mpg`` video.
+    alignment : Path
+        The ``.align`` file.
+    words : tuple of Word
+        The aligned words, silences excluded.
+    """
 
     id: str
     speaker: str
@@ -77,7 +91,25 @@ class GridClip:
 
 
 def read_alignment(path: str | Path, *, include_silence: bool = False) -> tuple[Word, ...]:
-    """Read a GRID ``.align`` file; times in seconds."""
+    """Read a GRID ``.align`` file; times in seconds.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.align`` file.
+    include_silence : bool
+        Keep the ``sil`` and ``sp`` entries; default False.
+
+    Returns
+    -------
+    tuple of Word
+        The aligned words, in order.
+
+    Raises
+    ------
+    CorpusError
+        If the file cannot be read, a line is malformed, times decrease, or it holds no words.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="ascii")
@@ -110,7 +142,23 @@ def read_alignment(path: str | Path, *, include_silence: bool = False) -> tuple[
 
 
 def sentence_from_id(clip_id: str) -> tuple[str, ...]:
-    """Decode a GRID clip id into its six words (``"bbaf2n"`` -> bin blue at f two now)."""
+    """Decode a GRID clip id into its six words (``"bbaf2n"`` -> bin blue at f two now).
+
+    Parameters
+    ----------
+    clip_id : str
+        Six characters, one per grammar slot.
+
+    Returns
+    -------
+    tuple of str
+        The six words.
+
+    Raises
+    ------
+    CorpusError
+        If the id has the wrong length or a character is not valid for its slot.
+    """
     if len(clip_id) != len(GRAMMAR):
         raise CorpusError(f"GRID clip id must have {len(GRAMMAR)} characters, got {clip_id!r}")
     words = []
@@ -126,6 +174,23 @@ def list_grid_clips(root: str | Path | None = None, *, speaker: str = "s1") -> l
 
     ``root`` is the GRID folder (default ``grid/`` of the reference data), holding
     ``<speaker>/video/<id>.mpg`` and ``<speaker>/align/<id>.align``.
+
+    Parameters
+    ----------
+    root : str or Path, optional
+        The GRID folder; default ``grid/`` of the reference data.
+    speaker : str
+        The speaker folder; default ``"s1"``.
+
+    Returns
+    -------
+    list of GridClip
+        The clips, sorted by id.
+
+    Raises
+    ------
+    CorpusError
+        If there are no videos, a video has no alignment, or an alignment is malformed.
     """
     if root is None:
         from avhead.data import data_path

@@ -26,12 +26,25 @@ def _totals(n_utt: int, frames: int, lost: int, fps: float) -> dict[str, Any]:
 def corpus_info(corpus: Corpus) -> dict[str, Any]:
     """Summary statistics of ``corpus`` (reads every visual file once).
 
-    Returns a JSON-ready dict: ``splits`` (per split: utterances, frames, duration_s,
-    lost_frames, lost_fraction), ``total`` (the same over all utterances), ``visual`` (per
-    visual parameter: min, p01, median, p99, max, mean, std over the frames of every utterance
-    outside the ``excluded`` split), ``with_words``/``with_text`` (utterances with aligned words
-    / a transcript), ``failed`` (clips the build skipped), and the manifest's ``split`` and
-    ``source`` descriptions.
+    Parameters
+    ----------
+    corpus : Corpus
+        The opened corpus.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``splits`` (per split: utterances, frames, duration_s, lost_frames,
+        lost_fraction), ``total`` (the same over all utterances), ``visual`` (per visual
+        parameter: min, p01, median, p99, max, mean, std over the frames of every utterance
+        outside the ``excluded`` split), ``with_words``/``with_text`` (utterances with aligned
+        words / a transcript), ``failed`` (clips the build skipped), and the manifest's
+        ``split`` and ``source`` descriptions.
+
+    Raises
+    ------
+    CorpusError
+        If a visual file cannot be read.
     """
     per_split: dict[str, list[int]] = {}
     visual_rows = []
@@ -76,7 +89,18 @@ def corpus_info(corpus: Corpus) -> dict[str, Any]:
 
 
 def format_info(info: dict[str, Any]) -> str:
-    """A readable multi-line report of :func:`corpus_info`."""
+    """A readable multi-line report of :func:`corpus_info`.
+
+    Parameters
+    ----------
+    info : dict
+        The output of :func:`corpus_info`.
+
+    Returns
+    -------
+    str
+        The report.
+    """
     lines = [
         f"corpus {info['root']}: {info['fps']:g} fps, visual {', '.join(info['visual_names'])}"
     ]

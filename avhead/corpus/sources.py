@@ -39,8 +39,18 @@ VIDEO_SUFFIXES = (
 class ClipSource:
     """One clip to turn into an utterance.
 
-    ``words`` are aligned words (seconds from the first video frame), ``text`` what was said
-    (``None`` when unknown) and ``transcript`` the file they came from.
+    Parameters
+    ----------
+    id : str
+        The utterance id (a plain file name).
+    path : Path
+        The video file.
+    words : tuple of Word
+        Aligned words (seconds from the first video frame); default none.
+    text : str or None
+        What was said (None when unknown).
+    transcript : Path or None
+        The file ``words`` and ``text`` came from.
     """
 
     id: str
@@ -51,7 +61,25 @@ class ClipSource:
 
 
 def grid_sources(root: str | Path | None = None, *, speaker: str = "s1") -> list[ClipSource]:
-    """Every clip of a GRID speaker with its word alignment (see :mod:`avhead.corpus.grid`)."""
+    """Every clip of a GRID speaker with its word alignment (see :mod:`avhead.corpus.grid`).
+
+    Parameters
+    ----------
+    root : str or Path, optional
+        The GRID folder; default ``grid/`` of the reference data.
+    speaker : str
+        The speaker folder; default ``"s1"``.
+
+    Returns
+    -------
+    list of ClipSource
+        One per clip, sorted by id.
+
+    Raises
+    ------
+    CorpusError
+        If clips or alignments are missing or malformed.
+    """
     from avhead.corpus.grid import list_grid_clips
 
     return [
@@ -78,6 +106,28 @@ def video_sources(
     Transcripts (see :mod:`avhead.corpus.transcripts`) are looked for in ``transcripts``
     (default: next to each video). Hidden files are ignored. Two videos with the same name
     (in different sub-folders, or with different suffixes) are an error: ids must be unique.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder of videos.
+    transcripts : str or Path, optional
+        Folder of the transcripts; default the folder of each video.
+    recursive : bool
+        Also scan sub-folders; default False.
+    suffixes : sequence of str
+        File suffixes taken as videos (case-insensitive); default :data:`VIDEO_SUFFIXES`.
+
+    Returns
+    -------
+    list of ClipSource
+        One per video, sorted by id.
+
+    Raises
+    ------
+    CorpusError
+        If a folder does not exist, there are no videos, two videos share an id, or a
+        transcript is malformed.
     """
     folder = Path(folder)
     if not folder.exists():
@@ -129,7 +179,18 @@ def video_sources(
 
 
 def check_sources(sources: Sequence[ClipSource]) -> None:
-    """Ids must be non-empty, unique plain file names."""
+    """Ids must be non-empty, unique plain file names.
+
+    Parameters
+    ----------
+    sources : sequence of ClipSource
+        The clips.
+
+    Raises
+    ------
+    CorpusError
+        If there are no clips, or an id is empty, not a plain file name, or repeated.
+    """
     if not sources:
         raise CorpusError("no clips to build a corpus from")
     seen: set[str] = set()

@@ -36,7 +36,20 @@ SPLIT_METHODS = ("rank", "hash")
 
 
 def hash_unit(utt_id: str, *, seed: int) -> float:
-    """A number in [0, 1) that depends only on ``utt_id`` and ``seed`` (SHA-256)."""
+    """A number in [0, 1) that depends only on ``utt_id`` and ``seed`` (SHA-256).
+
+    Parameters
+    ----------
+    utt_id : str
+        The utterance id.
+    seed : int
+        Seed of the hash.
+
+    Returns
+    -------
+    float
+        A number in [0, 1), uniform over ids.
+    """
     digest = hashlib.sha256(f"{int(seed)}:{utt_id}".encode()).digest()
     return int.from_bytes(digest[:8], "big") / 2.0**64
 
@@ -129,7 +142,23 @@ class SplitSpec:
 
 
 def read_id_list(path: str | Path) -> frozenset[str]:
-    """Utterance ids from a text file: one per line; blank lines and ``#`` comments ignored."""
+    """Utterance ids from a text file: one per line; blank lines and ``#`` comments ignored.
+
+    Parameters
+    ----------
+    path : str or Path
+        The text file (UTF-8).
+
+    Returns
+    -------
+    frozenset of str
+        The ids.
+
+    Raises
+    ------
+    CorpusError
+        If the file cannot be read, a line holds more than one id, or it names no id.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

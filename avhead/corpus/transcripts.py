@@ -39,7 +39,19 @@ TRANSCRIPT_SUFFIXES = (".align", ".csv", ".txt")
 
 @dataclass(frozen=True)
 class Transcript:
-    """What was said in a clip: the text and, when the file has times, the aligned words."""
+    """What was said in a clip: the text and, when the file has times, the aligned words.
+
+    Parameters
+    ----------
+    path : Path
+        The transcript file.
+    kind : {"align", "csv", "txt"}
+        Its kind.
+    text : str
+        The words spoken, separated by single spaces.
+    words : tuple of Word
+        The aligned words (empty for ``"txt"``).
+    """
 
     path: Path
     kind: str  # "align" | "csv" | "txt"
@@ -48,7 +60,20 @@ class Transcript:
 
 
 def find_transcript(folder: str | Path, stem: str) -> Path | None:
-    """The transcript file of clip ``stem`` in ``folder`` (see the module docstring), or None."""
+    """The transcript file of clip ``stem`` in ``folder`` (see the module docstring), or None.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Where to look.
+    stem : str
+        The clip's file name without suffix.
+
+    Returns
+    -------
+    Path or None
+        The first existing ``stem.align``, ``stem.csv`` or ``stem.txt``, or None.
+    """
     for suffix in TRANSCRIPT_SUFFIXES:
         candidate = Path(folder) / f"{stem}{suffix}"
         if candidate.is_file():
@@ -57,7 +82,23 @@ def find_transcript(folder: str | Path, stem: str) -> Path | None:
 
 
 def read_transcript(path: str | Path) -> Transcript:
-    """Read a ``.align``, ``.csv`` or ``.txt`` transcript (the kind is taken from the suffix)."""
+    """Read a ``.align``, ``.csv`` or ``.txt`` transcript (the kind is taken from the suffix).
+
+    Parameters
+    ----------
+    path : str or Path
+        The transcript file.
+
+    Returns
+    -------
+    Transcript
+        Its text and aligned words.
+
+    Raises
+    ------
+    CorpusError
+        If the suffix is unknown or the file is unreadable, empty or malformed.
+    """
     path = Path(path)
     kind = path.suffix.lower().lstrip(".")
     if kind == "align":
@@ -89,7 +130,23 @@ def _seconds(value: str) -> float | None:
 
 
 def read_word_csv(path: str | Path) -> tuple[Word, ...]:
-    """Read ``start,end,word`` rows (seconds); see the module docstring."""
+    """Read ``start,end,word`` rows (seconds); see the module docstring.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (UTF-8).
+
+    Returns
+    -------
+    tuple of Word
+        The aligned words, in order.
+
+    Raises
+    ------
+    CorpusError
+        If the file cannot be read, a row is malformed, times decrease, or it holds no words.
+    """
     path = Path(path)
     try:
         with open(path, encoding="utf-8", newline="") as fh:
