@@ -20,7 +20,22 @@ ROBUST_LOSSES = ("huber", "geman-mcclure", "none")
 
 
 def robust_weights(r: np.ndarray, *, loss: str, c: float) -> np.ndarray:
-    """IRLS weights ``ρ'(r)/r`` of the normalised residuals ``r``."""
+    """IRLS weights ``ρ'(r)/r`` of the normalised residuals ``r``.
+
+    Parameters
+    ----------
+    r : ndarray
+        Residuals, normalised by their standard deviations.
+    loss : {"huber", "geman-mcclure", "none"}
+        The robust loss ρ (any other value: least squares).
+    c : float
+        Scale of the loss, in standard deviations.
+
+    Returns
+    -------
+    ndarray
+        The weights, same shape as ``r``.
+    """
     if loss == "huber":
         a = np.abs(r)
         return np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
@@ -30,7 +45,22 @@ def robust_weights(r: np.ndarray, *, loss: str, c: float) -> np.ndarray:
 
 
 def robust_cost(r: np.ndarray, *, loss: str, c: float) -> float:
-    """``Σ ρ(r)`` with ρ(r) ≈ r²/2 near 0 for every loss."""
+    """``Σ ρ(r)`` with ρ(r) ≈ r²/2 near 0 for every loss.
+
+    Parameters
+    ----------
+    r : ndarray
+        Residuals, normalised by their standard deviations.
+    loss : {"huber", "geman-mcclure", "none"}
+        The robust loss ρ (any other value: least squares).
+    c : float
+        Scale of the loss, in standard deviations.
+
+    Returns
+    -------
+    float
+        The total cost.
+    """
     if loss == "huber":
         a = np.abs(r)
         return float(np.sum(np.where(a <= c, 0.5 * r**2, c * a - 0.5 * c**2)))

@@ -19,28 +19,60 @@ CHANNELS = ("gray", "gray+redness")
 class TrackerConfig:
     """Parameters of the appearance-based Candide-3 tracker (see docs/tracking.md).
 
-    Geometry and texture
-        ``units``: animation units in the state, after the pose (default the four mouth units
-        AUV0, AUV11, AUV2, AUV14). ``texture_width``: width in pixels of the shape-free
-        reference texture (its height follows the mesh's aspect). ``texture_top``: only the
-        triangles at or below this Candide-3 height are in the texture (0.4: eyebrows and
-        below, no forehead or hair; ``None``: the whole mesh). ``channels``: ``"gray"`` or
-        ``"gray+redness"``. ``smoothing``: Gaussian blur (σ, frame pixels) before sampling.
-    Optimisation (Levenberg-Marquardt with IRLS weights)
-        ``max_iterations`` per frame, ``tolerance`` (stop when no vertex moves more than this
-        many pixels), ``loss`` (``"huber"``, ``"geman-mcclure"``, ``"none"``) and its scale
-        ``loss_scale`` in standard deviations, ``unit_prior`` (standard deviation of a zero-mean
-        Gaussian prior on each unit value), ``unit_bounds`` (every unit is kept in this range).
-    Appearance model
-        ``learning_rate`` (forgetting rate of the recursive mean/variance), ``variance_init`` and
-        ``variance_floor`` (in units of the normalised texture).
-    Initialisation and loss
-        ``fit_shape``: fit the mouth shape units to the first frame. ``min_face``: smallest face
-        as a fraction of the frame's shorter side. ``init_frames``: how many leading frames
-        :func:`~avhead.tracking.track_video` searches for a face. ``lost_residual``: a frame
-        whose texture RMS error exceeds this is lost. ``max_rotation`` (radians) and
-        ``scale_range`` (relative to the initial scale) bound plausible poses.
-        ``reinitialise``: re-detect the face after a loss.
+    The optimisation is Levenberg-Marquardt with IRLS weights.
+
+    Parameters
+    ----------
+    units : tuple of str
+        Animation units in the state, after the pose (default the four mouth units AUV0,
+        AUV11, AUV2, AUV14).
+    texture_width : int
+        Width in pixels of the shape-free reference texture (its height follows the mesh's
+        aspect), in [16, 512]; default 64.
+    texture_top : float or None
+        Only the triangles at or below this Candide-3 height are in the texture (0.4:
+        eyebrows and below, no forehead or hair; None: the whole mesh).
+    channels : {"gray", "gray+redness"}
+        Texture channels.
+    smoothing : float
+        Gaussian blur (σ, frame pixels) before sampling.
+    max_iterations : int
+        Optimisation iterations per frame, in [1, 200].
+    tolerance : float
+        Stop when no vertex moves more than this many pixels.
+    loss : {"huber", "geman-mcclure", "none"}
+        Robust loss of the texture residuals.
+    loss_scale : float
+        Scale of the loss, in standard deviations.
+    unit_prior : float
+        Standard deviation of a zero-mean Gaussian prior on each unit value.
+    unit_bounds : tuple of float
+        ``(low, high)``: every unit is kept in this range.
+    learning_rate : float
+        Forgetting rate of the appearance model's recursive mean/variance.
+    variance_init : float
+        Initial pixel variance, in units of the normalised texture.
+    variance_floor : float
+        Lower bound of the pixel variances, in units of the normalised texture.
+    fit_shape : bool
+        Fit the mouth shape units to the first frame.
+    min_face : float
+        Smallest face, as a fraction of the frame's shorter side.
+    init_frames : int
+        How many leading frames :func:`~avhead.tracking.track_video` searches for a face.
+    lost_residual : float
+        A frame whose texture RMS error exceeds this is lost.
+    max_rotation : float
+        Largest plausible rotation, in radians.
+    scale_range : tuple of float
+        Plausible scales, relative to the initial scale.
+    reinitialise : bool
+        Re-detect the face after a loss.
+
+    Raises
+    ------
+    TrackerConfigError
+        If a field has the wrong type or is out of range.
     """
 
     units: tuple[str, ...] = MOUTH_UNITS

@@ -54,10 +54,20 @@ def _cascade(name: str) -> cv2.CascadeClassifier:
 class Landmarks:
     """What initialisation found in a frame, in pixels (x right, y down).
 
-    ``eyes`` is ``((x, y) of the eye on the image's left, (x, y) on the image's right)``;
-    ``mouth`` the two corners, left then right, and ``lip_y`` the row where the lips meet.
-    ``eyes_detected`` / ``mouth_detected`` say whether these came from the image or were
-    guessed from the face box.
+    Parameters
+    ----------
+    face : tuple of int
+        The face box ``(x, y, width, height)``.
+    eyes : tuple of (float, float)
+        ``((x, y) of the eye on the image's left, (x, y) on the image's right)``.
+    mouth : tuple of (float, float)
+        The two mouth corners, left then right.
+    lip_y : float
+        The row where the lips meet.
+    eyes_detected : bool
+        Whether the eyes came from the image (else guessed from the face box).
+    mouth_detected : bool
+        Whether the mouth came from the image (else guessed from the face box).
     """
 
     face: tuple[int, int, int, int]
@@ -155,8 +165,24 @@ def _detect_mouth(frame: np.ndarray, gray: np.ndarray, eyes) -> tuple:
 def detect_landmarks(frame: np.ndarray, *, min_face: float = 0.2) -> Landmarks:
     """Find the face, eyes and mouth in an RGB (or gray) uint8 frame.
 
-    Raises :class:`FaceNotFoundError` (a :class:`~avhead.errors.TrackingError`) when no face is
-    found.
+    Parameters
+    ----------
+    frame : ndarray of uint8, shape (height, width, 3) or (height, width)
+        The video frame.
+    min_face : float
+        Smallest face, as a fraction of the frame's shorter side; default 0.2.
+
+    Returns
+    -------
+    Landmarks
+        The face box, eyes and mouth, in pixels.
+
+    Raises
+    ------
+    FaceNotFoundError
+        When no face is found (a :class:`~avhead.errors.TrackingError`).
+    TrackingError
+        If the frame is not a 2-D or 3-D uint8 array.
     """
     frame = np.asarray(frame)
     if frame.dtype != np.uint8 or frame.ndim not in (2, 3):
@@ -181,7 +207,23 @@ def fit_initial(
 
     The eyes fix scale, roll and translation (a similarity of two points, head frontal);
     with ``fit_shape`` the mouth corners and lip line then fix the shape units
-    :data:`SHAPE_FIT_UNITS`. Returns ``(pose (6,), sigma (n_shape_units,))``.
+    :data:`SHAPE_FIT_UNITS`.
+
+    Parameters
+    ----------
+    candide : Candide
+        The face model.
+    landmarks : Landmarks
+        What :func:`detect_landmarks` found.
+    fit_shape : bool
+        Also fit the mouth shape units (only when the mouth was detected); default True.
+
+    Returns
+    -------
+    pose : ndarray, shape (6,)
+        rx, ry, rz in radians, scale in pixels per model unit, tx, ty in pixels.
+    sigma : ndarray, shape (n_shape_units,)
+        Shape parameters (zero but for the fitted units, clipped to [-3, 3]).
     """
     sigma = np.zeros(len(candide.shape_units))
     g = candide.vertices

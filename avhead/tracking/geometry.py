@@ -22,7 +22,18 @@ N_POSE = len(POSE_NAMES)
 
 
 def rotation_derivatives(rx: float, ry: float, rz: float) -> tuple[np.ndarray, ...]:
-    """``R`` and its partial derivatives ``dR/drx, dR/dry, dR/drz`` (each (3, 3))."""
+    """``R`` and its partial derivatives ``dR/drx, dR/dry, dR/drz`` (each (3, 3)).
+
+    Parameters
+    ----------
+    rx, ry, rz : float
+        Rotation angles about x, y and z, in radians (R = Rz Ry Rx).
+
+    Returns
+    -------
+    R, dR_drx, dR_dry, dR_drz : ndarray, shape (3, 3)
+        The rotation matrix and its three partial derivatives.
+    """
     cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
     r_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     r_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])

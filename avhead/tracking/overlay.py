@@ -19,8 +19,31 @@ def draw_mesh(
     mouth_color: tuple[int, int, int] = (255, 60, 60),
     scale: int = 1,
 ) -> np.ndarray:
-    """A copy of ``frame`` (RGB uint8, optionally enlarged ``scale`` times) with the mesh
-    edges drawn; edges between mouth vertices in ``mouth_color``."""
+    """A copy of ``frame`` with the mesh edges drawn.
+
+    The frame is optionally enlarged ``scale`` times; edges between mouth vertices are drawn in
+    ``mouth_color``.
+
+    Parameters
+    ----------
+    frame : ndarray of uint8, shape (height, width, 3) or (height, width)
+        RGB (or gray) frame.
+    points : ndarray, shape (n_vertices, 2)
+        Projected vertices, in pixels of ``frame``.
+    faces : ndarray of int, shape (n_faces, 3)
+        Triangles (vertex indices).
+    color : tuple of int
+        RGB colour of the edges.
+    mouth_color : tuple of int
+        RGB colour of the mouth edges.
+    scale : int
+        Enlargement factor; default 1.
+
+    Returns
+    -------
+    ndarray of uint8, shape (scale * height, scale * width, 3)
+        The drawn RGB frame.
+    """
     out = np.ascontiguousarray(frame if frame.ndim == 3 else np.repeat(frame[..., None], 3, 2))
     if scale != 1:
         out = cv2.resize(out, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
@@ -43,6 +66,22 @@ def draw_overlay(frame: np.ndarray, state, *, scale: int = 1, text: bool = True)
 
     Lost frames are drawn in orange; with ``text`` the mouth-unit values and the residual are
     written in the corner.
+
+    Parameters
+    ----------
+    frame : ndarray of uint8, shape (height, width, 3) or (height, width)
+        RGB (or gray) frame.
+    state : TrackState
+        The tracked state of that frame.
+    scale : int
+        Enlargement factor; default 1.
+    text : bool
+        Write the unit values and residual; default True.
+
+    Returns
+    -------
+    ndarray of uint8, shape (scale * height, scale * width, 3)
+        The drawn RGB frame.
     """
     lost = bool(state.lost)
     color = (255, 160, 0) if lost else (255, 255, 255)

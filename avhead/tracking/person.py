@@ -30,6 +30,21 @@ class PersonModel:
     ``texture`` is the normalised texture (as the tracker's appearance mean), for the reference
     texture of ``texture_width``, ``texture_top`` and ``channels`` of the tracker configuration
     it was made with; a tracker configured otherwise cannot use it.
+
+    Parameters
+    ----------
+    shape_params : ndarray, shape (n_shape_units,)
+        Candide-3 shape parameters σ.
+    texture : ndarray
+        The neutral normalised shape-free texture.
+    texture_width : int
+        Width of the reference texture, in pixels.
+    channels : str
+        Texture channels (``"gray"`` or ``"gray+redness"``).
+    texture_top : float or None
+        Top of the texture's part of the mesh (None: the whole mesh).
+    source : str
+        Where the model was made from.
     """
 
     shape_params: np.ndarray

@@ -29,7 +29,7 @@ _log = logging.getLogger(__name__)
 class TrackResult:
     """Per-frame tracker output for one video.
 
-    Attributes
+    Parameters
     ----------
     times : ndarray, shape (n_frames,)
         Presentation time of each frame in seconds from the first frame.
@@ -38,18 +38,24 @@ class TrackResult:
     units : ndarray, shape (n_frames, k)
         Animation-unit values (Candide-3 units: a value of 1 moves each vertex by the unit's
         displacement in the WFM file), columns named by ``unit_names``.
+    unit_names : tuple of str
+        Names of the columns of ``units``.
     residual : ndarray, shape (n_frames,)
         RMS difference between the normalised texture and the appearance model.
     lost : ndarray of bool, shape (n_frames,)
         Frames where the fit failed the residual / geometry checks (their values are the last
         good ones, or the re-initialised ones).
-    shape_params, shape_names
+    shape_params : ndarray, shape (n_shape_units,)
         The person's Candide-3 shape parameters σ fitted at initialisation.
+    shape_names : tuple of str
+        Names of ``shape_params``.
     fps : float
+        Frame rate, in frames per second.
     source : str or None
         The video path when tracking a file.
-    config : TrackerConfig
-    person : PersonModel
+    config : TrackerConfig or None
+        The tracker configuration.
+    person : PersonModel or None
         The shape and neutral texture used (given, or made from the first tracked frame):
         pass it to :func:`track_video` for the other clips of the same person.
     """
@@ -155,10 +161,15 @@ def track_video(
 ) -> TrackResult:
     """Track Candide-3 through a video file or a sequence of RGB uint8 frames.
 
+    The face is searched for in the first ``config.init_frames`` frames; frames before it
+    is found are marked lost and carry the first tracked values.
+
     Parameters
     ----------
     path_or_frames : path, ndarray of shape (n_frames, height, width, 3), or iterable of frames
+        The video file, or its RGB uint8 frames.
     config : TrackerConfig, optional
+        Tracker configuration; default ``TrackerConfig()``.
     progress : bool or callable
         ``True`` shows a progress bar; a callable is called as ``progress(done, total)``.
     fps : float, optional
@@ -172,9 +183,17 @@ def track_video(
     on_frame : callable, optional
         Called as ``on_frame(frame, state)`` for every frame (e.g. to write an overlay).
 
-    The face is searched for in the first ``config.init_frames`` frames; frames before it
-    is found are marked lost and carry the first tracked values. Raises
-    :class:`~avhead.errors.TrackingError` for an unreadable video, no frames or no face.
+    Returns
+    -------
+    TrackResult
+        The per-frame pose, units, residuals and lost flags.
+
+    Raises
+    ------
+    TrackingError
+        For an unreadable video, no frames or no face.
+    TrackerConfigError
+        If ``config`` is not a :class:`TrackerConfig`.
     """
     config = config if config is not None else TrackerConfig()
     if not isinstance(config, TrackerConfig):

@@ -33,8 +33,20 @@ _MOUTH_COLOUR = (70, 28, 30)
 class SyntheticSequence:
     """Frames and the truth they were rendered from.
 
-    ``pose`` (T, 6) is ``(rx, ry, rz, scale, tx, ty)`` as in :class:`~avhead.tracking.TrackState`,
-    ``units`` (T, k) the values of ``unit_names``, ``shape_params`` σ of the rendered face.
+    Parameters
+    ----------
+    frames : ndarray of uint8, shape (n_frames, height, width, 3)
+        The rendered RGB frames.
+    pose : ndarray, shape (n_frames, 6)
+        ``(rx, ry, rz, scale, tx, ty)`` as in :class:`~avhead.tracking.TrackState`.
+    units : ndarray, shape (n_frames, k)
+        The values of ``unit_names``.
+    unit_names : tuple of str
+        The animated units.
+    shape_params : ndarray, shape (n_shape_units,)
+        σ of the rendered face.
+    fps : float
+        Frame rate, in frames per second; default 25.
     """
 
     frames: np.ndarray
@@ -54,8 +66,30 @@ def smooth_trajectories(
     fps: float = 25.0,
     n_components: int = 4,
 ) -> np.ndarray:
-    """Random smooth trajectories (sums of sinusoids below ``max_frequency`` Hz), one column
-    per amplitude, each starting at 0 and staying within ±amplitude."""
+    """Random smooth trajectories (sums of sinusoids below ``max_frequency`` Hz).
+
+    One column per amplitude, each starting at 0 and staying within ±amplitude.
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of frames.
+    rng : numpy.random.Generator
+        Source of randomness.
+    amplitudes : sequence of float
+        Peak absolute value of each trajectory.
+    max_frequency : float
+        Highest sinusoid frequency, in Hz; default 2.
+    fps : float
+        Frame rate, in frames per second; default 25.
+    n_components : int
+        Sinusoids per trajectory; default 4.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, len(amplitudes))
+        The trajectories.
+    """
     t = np.arange(n_frames) / fps
     out = np.zeros((n_frames, len(amplitudes)))
     for j, amp in enumerate(amplitudes):
@@ -87,15 +121,36 @@ def render_sequence(
     Parameters
     ----------
     source : ndarray, shape (height, width, 3)
+        The source frame.
     pose_offsets : ndarray, shape (n_frames, 6)
         Added to the pose found on ``source``: rotations (radians), a relative scale change
         (0.05 = 5 % larger) and translations (pixels).
     units : ndarray, shape (n_frames, len(unit_names))
         Animation-unit values.
+    unit_names : sequence of str
+        The animated units; default the four mouth units.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
     noise : float
         Standard deviation of the Gaussian pixel noise (grey levels).
     gain, bias : ndarray, shape (n_frames,), optional
         Brightness drift: ``frame = gain * frame + bias`` (defaults 1 and 0).
+    rng : numpy.random.Generator
+        Source of the noise.
+    fps : float
+        Frame rate, in frames per second; default 25.
+
+    Returns
+    -------
+    SyntheticSequence
+        The frames and their true pose and units.
+
+    Raises
+    ------
+    ConfigError
+        If ``pose_offsets`` or ``units`` has the wrong shape.
+    FaceNotFoundError
+        If no face is found on ``source``.
     """
     candide = candide if candide is not None else load_candide()
     pose_offsets = np.asarray(pose_offsets, dtype=float)

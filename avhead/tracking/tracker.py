@@ -43,6 +43,29 @@ class TrackState:
     ``units`` the values of ``unit_names``, ``residual`` the RMS difference between the
     normalised texture and the appearance mean (in texture standard deviations), ``lost`` whether
     the fit failed the residual / geometry checks, ``points`` the projected vertices (V, 2).
+
+    Parameters
+    ----------
+    frame_index : int
+        Index of the frame in its video.
+    pose : ndarray, shape (6,)
+        ``(rx, ry, rz, scale, tx, ty)``.
+    units : ndarray, shape (k,)
+        The values of ``unit_names``.
+    unit_names : tuple of str
+        The tracked animation units.
+    residual : float
+        RMS texture difference, in texture standard deviations.
+    lost : bool
+        Whether the fit failed the checks.
+    points : ndarray, shape (n_vertices, 2)
+        The projected vertices, in pixels.
+    faces : ndarray of int, shape (n_faces, 3)
+        The mesh triangles.
+    iterations : int
+        Optimisation iterations spent on the frame.
+    reinitialised : bool
+        Whether the face was re-detected on this frame.
     """
 
     frame_index: int
@@ -116,6 +139,18 @@ class FaceTracker:
     ``shape_params``), ``person_`` (the :class:`PersonModel` in use: given, or made from the
     first frame), ``texture_map_``, ``appearance_``, ``landmarks_`` (what the initialisation
     detected), ``state_`` (the last :class:`TrackState`).
+
+    Parameters
+    ----------
+    config : TrackerConfig, optional
+        Tracker configuration; default ``TrackerConfig()``.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+
+    Raises
+    ------
+    TrackerConfigError
+        If ``config`` is not a :class:`TrackerConfig`.
     """
 
     def __init__(self, config: TrackerConfig | None = None, *, candide: Candide | None = None):

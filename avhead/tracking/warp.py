@@ -34,9 +34,16 @@ def triangle_ids(
     points : ndarray, shape (n_vertices, 2)
         Vertex positions in pixels (x right, y down); pixel centres are at integers.
     faces : ndarray, shape (n_faces, 3)
+        Triangles (vertex indices).
     depth : ndarray, shape (n_vertices,) or None
         Larger is nearer the viewer; ``None`` draws in face order.
     shape : (height, width)
+        Size of the image, in pixels.
+
+    Returns
+    -------
+    ndarray of int32, shape (height, width)
+        The triangle index of each pixel, -1 where none covers it.
     """
     ids = np.full(shape, -1, dtype=np.int32)
     scaled = np.round(np.asarray(points, dtype=np.float64) * (1 << _SHIFT)).astype(np.int32)
@@ -110,7 +117,7 @@ def _barycentric(
 class TextureMap:
     """The shape-free reference texture: pixels, their triangles and barycentric weights.
 
-    Attributes
+    Parameters
     ----------
     width, height : int
         Size of the reference image.
@@ -121,6 +128,7 @@ class TextureMap:
     bary : ndarray, shape (n_pixels, 3)
         Barycentric coordinates of each pixel in its triangle.
     faces : ndarray, shape (n_faces, 3)
+        Triangles (vertex indices).
     weights : scipy.sparse.csr_matrix, shape (n_pixels, n_vertices)
         ``weights @ points`` gives every pixel's position for a mesh placement ``points``.
     reference : ndarray, shape (n_vertices, 2)
@@ -179,8 +187,31 @@ def build_texture_map(
     depth: np.ndarray | None = None,
     model_spacing: float = 1.0,
 ) -> TextureMap:
-    """Rasterise the mesh drawn at ``reference`` (pixels) into a :class:`TextureMap`;
-    ``model_spacing`` records the size of a pixel in the mesh's own units."""
+    """Rasterise the mesh drawn at ``reference`` (pixels) into a :class:`TextureMap`.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (n_vertices, 2)
+        Vertex positions in the reference image, in pixels.
+    faces : ndarray of int, shape (n_faces, 3)
+        Triangles (vertex indices).
+    width, height : int
+        Size of the reference image, in pixels (at least 4 each).
+    depth : ndarray, shape (n_vertices,), optional
+        Larger is nearer the viewer; default face order.
+    model_spacing : float
+        Records the size of a pixel in the mesh's own units; default 1.
+
+    Returns
+    -------
+    TextureMap
+        The texture's pixels, their triangles and barycentric weights.
+
+    Raises
+    ------
+    ConfigError
+        If the texture is smaller than 4x4 pixels or the mesh covers no pixel.
+    """
     reference = np.asarray(reference, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if width < 4 or height < 4:
@@ -220,11 +251,34 @@ def rasterize(
     depth: np.ndarray | None = None,
     background: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Piecewise-affine warp: draw ``source`` under the mesh at ``source_points`` onto the mesh
-    at ``target_points`` in an image of ``shape`` (height, width).
+    """Piecewise-affine warp of ``source`` from the mesh at ``source_points`` to ``target_points``.
 
-    Returns ``(image, covered)``: the warped image (``background`` where no triangle covers a
-    pixel, zeros without one) and the boolean coverage mask.
+    ``source`` is drawn under the mesh at ``source_points`` onto the mesh at ``target_points``
+    in an image of ``shape`` (height, width).
+
+    Parameters
+    ----------
+    source : ndarray, shape (src_height, src_width[, n_channels])
+        The source image.
+    source_points : ndarray, shape (n_vertices, 2)
+        Vertex positions in ``source``, in pixels.
+    target_points : ndarray, shape (n_vertices, 2)
+        Vertex positions in the output image, in pixels.
+    faces : ndarray of int, shape (n_faces, 3)
+        Triangles (vertex indices).
+    shape : (height, width)
+        Size of the output image.
+    depth : ndarray, shape (n_vertices,), optional
+        Larger is nearer the viewer; default face order.
+    background : ndarray, optional
+        The output image's pixels where no triangle covers it (copied); default zeros.
+
+    Returns
+    -------
+    image : ndarray, shape (height, width[, n_channels])
+        The warped image, dtype of ``source``.
+    covered : ndarray of bool, shape (height, width)
+        The coverage mask.
     """
     source_points = np.asarray(source_points, dtype=np.float64)
     target_points = np.asarray(target_points, dtype=np.float64)
