@@ -84,9 +84,21 @@ _MERGED = ("browInnerUp", "cheekPuff")
 
 
 def arkit_name(name: str) -> str | None:
-    """The ARKit name for ``name`` (``mouthSmile_L``, ``MouthSmileLeft``, ``jawOpen``...), or
-    ``None`` when it is not one of the 52 (a ``_L``/``_R`` half of ``browInnerUp`` or
-    ``cheekPuff`` is not: see :func:`ict_blendshapes`)."""
+    """The ARKit name for ``name`` (``mouthSmile_L``, ``MouthSmileLeft``, ``jawOpen``...), or None.
+
+    None when it is not one of the 52 (a ``_L``/``_R`` half of ``browInnerUp`` or ``cheekPuff``
+    is not: see :func:`ict_blendshapes`).
+
+    Parameters
+    ----------
+    name : str
+        A blendshape name.
+
+    Returns
+    -------
+    str or None
+        The ARKit name.
+    """
     text = str(name).strip()
     text = re.sub(r"(?:[_.\s-](?:L|l|Left|left)|(?<=[a-z])Left)$", "Left", text)
     text = re.sub(r"(?:[_.\s-](?:R|r|Right|right)|(?<=[a-z])Right)$", "Right", text)
@@ -95,8 +107,24 @@ def arkit_name(name: str) -> str | None:
 
 @dataclass(frozen=True, eq=False)
 class Blendshapes:
-    """ARKit-named vertex deltas of one head: ``deltas[j]`` moves the head's stacked vertices
-    (``head.vertices``) at weight 1."""
+    """ARKit-named vertex deltas of one head.
+
+    ``deltas[j]`` moves the head's stacked vertices (``head.vertices``) at weight 1.
+
+    Parameters
+    ----------
+    names : tuple of str
+        The (unique) shape names.
+    deltas : ndarray, shape (n_shapes, n_vertices, 3)
+        The displacement of every vertex by each shape at weight 1, in the head's units.
+    source : str
+        Where the shapes came from (for messages).
+
+    Raises
+    ------
+    ConfigError
+        If ``deltas`` has the wrong shape or the names repeat.
+    """
 
     names: tuple[str, ...]
     deltas: np.ndarray  # (K, n_vertices, 3)
@@ -162,6 +190,24 @@ def ict_blendshapes(head, path: str | Path | None = None) -> Blendshapes:
 
     ``head`` must be ICT-FaceKit's neutral mesh as :func:`avhead.face.head.load_head` reads it: for
     OBJ files the weld ids are the file's own vertex numbers, which index the deltas.
+
+    Parameters
+    ----------
+    head : Head
+        ICT-FaceKit's neutral head.
+    path : str or Path, optional
+        The deltas ``.npz`` file; default ``heads/ict-facekit/ict_blendshape_deltas.npz`` of
+        the data folder.
+
+    Returns
+    -------
+    Blendshapes
+        The ARKit-named shapes on ``head``'s vertices.
+
+    Raises
+    ------
+    DataError
+        If the file cannot be read or does not fit ``head``.
     """
     from avhead.data import data_path
 
@@ -244,9 +290,11 @@ def _midpoint_deltas(part, n0: int, own: np.ndarray, tol: float, source_faces) -
 
 
 def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
-    """Blendshapes of the loaded head ``source`` onto ``target``, the same head after the rig's
-    mouth preparation (:func:`avhead.retarget.prepare_head`: refined triangles add midpoints
-    after a part's own vertices, a cut duplicates lip vertices, a cavity part may be added).
+    """Blendshapes of the loaded head ``source`` onto ``target``, the head after mouth preparation.
+
+    ``target`` is the same head after the rig's mouth preparation
+    (:func:`avhead.retarget.prepare_head`: refined triangles add midpoints after a part's own
+    vertices, a cut duplicates lip vertices, a cavity part may be added).
 
     A target part of the source's name keeps the deltas of its first vertices; the vertices it
     gained are edge midpoints (of a source edge, or of earlier midpoints) and take the mean of
@@ -254,6 +302,25 @@ def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
     midpoint is matched geometrically among its neighbours, unambiguous except where two
     later-round vertices average to it too); others (a cut's copies) and parts the source does
     not have take the nearest source vertex's.
+
+    Parameters
+    ----------
+    shapes : Blendshapes
+        Shapes on ``source``'s vertices.
+    source : Head
+        The loaded head.
+    target : Head
+        The prepared head.
+
+    Returns
+    -------
+    Blendshapes
+        The shapes on ``target``'s vertices.
+
+    Raises
+    ------
+    ConfigError
+        If ``shapes`` does not have ``source``'s vertex count.
     """
     from scipy.spatial import cKDTree
 
@@ -289,9 +356,23 @@ def transfer_blendshapes(shapes: Blendshapes, source, target) -> Blendshapes:
 
 
 def glb_blendshapes(path, head) -> Blendshapes:
-    """The ARKit-named morph targets of a glTF head file on ``head`` (as
-    :func:`avhead.face.head.load_head` read it); see
-    :func:`avhead.export.gltf.read_morph_targets`."""
+    """The ARKit-named morph targets of a glTF head file on ``head``.
+
+    ``head`` is the file as :func:`avhead.face.head.load_head` read it; see
+    :func:`avhead.export.gltf.read_morph_targets`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.glb`` or ``.gltf`` file.
+    head : Head
+        The head loaded from it.
+
+    Returns
+    -------
+    Blendshapes
+        The ARKit-named shapes (possibly none) on ``head``'s vertices.
+    """
     from avhead.export.gltf import read_morph_targets
 
     names, deltas = read_morph_targets(path, head)
@@ -302,8 +383,22 @@ def head_blendshapes(rig) -> Blendshapes:
     """The ARKit blendshapes of the rig's head, on ``rig.head`` (the prepared head).
 
     ICT-FaceKit (the reference head) uses its expression deltas; a glTF/GLB head uses its morph
-    targets with ARKit names (:func:`avhead.export.gltf.read_morph_targets`). Raises
-    :class:`HeadError` for a head that has none.
+    targets with ARKit names (:func:`avhead.export.gltf.read_morph_targets`).
+
+    Parameters
+    ----------
+    rig : Rig
+        The retargeting rig.
+
+    Returns
+    -------
+    Blendshapes
+        The shapes on ``rig.head``'s vertices.
+
+    Raises
+    ------
+    HeadError
+        For a head that has no ARKit-named blendshapes.
     """
     from avhead.face.head import REFERENCE_HEADS, load_head, resolve_head
 
@@ -338,6 +433,11 @@ def _first_of_weld(head) -> np.ndarray:
 class ArkitSolver:
     """Candide-3 unit values -> weights of a head's ARKit blendshapes (bounded least squares).
 
+    Attributes (after :meth:`fit`): ``names_`` (the shapes solved for), ``region_`` (head vertex
+    indices of the region, one per welded vertex), ``gram_`` ``(K, K)``, ``cross_`` ``(K, k)``,
+    ``unit_gram_`` ``(k, k)``, ``residual_`` (per unit: relative residual at ±0.5),
+    ``weights_per_unit_`` (per unit: the weights at +0.5).
+
     Parameters
     ----------
     shapes : sequence of str
@@ -350,11 +450,6 @@ class ArkitSolver:
     region_threshold : float
         The mouth region: vertices moved by a unit (at 1) or a shape (at 1) more than this
         fraction of the largest such motion.
-
-    Attributes (after :meth:`fit`): ``names_`` (the shapes solved for), ``region_`` (head vertex
-    indices of the region, one per welded vertex), ``gram_`` ``(K, K)``, ``cross_`` ``(K, k)``,
-    ``unit_gram_`` ``(k, k)``, ``residual_`` (per unit: relative residual at ±0.5),
-    ``weights_per_unit_`` (per unit: the weights at +0.5).
     """
 
     def __init__(
@@ -522,6 +617,24 @@ class BlendshapeDrive:
     """Animate ``rig.head`` through its own ARKit blendshapes: units -> weights -> vertices.
 
     ``blendshapes`` default to :func:`head_blendshapes` (the head file's ARKit morph targets).
+
+    Parameters
+    ----------
+    rig : Rig
+        The retargeting rig.
+    blendshapes : Blendshapes, optional
+        Shapes on ``rig.head``; default :func:`head_blendshapes`.
+    smoothness : float
+        Temporal smoothness of the solver (see :class:`ArkitSolver`); default 0.
+    units : sequence of str
+        The Candide-3 units of the parameter sequences; default the four mouth units.
+
+    Raises
+    ------
+    HeadError
+        If the head has no ARKit blendshapes (and none are given).
+    ConfigError
+        If the solver cannot be fitted (no shape to solve for, bad settings).
     """
 
     def __init__(

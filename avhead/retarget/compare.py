@@ -31,6 +31,22 @@ def rigid_motion_error(
 
     The rotation (radians, about Candide-3's centroid) and translation (head units) move
     Candide-3; errors are in Candide-3 face heights, over the vertices of parts with ``roles``.
+
+    Parameters
+    ----------
+    rig : Rig
+        The retargeting rig.
+    rotation : sequence of float
+        ``(rx, ry, rz)``, in radians; default none.
+    translation : sequence of float
+        ``(tx, ty, tz)``, in head units; default none.
+    roles : sequence of str
+        Roles of the parts whose vertices are compared; default ``("skin",)``.
+
+    Returns
+    -------
+    dict
+        ``{"max", "rms"}``: the largest and RMS vertex error, in Candide-3 face heights.
     """
     center = rig.candide_rest.mean(0)
     rot = rotation_matrix(*rotation)
@@ -57,8 +73,33 @@ def jaw_open_fit(
 ) -> dict:
     """Best scalar fit of the retargeted ``unit`` displacement to an ICT-FaceKit blendshape.
 
-    Returns ``{"scale", "relative_error", "correlation", "n_vertices"}``; the head must be
-    ICT-FaceKit's neutral mesh (vertices are matched to the deltas' ``neutral`` by position).
+    The head must be ICT-FaceKit's neutral mesh (vertices are matched to the deltas'
+    ``neutral`` by position).
+
+    Parameters
+    ----------
+    rig : Rig
+        The retargeting rig (of ICT-FaceKit's head).
+    deltas_path : str or Path
+        ICT-FaceKit's blendshape deltas ``.npz``.
+    unit : str
+        The Candide-3 unit; default ``"AUV11"`` (jaw drop).
+    value : float
+        Its value; default 1.
+    face_vertices : sequence of int
+        ICT-FaceKit vertex indices compared; default the face region.
+    blendshape : str
+        The blendshape fitted to; default ``"jawOpen"``.
+
+    Returns
+    -------
+    dict
+        ``{"scale", "relative_error", "correlation", "n_vertices"}``.
+
+    Raises
+    ------
+    DataError
+        If the deltas cannot be read, lack ``blendshape``, or do not fit the rig's head.
     """
     from scipy.spatial import cKDTree
 
@@ -95,10 +136,25 @@ def jaw_open_fit(
 
 
 def displacement_fit(displacement: np.ndarray, target: np.ndarray, mask: np.ndarray) -> dict:
-    """Best scalar fit ``s`` of a head displacement ``(n, 3)`` to a target displacement
-    ``(n, 3)`` (an artist's blendshape) over the vertices in ``mask``: ``{"scale",
-    "relative_error": |s d - t| / |t|, "correlation", "n_vertices"}`` (as :func:`jaw_open_fit`,
-    for any drive of any head whose blendshape is known on its own vertices)."""
+    """Best scalar fit ``s`` of a head displacement to a target displacement (a blendshape).
+
+    Over the vertices in ``mask``; as :func:`jaw_open_fit`, for any drive of any head whose
+    blendshape is known on its own vertices.
+
+    Parameters
+    ----------
+    displacement : ndarray, shape (n, 3)
+        The head displacement d.
+    target : ndarray, shape (n, 3)
+        The target displacement t (an artist's blendshape).
+    mask : ndarray of bool, shape (n,)
+        The vertices compared.
+
+    Returns
+    -------
+    dict
+        ``{"scale", "relative_error": |s d - t| / |t|, "correlation", "n_vertices"}``.
+    """
     r = np.asarray(displacement, dtype=float)[mask].ravel()
     j = np.asarray(target, dtype=float)[mask].ravel()
     denom = float(r @ r)

@@ -48,7 +48,18 @@ _log = logging.getLogger(__name__)
 
 
 def still_vertices(candide: Candide) -> np.ndarray:
-    """Candide-3 vertices used by a triangle that no animation unit moves."""
+    """Candide-3 vertices used by a triangle that no animation unit moves.
+
+    Parameters
+    ----------
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    ndarray of int
+        The vertex indices, sorted.
+    """
     moved = np.zeros(candide.n_vertices, dtype=bool)
     for unit in candide.animation_units:
         moved[unit.vertices[np.abs(unit.deltas).sum(1) > 0]] = True
@@ -70,7 +81,25 @@ def hinge_factor(x: np.ndarray, points: np.ndarray, jaw: np.ndarray, calibration
 
 
 def jaw_vertices(candide: Candide, unit: str = "AUV11") -> np.ndarray:
-    """Candide-3 vertices moved by the jaw-drop unit."""
+    """Candide-3 vertices moved by the jaw-drop unit.
+
+    Parameters
+    ----------
+    candide : Candide
+        The face model.
+    unit : str
+        The jaw-drop unit; default ``"AUV11"``.
+
+    Returns
+    -------
+    ndarray of int
+        The vertex indices, sorted.
+
+    Raises
+    ------
+    ConfigError
+        If Candide-3 has no unit ``unit``.
+    """
     u = candide.animation_units[candide.unit_index(unit)]
     return np.unique(u.vertices[np.abs(u.deltas).sum(1) > 0])
 
@@ -92,6 +121,27 @@ def parameterisation(
     ``texture``: the texture coordinates of the skin parts. ``frontal`` (heads without UVs):
     the first two coordinates in Candide-3's frame, ``R^T (x - t) / s``, i.e. a projection
     onto Candide-3's image plane.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    calibration : Calibration
+        Its ``options["uv_source"]`` is ``"texture"``, ``"frontal"`` or ``"auto"``.
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    uv : ndarray, shape (n_vertices, 2)
+        The parameter of every stacked vertex (NaN off the driven skin).
+    source : {"texture", "frontal"}
+        The source used.
+
+    Raises
+    ------
+    CalibrationError
+        If ``uv_source`` is ``"texture"`` and a skin part has no UVs.
     """
     source = str(calibration.options["uv_source"])
     driven = _driven_mask(head)
@@ -171,13 +221,38 @@ class _Rows:
 
 
 def build_operator(head: Head, calibration: Calibration, candide: Candide):
-    """(operator csr (n_vertices, n_candide), control (n_candide,), region (n_welded,) int8,
-    report dict).
+    """The retargeting operator from Candide-3's vertices to the head's, with its report.
 
     In four steps: project Candide-3 onto the head (:func:`_project`); drive the skin inside the
     control triangles (:func:`_interior_rows`) and fade that motion over the skin outside
     (:func:`_faded_rows`), with the rigid-motion compensation (:func:`_skin_operator`); then
     the disconnected parts (:func:`_part_operators`).
+
+    Parameters
+    ----------
+    head : Head
+        The (prepared) head.
+    calibration : Calibration
+        Places Candide-3 on the head; its options choose the interpolation rule.
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    operator : scipy.sparse.csr_matrix, shape (n_vertices, n_candide)
+        Head vertices as linear combinations of Candide-3's vertices.
+    control : ndarray, shape (n_candide,)
+        The projection's control vertices.
+    region : ndarray of int8, shape (n_welded,)
+        ``REGION_STILL``, ``REGION_FACE``, ``REGION_FADED`` or ``REGION_PART`` per welded vertex.
+    report : dict
+        JSON-ready statistics (rule, projection, triangles, vertex counts, fade radius...).
+
+    Raises
+    ------
+    CalibrationError
+        If the calibration's options cannot be applied to the head (e.g. no UVs for
+        ``uv_source="texture"``).
     """
     opts = calibration.options
     rule = str(opts["interpolation"])

@@ -46,8 +46,18 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, eq=False)
 class Projection:
-    """Result of the projection: ``control[j]`` is the welded head vertex of Candide-3 vertex
-    ``j`` (-1 for vertices used by no triangle); ``report`` says what was checked and repaired."""
+    """Result of the projection of Candide-3 onto a head.
+
+    ``report`` says what was checked and repaired.
+
+    Parameters
+    ----------
+    control : ndarray of int, shape (n_candide,)
+        ``control[j]`` is the welded head vertex of Candide-3 vertex ``j`` (-1 for vertices
+        used by no triangle).
+    report : dict
+        JSON-ready account of the checks and repairs.
+    """
 
     control: np.ndarray  # (n_candide,) int
     report: dict = field(default_factory=dict)
@@ -58,15 +68,40 @@ class Projection:
 
 
 def candide_edges(faces: np.ndarray) -> np.ndarray:
-    """Unique undirected edges of Candide-3's triangles, shape ``(k, 2)``."""
+    """Unique undirected edges of Candide-3's triangles, shape ``(k, 2)``.
+
+    Parameters
+    ----------
+    faces : ndarray of int, shape (n_faces, 3)
+        Candide-3's triangles.
+
+    Returns
+    -------
+    ndarray of int, shape (k, 2)
+        The edges, each sorted, in lexicographic order.
+    """
     e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
     return np.unique(e, axis=0)
 
 
 def control_candidates(head: Head, *, allowed: np.ndarray | None = None) -> np.ndarray:
-    """Welded ids that may hold a control point: vertices of skin triangles, not of generated
-    parts, and (if given) with a stacked member in ``allowed`` (e.g. those with a parameter in
-    the face's UV island)."""
+    """Welded ids that may hold a control point.
+
+    Vertices of skin triangles, not of generated parts, and (if given) with a stacked member in
+    ``allowed`` (e.g. those with a parameter in the face's UV island).
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    allowed : ndarray of bool, shape (n_vertices,), optional
+        Stacked vertices that may hold control points; default every skin vertex.
+
+    Returns
+    -------
+    ndarray of int
+        The welded vertex ids, sorted.
+    """
     ok = np.zeros(head.n_welded, dtype=bool)
     for k, part in enumerate(head.parts):
         if part.role != "skin" or part.material == "generated":
@@ -79,8 +114,25 @@ def control_candidates(head: Head, *, allowed: np.ndarray | None = None) -> np.n
 
 
 def candide_normals(points: np.ndarray, faces: np.ndarray, *, forward=None) -> np.ndarray:
-    """Unit vertex normals of Candide-3 on the head, each face oriented towards ``forward``
-    (Candide-3's faces are not consistently oriented in the WFM file)."""
+    """Unit vertex normals of Candide-3 on the head, each face oriented towards ``forward``.
+
+    Candide-3's faces are not consistently oriented in the WFM file.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n_candide, 3)
+        Candide-3 vertices in head coordinates.
+    faces : ndarray of int, shape (n_faces, 3)
+        Candide-3's triangles.
+    forward : ndarray, shape (3,), optional
+        The facing direction; default the least-variance axis of the triangles' vertices, on the
+        side most face normals agree with.
+
+    Returns
+    -------
+    ndarray, shape (n_candide, 3)
+        The unit normals (zero for vertices of no triangle).
+    """
     tri = points[faces]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     if forward is None:
@@ -100,6 +152,18 @@ def fan_vectors(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
     About zero inside a surface, about 0.5 pointing into the surface at a boundary: it tells
     the two sides of a slit apart.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Vertex positions.
+    faces : ndarray of int, shape (n_faces, 3)
+        Triangles.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        The fan vector of every vertex (dimensionless).
     """
     n = len(points)
     cent = points[faces].mean(1)
@@ -126,8 +190,24 @@ def boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
 
 
 def slit_side(points: np.ndarray, faces: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """Per vertex: +1 on the edge of a horizontal slit with its triangles above it, -1 with its
-    triangles below, 0 elsewhere (inside the surface, or on an edge that is not horizontal)."""
+    """Per vertex: +1 on the edge of a horizontal slit with its triangles above it, -1 below.
+
+    0 elsewhere (inside the surface, or on an edge that is not horizontal).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Vertex positions.
+    faces : ndarray of int, shape (n_faces, 3)
+        Triangles.
+    up : ndarray, shape (3,)
+        The up direction.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        +1, -1 or 0 per vertex.
+    """
     fan = fan_vectors(points, faces) @ np.asarray(up, dtype=float)
     edge = boundary_vertices(faces, len(points))
     return np.where(edge & (np.abs(fan) > 0.1), np.sign(fan), 0.0)
@@ -178,20 +258,39 @@ def project_candide(
     Parameters
     ----------
     head : Head
+        The head.
     points : ndarray, shape (n_candide, 3)
         Candide-3 vertices in head coordinates (calibrated).
     faces : ndarray, shape (n_faces, 3)
         Candide-3 triangles.
     graph : scipy.sparse matrix, shape (n_welded, n_welded)
         The skin's edge-length graph (:func:`avhead.face.mouth.surface_graph`).
+    candidates : int
+        Nearest skin vertices considered for each Candide-3 vertex; default 12.
+    geodesic_ratio : float
+        A Candide-3 edge whose ends' control points are further apart on the skin than this
+        times its length (plus two skin edges) is a jump to repair; default 3.
     allowed : ndarray of bool, shape (n_vertices,), optional
         Stacked vertices that may hold control points (default: every skin vertex).
+    max_repairs : int
+        Largest number of repair rounds; default 200.
     forward : (3,) float, optional
         Candide-3's facing direction on the head (orients its normals); default: the mean
         normal's side that agrees with most head normals near Candide-3.
     up : (3,) float, optional
         Candide-3's up direction on the head (default +y): a Candide-3 vertex on one side of a
         horizontal slit (inner lips) must go to a head vertex on the same side.
+
+    Returns
+    -------
+    Projection
+        The control vertices and the report of checks and repairs.
+
+    Raises
+    ------
+    CalibrationError
+        If the skin has too few usable vertices, or no distinct assignment exists among the
+        candidates.
     """
     from scipy.optimize import linear_sum_assignment
     from scipy.sparse.csgraph import dijkstra

@@ -41,7 +41,25 @@ RIG_VERSION = 1
 
 @dataclass(frozen=True, eq=False)
 class Rig:
-    """A retargeted head: ``deform`` maps Candide-3 vertices (or unit values) to head vertices."""
+    """A retargeted head: ``deform`` maps Candide-3 vertices (or unit values) to head vertices.
+
+    Parameters
+    ----------
+    head : Head
+        The prepared head (mouth refined / cut / closed when needed).
+    calibration : Calibration
+        Places Candide-3 on the head.
+    candide : Candide
+        The face model.
+    operator : scipy.sparse.csr_matrix, shape (head.n_vertices, candide.n_vertices)
+        Head vertices as linear combinations of Candide-3's vertices.
+    control : ndarray of int, shape (n_candide,)
+        Welded head vertex of each control point, -1 if none.
+    region : ndarray of int8, shape (n_welded,)
+        The rule driving each welded vertex (``REGION_*``).
+    report : dict
+        JSON-ready account of the rig's construction.
+    """
 
     head: Head  # the prepared head (mouth refined / cut / closed when needed)
     calibration: Calibration
@@ -140,6 +158,27 @@ def prepare_head(head: Head, calibration: Calibration, candide: Candide) -> tupl
     """Apply the calibration's roles and prepare the mouth.
 
     See :func:`avhead.face.mouth.prepare_mouth`.
+
+    Parameters
+    ----------
+    head : Head
+        The loaded head.
+    calibration : Calibration
+        Its roles and ``cut_mouth`` option are applied.
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    head : Head
+        The prepared head.
+    report : dict
+        What the mouth preparation did.
+
+    Raises
+    ------
+    CalibrationError
+        If the calibration names parts the head does not have.
     """
     from avhead.face.mouth import prepare_mouth
 
@@ -169,6 +208,27 @@ def build_rig(
 
     ``interpolation`` overrides the calibration's ``interpolation`` option ("barycentric" or
     "paper").
+
+    Parameters
+    ----------
+    head : Head
+        The loaded head.
+    calibration : Calibration
+        Places Candide-3 on the head.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+    interpolation : {"barycentric", "paper"}, optional
+        Overrides the calibration's option.
+
+    Returns
+    -------
+    Rig
+        The rig (on the prepared head).
+
+    Raises
+    ------
+    CalibrationError
+        If the calibration does not fit the head.
     """
     from avhead.retarget.operator import build_operator
 
@@ -201,7 +261,27 @@ def build_rig(
 
 
 def load_rig(path: str | Path, *, head: Head | None = None, candide: Candide | None = None) -> Rig:
-    """Read a rig file; the head is loaded from the calibration's ``head`` unless given."""
+    """Read a rig file; the head is loaded from the calibration's ``head`` unless given.
+
+    Parameters
+    ----------
+    path : str or Path
+        The rig file.
+    head : Head, optional
+        The loaded head; default the calibration's ``head``.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+
+    Returns
+    -------
+    Rig
+        The rig.
+
+    Raises
+    ------
+    CalibrationError
+        If the file cannot be read, has another format or version, or does not match the head.
+    """
     import zipfile
 
     import scipy.sparse as sp

@@ -57,13 +57,42 @@ _log = logging.getLogger(__name__)
 
 
 def fade(t: np.ndarray) -> np.ndarray:
-    """1 at 0, 0 from 1 on, smooth (zero slope) at both ends: ``1 - 3t² + 2t³``."""
+    """1 at 0, 0 from 1 on, smooth (zero slope) at both ends: ``1 - 3t² + 2t³``.
+
+    Parameters
+    ----------
+    t : array_like
+        Normalised distance.
+
+    Returns
+    -------
+    ndarray
+        The fade factor in [0, 1], same shape as ``t``.
+    """
     t = np.clip(np.asarray(t, dtype=float), 0.0, 1.0)
     return 1.0 - t * t * (3.0 - 2.0 * t)
 
 
 def affine_frame(points: np.ndarray, still: np.ndarray) -> np.ndarray:
-    """Four of the ``still`` Candide-3 vertices spanning the largest tetrahedron (greedy)."""
+    """Four of the ``still`` Candide-3 vertices spanning the largest tetrahedron (greedy).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n_candide, 3)
+        Candide-3 vertices.
+    still : ndarray of int
+        Indices of the vertices no animation unit moves (:func:`still_vertices`).
+
+    Returns
+    -------
+    ndarray of int, shape (4,)
+        The chosen vertex indices.
+
+    Raises
+    ------
+    CalibrationError
+        If there are fewer than 4 still vertices or they are coplanar.
+    """
     p = points[still]
     if len(still) < 4:
         raise CalibrationError(
@@ -88,6 +117,20 @@ def affine_rows(x: np.ndarray, points: np.ndarray, frame: np.ndarray) -> np.ndar
 
     For any affine motion of the frame vertices (displacements ``D[frame]``), ``rows @
     D[frame]`` is that motion's displacement at ``x``. Shape ``(len(x), 4)``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 3)
+        The points.
+    points : ndarray, shape (n_candide, 3)
+        Candide-3 vertices.
+    frame : ndarray of int, shape (4,)
+        The frame vertices (:func:`affine_frame`).
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        The weights (each row sums to 1).
     """
     c = np.concatenate([points[frame], np.ones((4, 1))], axis=1)  # (4, 4)
     xh = np.concatenate([x, np.ones((len(x), 1))], axis=1)
@@ -95,7 +138,22 @@ def affine_rows(x: np.ndarray, points: np.ndarray, frame: np.ndarray) -> np.ndar
 
 
 def idw_rows(x: np.ndarray, anchors: np.ndarray, h: float) -> np.ndarray:
-    """Normalised inverse-square-distance weights of ``anchors`` at ``x``, ``(len(x), k)``."""
+    """Normalised inverse-square-distance weights of ``anchors`` at ``x``, ``(len(x), k)``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 3)
+        The points.
+    anchors : ndarray, shape (k, 3)
+        The anchor positions.
+    h : float
+        Smoothing length added to the distances (weights ``1 / (d² + h²)``), in head units.
+
+    Returns
+    -------
+    ndarray, shape (n, k)
+        The weights (each row sums to 1).
+    """
     d2 = ((x[:, None, :] - anchors[None]) ** 2).sum(-1)
     w = 1.0 / (d2 + h * h)
     return w / w.sum(1, keepdims=True)
@@ -104,8 +162,7 @@ def idw_rows(x: np.ndarray, anchors: np.ndarray, h: float) -> np.ndarray:
 def triangle_uvs(
     head: Head, control: np.ndarray, faces: np.ndarray, uv: np.ndarray, reference: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Parameters of each Candide-3 triangle's control points, ``(n_faces, 3, 2)``, and whether
-    each triangle can interpolate.
+    """Parameters of each Candide-3 triangle's control points, and whether it can interpolate.
 
     A control point on a UV seam has one parameter per side; each triangle takes the
     combination with the smallest UV perimeter. A triangle is dropped if its parameters are
@@ -113,6 +170,31 @@ def triangle_uvs(
     Candide-3's own frontal (x, y) coordinates, differs from the majority's: Candide-3's
     triangles are not consistently oriented), or stretched more than 4x (either way) relative to
     the median parameter-to-3D scale (it spans a seam).
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    control : ndarray of int, shape (n_candide,)
+        Welded head vertex of each Candide-3 vertex.
+    faces : ndarray of int, shape (n_faces, 3)
+        Candide-3's triangles.
+    uv : ndarray, shape (n_vertices, 2)
+        Per stacked vertex 2D parameter (NaN where none).
+    reference : ndarray, shape (n_candide, 2)
+        Candide-3's own frontal (x, y) coordinates.
+
+    Returns
+    -------
+    tri_uv : ndarray, shape (n_faces, 3, 2)
+        The parameters of each triangle's corners (NaN where unknown).
+    tri_ok : ndarray of bool, shape (n_faces,)
+        Whether each triangle can interpolate.
+
+    Raises
+    ------
+    CalibrationError
+        If no triangle has a usable parameterisation.
     """
     members: dict[int, list[np.ndarray]] = {}
     ok_uv = np.isfinite(uv[:, 0])
@@ -179,9 +261,14 @@ def locate(
 
     Parameters
     ----------
+    head : Head
+        The head.
     uv : ndarray, shape (n_vertices, 2)
         Per stacked vertex 2D parameter (NaN where none).
-    tri_uv, tri_ok : from :func:`triangle_uvs`.
+    tri_uv : ndarray, shape (n_faces, 3, 2)
+        The triangles' corner parameters, from :func:`triangle_uvs`.
+    tri_ok : ndarray of bool, shape (n_faces,)
+        The usable triangles, from :func:`triangle_uvs`.
     tri_xyz : ndarray, shape (n_faces, 3, 3)
         The triangles' control points in head coordinates.
     control_geodesic : ndarray, shape (n_active, n_welded)
@@ -191,19 +278,27 @@ def locate(
     candidates : ndarray of bool, shape (n_vertices,)
         Stacked vertices that may be inside (skin with a parameter).
     normals : ndarray, shape (n_welded, 3), optional
-        Head normals; with ``forward`` (Candide-3's facing direction, which orients the
-        triangles' normals), a vertex facing away from the triangle (normals at more than 90
-        degrees: inner lips, the inside of the mouth) is not inside it.
-    side, up : ndarray, shape (n_welded,), and (3,), optional
+        Head normals; with ``forward``, a vertex facing away from the triangle (normals at more
+        than 90 degrees: inner lips, the inside of the mouth) is not inside it.
+    forward : ndarray, shape (3,), optional
+        Candide-3's facing direction, which orients the triangles' normals.
+    side : ndarray, shape (n_welded,), optional
         For vertices on a horizontal slit's edge (touching lips share their 2D parameters),
-        ``side`` is +1 if the vertex's own triangles lie above it along ``up``, -1 below, 0
-        elsewhere: such a vertex is only inside triangles on its own side.
+        +1 if the vertex's own triangles lie above it along ``up``, -1 below, 0 elsewhere: such
+        a vertex is only inside triangles on its own side.
+    up : ndarray, shape (3,), optional
+        The up direction of ``side``.
+    chunk : int
+        Vertices processed at a time (bounds the memory); default 4096.
 
     Returns
     -------
-    face : ndarray, shape (n_welded,)  -1 where outside
+    face : ndarray, shape (n_welded,)
+        The triangle holding each welded vertex, -1 where outside.
     bary : ndarray, shape (n_welded, 3)
-    distance : ndarray, shape (n_welded,)  3D distance to the barycentric point
+        Barycentric weights in that triangle.
+    distance : ndarray, shape (n_welded,)
+        3D distance to the barycentric point.
     """
     n_w = head.n_welded
     face_of = np.full(n_w, -1, dtype=np.int64)
