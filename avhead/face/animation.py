@@ -62,7 +62,28 @@ def cache_dir() -> Path:
 
 
 def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
-    """``params`` as a finite float array ``(n_frames, len(names))``; errors name the problem."""
+    """``params`` as a finite float array ``(n_frames, len(names))``; errors name the problem.
+
+    Parameters
+    ----------
+    params : array_like, shape (n_frames, len(names))
+        Unit values (1-D when there is one name).
+    names : sequence of str
+        The Candide-3 units of the columns.
+    candide : Candide, optional
+        When given, the names are checked against its animation units.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, len(names))
+        The values as floats.
+
+    Raises
+    ------
+    ConfigError
+        If ``names`` is empty, the shape is wrong, there are no frames, a value is not
+        finite, or a name is not a unit of ``candide``.
+    """
     names = list(names)
     if not names:
         raise ConfigError("names must list at least one Candide-3 animation unit")
@@ -86,12 +107,34 @@ def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
 
 
 def read_params_csv(path, *, candide=None) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-    """Read a parameter table: ``(times (n,), values (n, k), unit names)``.
+    """Read a parameter table of times and Candide-3 unit values.
 
     The CSV has a header; one column is the time in seconds (``time`` as ``avhead track``
     writes, or ``time_s`` as ``avhead invert`` writes), the columns named after Candide-3
     animation units (``AUV0``, ``AUV11``...) are the values, other columns (pose, residual,
     lost) are ignored. Times must increase.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (UTF-8).
+    candide : Candide, optional
+        The face model whose unit names are recognised; default Candide-3.
+
+    Returns
+    -------
+    times : ndarray, shape (n,)
+        The times, in seconds.
+    values : ndarray, shape (n, k)
+        The unit values.
+    names : tuple of str
+        The k unit names.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, lacks a time or unit column, holds a malformed or
+        non-finite value, or its times do not increase.
     """
     import csv
     from pathlib import Path
@@ -153,15 +196,29 @@ def _check_size(size) -> tuple[int, int]:
 def get_rig(head, *, calibration=None, candide=None):
     """A :class:`avhead.retarget.Rig` for ``head``.
 
+    Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
+    head file's and the calibration's hashes, and in memory for the process.
+
     Parameters
     ----------
     head : Rig, str or Path
         A rig (returned as is), a reference-head name, a head file, or a rig file (``.npz``).
     calibration : Calibration, str or Path, optional
         A calibration (object or JSON file) or a rig file; default: an automatic calibration.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
 
-    Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
-    head file's and the calibration's hashes, and in memory for the process.
+    Returns
+    -------
+    Rig
+        The rig.
+
+    Raises
+    ------
+    HeadError
+        If the head cannot be found or read.
+    CalibrationError
+        If a calibration or rig file is invalid or does not fit the head.
     """
     from avhead.face.calibration import Calibration, auto_calibrate, load_calibration
     from avhead.face.head import load_head
@@ -210,6 +267,30 @@ class TalkingHead:
     >>> with TalkingHead(rig, size=(640, 480)) as th:
     ...     still = th.still()
     ...     frames = list(th.frames(params))
+
+    Parameters
+    ----------
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    size : (width, height)
+        Frame size in pixels (at least 16x16); default 640x480.
+    antialias : int
+        Multisample anti-aliasing samples (0 = off).
+    camera : Camera, optional
+        Default :func:`avhead.face.render.face_camera` framing the face.
+    names : sequence of str
+        The Candide-3 units of the parameter sequences; default the four mouth units.
+    drive : {"retarget", "blendshapes"} or BlendshapeDrive, optional
+        ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
+        :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
+        default: the calibration's ``drive`` option.
+    smoothness : float
+        Temporal smoothness of the blendshape solver; default 0.
+
+    Raises
+    ------
+    ConfigError
+        If ``size`` or ``drive`` is invalid.
     """
 
     def __init__(
@@ -352,11 +433,43 @@ def write_talking_head(
 ) -> Path:
     """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
 
-    The file appears atomically: on any error nothing is left at ``path``. Returns the path.
-    ``wireframe`` draws the animated Candide-3 over the head (diagnostics). ``drive``:
-    ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
-    :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
-    default: the calibration's ``drive`` option.
+    The file appears atomically: on any error nothing is left at ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The mp4 file.
+    params : ndarray, shape (n_frames, len(names))
+        Unit values, one row per video frame.
+    names : sequence of str
+        The Candide-3 units of ``params``; default the four mouth units.
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    fps : float
+        Frame rate, in frames per second; default 25.
+    size : (width, height)
+        Frame size in pixels (even numbers); default 640x480.
+    audio : ndarray, shape (n_samples,), optional
+        The speech.
+    sample_rate : int, optional
+        Its sample rate, in Hz (required with ``audio``).
+    wireframe : bool
+        Draw the animated Candide-3 over the head (diagnostics).
+    drive : {"retarget", "blendshapes"} or BlendshapeDrive, optional
+        ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
+        :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
+        default: the calibration's ``drive`` option.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ConfigError
+        If ``fps``, ``size`` or ``params`` is invalid, or ``audio`` comes without
+        ``sample_rate``.
     """
     from avhead.video import VideoWriter
 
@@ -379,7 +492,19 @@ def write_talking_head(
 
 
 def render_still(rig, *, size=DEFAULT_SIZE) -> np.ndarray:
-    """The head's neutral frame, ``(height, width, 3)`` uint8 (mouth closed, as framed in
-    :func:`write_talking_head`)."""
+    """The head's neutral frame (mouth closed, as framed in :func:`write_talking_head`).
+
+    Parameters
+    ----------
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    size : (width, height)
+        Frame size in pixels; default 640x480.
+
+    Returns
+    -------
+    ndarray of uint8, shape (height, width, 3)
+        The RGB frame.
+    """
     with TalkingHead(rig, size=size) as talking:
         return talking.still()

@@ -119,7 +119,31 @@ def _check_options(options: Mapping[str, object], where: str) -> dict[str, objec
 
 @dataclass(frozen=True)
 class Calibration:
-    """Candide-3 placed on a head (pose, shape units) plus roles and retargeting options."""
+    """Candide-3 placed on a head (pose, shape units) plus roles and retargeting options.
+
+    Parameters
+    ----------
+    head : str
+        The head: a reference-head name or a file path.
+    pose : Pose
+        Places Candide-3's model coordinates in head coordinates.
+    shape_units : mapping of str to float
+        Candide-3 shape-unit values σ, by name.
+    roles : mapping of str to str
+        Role of each named part (one of the head roles, e.g. ``"skin"``, ``"eyes"``).
+    options : mapping of str to object
+        Retargeting options (interpolation, uv_source, cut_mouth, drive...); default
+        :data:`DEFAULT_OPTIONS`.
+    head_sha256 : str
+        Hash of the head file the calibration was made for (empty if unknown).
+    fit : mapping of str to object
+        JSON-ready account of how the calibration was fitted.
+
+    Raises
+    ------
+    CalibrationError
+        If an option or role is invalid or the scale is not positive.
+    """
 
     head: str
     pose: Pose = field(default_factory=Pose)
@@ -219,14 +243,43 @@ def _jsonable(value):
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> Path:
-    """Write ``calibration`` as JSON, atomically."""
+    """Write ``calibration`` as JSON, atomically.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        The calibration.
+    path : str or Path
+        The JSON file.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
     path = Path(path)
     atomic_write_text(path, calibration.to_json())
     return path
 
 
 def load_calibration(path: str | Path) -> Calibration:
-    """Read a calibration JSON file; errors name the file and the field."""
+    """Read a calibration JSON file; errors name the file and the field.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+
+    Returns
+    -------
+    Calibration
+        The calibration.
+
+    Raises
+    ------
+    CalibrationError
+        If the file cannot be read, is not JSON, or holds an invalid calibration.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -248,13 +301,40 @@ def candide_vertices(
     *,
     animation: Mapping[str, float] | np.ndarray | None = None,
 ) -> np.ndarray:
-    """Candide-3 vertices in head coordinates, shape ``(n_vertices, 3)``."""
+    """Candide-3 vertices in head coordinates, shape ``(n_vertices, 3)``.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        Its shape units and pose are applied.
+    candide : Candide
+        The face model.
+    animation : mapping of str to float or ndarray, optional
+        Animation-unit values α; default neutral.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, 3)
+        The vertices, in head coordinates.
+    """
     local = candide.shape(shape_params=calibration.shape_vector(candide), animation=animation)
     return calibration.pose.apply(local)
 
 
 def eye_vertices(candide: Candide) -> tuple[np.ndarray, np.ndarray]:
-    """Candide-3 eye-outline vertex indices (model's left side x > 0, right side x < 0)."""
+    """Candide-3 eye-outline vertex indices (model's left side x > 0, right side x < 0).
+
+    Parameters
+    ----------
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    left, right : ndarray of int
+        The vertices of the model's left (x > 0) and right (x < 0) eye outline (empty when the
+        model has no eye shape units).
+    """
     idx = set()
     for name in ("Eyes, width", "Eyes, height"):
         if name in candide.shape_names:
@@ -315,8 +395,25 @@ def coarse_calibration(
     candide: Candide | None = None,
     forward=(0.0, 0.0, 1.0),
 ) -> tuple[Calibration, dict]:
-    """Symmetry frame + profile landmarks -> pose and scale (σ = 0). Returns the calibration and
-    the landmarks in head coordinates."""
+    """Symmetry frame + profile landmarks -> pose and scale (σ = 0).
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+    forward : sequence of float
+        Approximate facing direction of the head, in head coordinates; default +z.
+
+    Returns
+    -------
+    calibration : Calibration
+        The coarse calibration.
+    info : dict
+        ``landmarks`` (profile landmarks in head coordinates), ``candide_landmarks``
+        (the matching Candide-3 vertices) and ``frame`` (the symmetry frame).
+    """
     from avhead.face.landmarks import (
         midline_profile,
         nose_tip_index,
@@ -412,6 +509,32 @@ def refine_calibration(
     updated each round), plus ``landmark_weight`` times the landmark distances, plus a ridge
     ``shape_ridge * |σ|²``; distances are in units of the Candide-3 face height on the head.
     Eye parts, when the head has them, pull Candide-3's eye outlines to the irises.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    calibration : Calibration
+        The starting calibration (e.g. :func:`coarse_calibration`).
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+    landmarks : mapping of str to ndarray, optional
+        Landmark positions in head coordinates (from :func:`coarse_calibration`).
+    candide_landmarks : mapping of str to int, optional
+        The Candide-3 vertex of each landmark.
+    rounds : int
+        Correspondence rounds; default 6.
+    shape_ridge : float
+        Weight of the ridge on σ; default 0.05.
+    landmark_weight : float
+        Weight of the landmark distances; default 2.
+    fit_shape : bool
+        Also fit the shape units (else only pose and scale); default True.
+
+    Returns
+    -------
+    Calibration
+        The refined calibration.
     """
     from scipy.optimize import least_squares
     from scipy.spatial import cKDTree
@@ -546,7 +669,24 @@ def auto_calibrate(
     forward=(0.0, 0.0, 1.0),
     options: Mapping[str, object] | None = None,
 ) -> Calibration:
-    """Place and adapt Candide-3 on ``head`` automatically (coarse alignment, then refinement)."""
+    """Place and adapt Candide-3 on ``head`` automatically (coarse alignment, then refinement).
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+    forward : sequence of float
+        Approximate facing direction of the head, in head coordinates; default +z.
+    options : mapping of str to object, optional
+        Retargeting options stored in the calibration (over the defaults).
+
+    Returns
+    -------
+    Calibration
+        The calibration.
+    """
     candide = candide or load_candide()
     coarse, info = coarse_calibration(head, candide=candide, forward=forward)
     # Pose and scale first, then shape units too.

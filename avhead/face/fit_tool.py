@@ -32,8 +32,26 @@ SHAPE_RANGE = (-2.0, 2.0)
 
 
 def fast_projection(head, points: np.ndarray, used: np.ndarray, *, candidates: int = 8):
-    """Optimal unique nearest-vertex assignment of ``points[used]`` to skin vertices (no
-    geodesic repair: fast enough to redraw on every slider move). Returns positions ``(k, 3)``."""
+    """Optimal unique nearest-vertex assignment of ``points[used]`` to skin vertices.
+
+    No geodesic repair: fast enough to redraw on every slider move.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    points : ndarray, shape (n_candide, 3)
+        Candide-3 vertices in head coordinates.
+    used : ndarray of int, shape (k,)
+        The vertices to assign.
+    candidates : int
+        Nearest skin vertices considered for each; default 8.
+
+    Returns
+    -------
+    ndarray, shape (k, 3)
+        The positions of the assigned skin vertices.
+    """
     from scipy.optimize import linear_sum_assignment
     from scipy.spatial import cKDTree
 
@@ -53,7 +71,15 @@ def fast_projection(head, points: np.ndarray, used: np.ndarray, *, candidates: i
 
 
 class CalibrationEdit:
-    """The calibration being edited: an anchor pose plus slider offsets, and shape units."""
+    """The calibration being edited: an anchor pose plus slider offsets, and shape units.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        The calibration to edit (its pose is the anchor).
+    candide : Candide
+        The face model.
+    """
 
     def __init__(self, calibration: Calibration, candide: Candide):
         self.candide = candide

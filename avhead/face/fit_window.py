@@ -47,7 +47,26 @@ def run_fit_tool(
     candide: Candide | None = None,
     screenshot: Path | None = None,
 ) -> int:
-    """Open the tool (or, with ``screenshot``, render the window to a PNG and return)."""
+    """Open the tool (or, with ``screenshot``, render the window to a PNG and return).
+
+    Parameters
+    ----------
+    head : Head
+        The head to calibrate.
+    calibration : Calibration
+        The starting calibration.
+    output : Path
+        Where the edited calibration is saved (JSON).
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
+    screenshot : Path, optional
+        Render the window to this PNG file and return without running the tool.
+
+    Returns
+    -------
+    int
+        The Qt application's exit code (0 after a screenshot).
+    """
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance() or QApplication([])
@@ -304,7 +323,13 @@ _WINDOW_CLASS: list = []
 
 
 def window_class():
-    """The ``FitWindow`` class (built on first use, so importing this module does not import Qt)."""
+    """The ``FitWindow`` class (built on first use, so importing this module does not import Qt).
+
+    Returns
+    -------
+    type
+        The ``FitWindow`` class (a ``QMainWindow``).
+    """
     if not _WINDOW_CLASS:
         _WINDOW_CLASS.append(_build_window_class())
     return _WINDOW_CLASS[0]

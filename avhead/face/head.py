@@ -97,6 +97,18 @@ def guess_role(name: str, material: str | None = None) -> str | None:
 
     Besides the :data:`ROLES` it may return ``"teeth"`` (upper and lower teeth in one part) or
     ``"mouth"`` (gums and tongue in one part): :func:`load_head` splits those geometrically.
+
+    Parameters
+    ----------
+    name : str
+        The part's name.
+    material : str, optional
+        Its material's name.
+
+    Returns
+    -------
+    str or None
+        The suggested role.
     """
     text = f"{name} {material or ''}".lower()
     for pattern, role in _ROLE_PATTERNS:
@@ -107,7 +119,31 @@ def guess_role(name: str, material: str | None = None) -> str | None:
 
 @dataclass(frozen=True, eq=False)
 class Part:
-    """One mesh of a head: geometry, texture coordinates, appearance and role."""
+    """One mesh of a head: geometry, texture coordinates, appearance and role.
+
+    Parameters
+    ----------
+    name : str
+        The part's name.
+    role : str
+        One of :data:`ROLES`.
+    vertices : ndarray, shape (n, 3)
+        Vertex positions, in head units.
+    faces : ndarray of int, shape (m, 3)
+        Triangles, indices into ``vertices``.
+    normals : ndarray, shape (n, 3)
+        Unit vertex normals.
+    uv : ndarray, shape (n, 2), optional
+        Texture coordinates, OpenGL convention.
+    texture : ndarray of uint8, shape (h, w, 3 or 4), optional
+        Colour texture, row 0 at the top.
+    color : tuple of float
+        Base colour, RGBA 0-1.
+    material : str, optional
+        The material's name.
+    weld : ndarray of int, shape (n,), optional
+        Weld ids (see :attr:`Head.weld`).
+    """
 
     name: str
     role: str
@@ -127,7 +163,19 @@ class Part:
 
 @dataclass(frozen=True, eq=False)
 class Head:
-    """A target head: its parts, where it came from, and the weld of split vertices."""
+    """A target head: its parts, where it came from, and the weld of split vertices.
+
+    Parameters
+    ----------
+    parts : tuple of Part
+        The meshes.
+    source : str
+        Reference-head name or file path.
+    up : tuple of float
+        The head's up axis; default +y.
+    sha256 : str
+        Hash of the head file (empty if unknown).
+    """
 
     parts: tuple[Part, ...]
     source: str = ""
@@ -346,7 +394,27 @@ def _weld_by_position(
 
 
 def resolve_head(head: str | Path) -> tuple[Path, dict]:
-    """Path and loading options of a head given as a reference name or a file path."""
+    """Path and loading options of a head given as a reference name or a file path.
+
+    Parameters
+    ----------
+    head : str or Path
+        A name in :data:`REFERENCE_HEADS` or a file path.
+
+    Returns
+    -------
+    path : Path
+        The head file.
+    options : dict
+        Loading options of a reference head (``texture``, ``flip_texture_v``); empty for a file.
+
+    Raises
+    ------
+    HeadError
+        If ``head`` is neither a reference head nor an existing file of a supported format.
+    DataError
+        If a reference head's files are not in the data folder.
+    """
     name = str(head)
     if name in REFERENCE_HEADS:
         from avhead.data import data_path
@@ -399,6 +467,17 @@ def load_head(
     require_uv : bool
         Raise :class:`HeadError` when a skin part has no texture coordinates (otherwise the
         retargeting falls back to a frontal projection, see :mod:`avhead.retarget`).
+
+    Returns
+    -------
+    Head
+        The head, parts with roles assigned.
+
+    Raises
+    ------
+    HeadError
+        If the head cannot be found or read, ``up`` is not a non-zero 3-vector, or (with
+        ``require_uv``) a skin part has no texture coordinates.
     """
     path, options = resolve_head(head)
     if texture is None:

@@ -39,8 +39,19 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Frame:
-    """An orthonormal head frame: ``right`` (the symmetry plane's normal), ``up``, ``forward``
-    (rows of :attr:`matrix`), and a point of the symmetry plane."""
+    """An orthonormal head frame: ``right``, ``up``, ``forward`` and a point of the symmetry plane.
+
+    Parameters
+    ----------
+    right : ndarray, shape (3,)
+        The symmetry plane's normal (first row of :attr:`matrix`).
+    up : ndarray, shape (3,)
+        The up axis.
+    forward : ndarray, shape (3,)
+        The facing axis.
+    origin : ndarray, shape (3,)
+        A point of the symmetry plane, in head coordinates.
+    """
 
     right: np.ndarray
     up: np.ndarray
@@ -85,6 +96,20 @@ def symmetry_frame(
         Skin vertices.
     up, forward : (3,) float
         Initial guesses of the head's up and facing directions.
+    max_points : int
+        Points used at most (a random subset); default 3000.
+    random_state : int
+        Seed of the subset; default 0.
+
+    Returns
+    -------
+    Frame
+        The head frame.
+
+    Raises
+    ------
+    CalibrationError
+        If there are fewer than 10 points or ``up`` and ``forward`` are parallel.
     """
     from scipy.optimize import minimize
     from scipy.spatial import cKDTree
@@ -136,8 +161,29 @@ def midline_profile(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Front-most depth of the skin's cut by the symmetry plane, per height.
 
-    Returns ``heights (k,)`` and ``depths (k,)`` in frame coordinates (NaN where the plane
-    does not cut the skin).
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Skin vertices, in head coordinates.
+    faces : ndarray of int, shape (m, 3)
+        Skin triangles.
+    frame : Frame
+        The head frame (:func:`symmetry_frame`).
+    n_samples : int
+        Number of heights sampled; default 600.
+
+    Returns
+    -------
+    heights : ndarray, shape (n_samples,)
+        Heights, in frame coordinates.
+    depths : ndarray, shape (n_samples,)
+        Front-most depth at each height, in frame coordinates (NaN where the plane does not
+        cut the skin).
+
+    Raises
+    ------
+    CalibrationError
+        If the symmetry plane does not cut the skin.
     """
     coords = frame.to_frame(vertices)
     x = coords[:, 0]
@@ -186,7 +232,13 @@ def midline_profile(
 
 @dataclass(frozen=True)
 class Landmarks:
-    """Midline landmarks in frame coordinates (x = 0): ``{name: (height, depth)}``."""
+    """Midline landmarks in frame coordinates (x = 0): ``{name: (height, depth)}``.
+
+    Parameters
+    ----------
+    points : dict of str to (float, float)
+        ``(height, depth)`` of each landmark, by name.
+    """
 
     points: dict[str, tuple[float, float]]
 
@@ -204,7 +256,25 @@ def _smooth(values: np.ndarray, width: int) -> np.ndarray:
 
 
 def nose_tip_index(heights: np.ndarray, depths: np.ndarray) -> int:
-    """Index of the front-most profile point above the lowest quarter of the profile."""
+    """Index of the front-most profile point above the lowest quarter of the profile.
+
+    Parameters
+    ----------
+    heights : ndarray, shape (k,)
+        Profile heights.
+    depths : ndarray, shape (k,)
+        Profile depths (NaN where none).
+
+    Returns
+    -------
+    int
+        Index into ``heights`` of the nose tip.
+
+    Raises
+    ------
+    CalibrationError
+        If the profile is empty.
+    """
     good = np.isfinite(depths)
     if not good.any():
         raise CalibrationError("the midline profile is empty")
@@ -217,7 +287,24 @@ def nose_tip_index(heights: np.ndarray, depths: np.ndarray) -> int:
 def profile_landmarks(heights: np.ndarray, depths: np.ndarray, *, nose_chin: float) -> Landmarks:
     """Nose tip, subnasale, upper lip, mouth line, lower lip, sulcus and chin on a profile.
 
-    ``nose_chin`` is the expected nose-tip-to-chin distance (sets the search windows).
+    Parameters
+    ----------
+    heights : ndarray, shape (k,)
+        Profile heights (:func:`midline_profile`).
+    depths : ndarray, shape (k,)
+        Profile depths (NaN where none).
+    nose_chin : float
+        The expected nose-tip-to-chin distance, in frame units (sets the search windows).
+
+    Returns
+    -------
+    Landmarks
+        The landmarks found.
+
+    Raises
+    ------
+    CalibrationError
+        If the profile is too short or a landmark cannot be found.
     """
     good = np.isfinite(depths)
     if good.sum() < 20:

@@ -55,11 +55,25 @@ def surface_graph(
     weights: np.ndarray | None = None,
     face_mask: np.ndarray | None = None,
 ):
-    """Sparse symmetric graph over weld ids with edge lengths, from faces of parts with ``roles``
-    (and in ``face_mask``, a boolean over the stacked faces, if given).
+    """Sparse symmetric graph over weld ids with edge lengths, from faces of parts with ``roles``.
 
-    ``weights`` (n_welded,) optionally multiplies each edge's length by the mean of its two
-    ends' weights.
+    Only faces in ``face_mask`` (a boolean over the stacked faces) are used, if given.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    roles : sequence of str
+        Roles of the parts whose faces are used; default ``("skin",)``.
+    weights : ndarray, shape (n_welded,), optional
+        Multiplies each edge's length by the mean of its two ends' weights.
+    face_mask : ndarray of bool, shape (n_faces,), optional
+        The stacked faces to use.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n_welded, n_welded)
+        Edge lengths (head units) between neighbouring welded vertices.
     """
     import scipy.sparse as sp
 
@@ -96,6 +110,23 @@ def refine_faces(head: Head, face_mask: np.ndarray) -> Head:
     Marked faces split into four; closure marks every face with two or more split edges; faces
     with one split edge split into two. New vertices on a welded edge share one weld id across
     parts and UV seams.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    face_mask : ndarray of bool, shape (n_faces,)
+        The stacked faces to refine.
+
+    Returns
+    -------
+    Head
+        The refined head (new vertices after each part's own).
+
+    Raises
+    ------
+    CalibrationError
+        If ``face_mask`` does not have one entry per face.
     """
     face_mask = np.asarray(face_mask, dtype=bool)
     if face_mask.shape != (len(head.faces),):
@@ -175,9 +206,26 @@ def refine_faces(head: Head, face_mask: np.ndarray) -> Head:
 
 
 def mouth_is_open(head: Head, upper: int, lower: int, graph=None) -> bool:
-    """Whether the lips are separate surfaces between welded vertices ``upper`` and ``lower``
-    (outer upper and lower lip on the midline): along closed lips the surface path between them
-    is about as long as the straight line; with a slit it has to go around a mouth corner."""
+    """Whether the lips are separate surfaces between welded vertices ``upper`` and ``lower``.
+
+    ``upper`` and ``lower`` are the outer upper and lower lip on the midline: along closed lips
+    the surface path between them is about as long as the straight line; with a slit it has to
+    go around a mouth corner.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    upper, lower : int
+        Welded vertex ids of the outer upper and lower lip.
+    graph : scipy.sparse matrix, optional
+        The skin's :func:`surface_graph` (computed when not given).
+
+    Returns
+    -------
+    bool
+        True if the mouth is open (the lips are not joined).
+    """
     from scipy.sparse.csgraph import dijkstra
 
     graph = surface_graph(head) if graph is None else graph
@@ -210,6 +258,27 @@ def lip_line(
     Only vertices in ``band`` (boolean over weld ids) are used; an edge's cost is its length
     times ``exp(-crease * c)``, ``c`` the concavity of its ends normalised by the band's
     largest, so the shortest path follows the crease between the lips.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    corners : tuple of int
+        Welded ids of the two mouth corners.
+    band : ndarray of bool, shape (n_welded,)
+        The vertices the line may use.
+    crease : float
+        How strongly the path follows concave valleys; default 8.
+
+    Returns
+    -------
+    ndarray of int
+        Welded ids along the line, from ``corners[0]`` to ``corners[1]``.
+
+    Raises
+    ------
+    CalibrationError
+        If the corners are not connected within ``band``.
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
@@ -238,8 +307,28 @@ def lip_line(
 def cut_along_path(head: Head, path: np.ndarray, up: np.ndarray) -> tuple[Head, np.ndarray]:
     """Duplicate the inner vertices of ``path`` (welded ids) so the surface opens along it.
 
-    Triangles below the path (along ``up``) take the copies. Returns the new head and the
-    welded ids of the lower side of the path (corners unchanged).
+    Triangles below the path (along ``up``) take the copies.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    path : ndarray of int
+        Welded ids of the line (at least 3), corners first and last.
+    up : ndarray, shape (3,)
+        The head's up direction.
+
+    Returns
+    -------
+    head : Head
+        The cut head.
+    lower : ndarray of int
+        The welded ids of the lower side of the path (corners unchanged).
+
+    Raises
+    ------
+    CalibrationError
+        If the path has fewer than 3 vertices.
     """
     path = np.asarray(path, dtype=np.int64)
     if len(path) < 3:
@@ -341,7 +430,28 @@ def add_mouth_cavity(
     depth: float,
     rings: int = 5,
 ) -> Head:
-    """Close a cut mouth from behind with a cavity part whose rim is welded to the lips."""
+    """Close a cut mouth from behind with a cavity part whose rim is welded to the lips.
+
+    Parameters
+    ----------
+    head : Head
+        The cut head.
+    upper_path, lower_path : ndarray of int
+        Welded ids of the upper and lower lip edges, corner to corner (:func:`cut_along_path`).
+    up : ndarray, shape (3,)
+        The head's up direction.
+    forward : ndarray, shape (3,)
+        The head's facing direction.
+    depth : float
+        Depth of the cavity behind the lips, in head units.
+    rings : int
+        Rings of vertices between rim and tip; default 5.
+
+    Returns
+    -------
+    Head
+        The head with a ``generated`` cavity part added.
+    """
     rim = np.concatenate([upper_path, lower_path[-2:0:-1]])  # closed loop, corners once
     sides = np.concatenate([np.ones(len(upper_path)), -np.ones(len(lower_path) - 2)])
     rim_pos = head.welded_vertices[rim]
@@ -414,10 +524,36 @@ def prepare_mouth(
     min_edges: int = 24,
     max_rounds: int = 2,
 ) -> tuple[Head, dict]:
-    """Refine, cut and close a head's mouth if needed; returns the head and a report.
+    """Refine, cut and close a head's mouth if needed.
 
-    ``candide_points`` are Candide-3's vertices on the head (calibrated); ``mode`` is the
-    calibration option ``cut_mouth`` ("auto", "always", "never").
+    Parameters
+    ----------
+    head : Head
+        The head.
+    candide_points : ndarray, shape (n_candide, 3)
+        Candide-3's vertices on the head (calibrated).
+    up : ndarray, shape (3,)
+        The head's up direction.
+    forward : ndarray, shape (3,)
+        The head's facing direction.
+    mode : {"auto", "always", "never"}
+        The calibration option ``cut_mouth``: cut only a closed mouth, always, or never.
+    min_edges : int
+        Refine until the mouth's width spans at least this many edges; default 24.
+    max_rounds : int
+        Refinement rounds at most; default 2.
+
+    Returns
+    -------
+    head : Head
+        The prepared head.
+    report : dict
+        ``refined_rounds``, ``cut``, ``open`` and, after a cut, the lip line and mouth width.
+
+    Raises
+    ------
+    CalibrationError
+        If the lip line cannot be found.
     """
     from scipy.spatial import cKDTree
 

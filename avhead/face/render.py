@@ -92,7 +92,19 @@ def _patch_egl_delete() -> None:
 
 @dataclass(frozen=True)
 class Camera:
-    """A perspective camera: ``eye`` looking at ``target`` with ``up``; vertical field of view."""
+    """A perspective camera: ``eye`` looking at ``target`` with ``up``; vertical field of view.
+
+    Parameters
+    ----------
+    eye : tuple of float
+        Camera position, in world (head) units.
+    target : tuple of float
+        The point looked at.
+    up : tuple of float
+        Up direction; default +y.
+    yfov : float
+        Vertical field of view, in radians; default 20 degrees.
+    """
 
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
@@ -125,6 +137,25 @@ def project(points: np.ndarray, camera: Camera, size: tuple[int, int]) -> np.nda
     """Pixel coordinates (x right, y down) of world points, shape ``(..., 2)``.
 
     The same projection as the renderer's: pinhole at the image centre.
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., 3)
+        World points.
+    camera : Camera
+        The camera.
+    size : (width, height)
+        Image size, in pixels.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Pixel coordinates.
+
+    Raises
+    ------
+    RenderError
+        If the camera's eye and target coincide or its up is along the viewing direction.
     """
     width, height = size
     pose = camera.pose
@@ -145,7 +176,26 @@ def face_camera(
     fill: float = 0.62,
     yfov: float = math.radians(20.0),
 ) -> Camera:
-    """A camera facing Candide-3's front, framing the face (``fill`` of the image height)."""
+    """A camera facing Candide-3's front, framing the face (``fill`` of the image height).
+
+    Parameters
+    ----------
+    calibration : Calibration
+        Places Candide-3 on the head.
+    candide : Candide
+        The face model.
+    aspect : float
+        Image width over height; default 4/3.
+    fill : float
+        Fraction of the image height the face fills; default 0.62.
+    yfov : float
+        Vertical field of view, in radians; default 20 degrees.
+
+    Returns
+    -------
+    Camera
+        The camera.
+    """
     from avhead.face.calibration import candide_vertices
 
     points = candide_vertices(calibration, candide)
@@ -161,7 +211,22 @@ def face_camera(
 
 
 def head_camera(head: Head, *, aspect: float = 4 / 3, yfov: float = math.radians(20.0)) -> Camera:
-    """A camera looking at the skin's bounding box along -z (from +z), +y up."""
+    """A camera looking at the skin's bounding box along -z (from +z), +y up.
+
+    Parameters
+    ----------
+    head : Head
+        The head.
+    aspect : float
+        Image width over height; default 4/3.
+    yfov : float
+        Vertical field of view, in radians; default 20 degrees.
+
+    Returns
+    -------
+    Camera
+        The camera.
+    """
     points = head.vertices[head.role_mask("skin")]
     lo, hi = points.min(0), points.max(0)
     center = 0.5 * (lo + hi)
@@ -244,6 +309,8 @@ class HeadRenderer:
         Background colour, RGB 0-1.
     hidden : str
         Regular expression of part names not to draw (default :data:`HIDDEN_PARTS`).
+    ambient : float
+        Ambient light intensity (0-1); default 0.35.
     antialias : int
         Multisample anti-aliasing samples (0 = off, 4 = pyrender's default). On Mesa's software
         rasteriser 4x MSAA costs about three times the rendering time.
@@ -255,6 +322,12 @@ class HeadRenderer:
     dynamic : ndarray of bool, shape (n_vertices,), optional
         The vertices that may move; normals are then recomputed near them only (the rest keep
         their rest-pose normals), which saves most of the per-frame normal cost for mouth units.
+
+    Raises
+    ------
+    RenderError
+        If the size, ``antialias`` or ``dynamic`` is invalid, or offscreen rendering is not
+        available.
     """
 
     def __init__(
@@ -438,6 +511,32 @@ def draw_wireframe(
 
     ``edges`` is ``(k, 2)`` vertex index pairs into ``points`` (e.g. the triangle edges of
     Candide-3).
+
+    Parameters
+    ----------
+    image : ndarray of uint8, shape (height, width, 3)
+        The RGB image.
+    points : ndarray, shape (n, 3)
+        World points.
+    edges : ndarray of int, shape (k, 2)
+        Vertex index pairs into ``points``.
+    camera : Camera
+        The camera the image was rendered with.
+    color : sequence of int
+        RGB colour of the edges.
+    thickness : int
+        Line thickness, in pixels; default 1.
+    dots : ndarray, shape (m, 3), optional
+        World points drawn as dots.
+    dot_color : sequence of int
+        RGB colour of the dots.
+    dot_radius : int
+        Radius of the dots, in pixels; default 2.
+
+    Returns
+    -------
+    ndarray of uint8, shape (height, width, 3)
+        The drawn copy.
     """
     import cv2
 

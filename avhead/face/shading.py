@@ -111,6 +111,20 @@ def mouth_shading(
 
     ``lip`` defaults to a reddish tint on heads whose skin has no texture and to no tint on
     textured heads.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig whose head is shaded.
+    interior : float
+        Brightness multiplier of the mouth's interior (skin behind the lips); default 0.12.
+    lip : tuple of float, optional
+        RGB multiplier of the lips.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, 4)
+        The multipliers (alpha 1).
     """
     from matplotlib.path import Path as MplPath
 
