@@ -58,8 +58,23 @@ _ROLE_NAMES = {
 
 
 def export_part_name(part, used: set[str]) -> str:
-    """The part's name, unless :func:`avhead.face.head.guess_role` would read another role from it
-    (a split part such as ``M_GumsTongue:lower``): then a name of its role (``lower_teeth``)."""
+    """The part's name, unless :func:`avhead.face.head.guess_role` would read another role from it.
+
+    For a split part such as ``M_GumsTongue:lower`` the name is one of its role
+    (``lower_teeth``); a suffix ``_2``, ``_3``... makes it unique.
+
+    Parameters
+    ----------
+    part : Part
+        The head part.
+    used : set of str
+        Names already given; the returned name is added to it.
+
+    Returns
+    -------
+    str
+        The name to write.
+    """
     from avhead.face.head import guess_role
 
     guessed = guess_role(part.name, part.material) or "skin"
@@ -145,12 +160,17 @@ def write_glb(
 
     Parameters
     ----------
+    path : str or Path
+        The ``.glb`` file.
     head : avhead.face.head.Head
+        The head.
     blendshapes : Blendshapes, optional
         Morph targets (``deltas`` on ``head``'s stacked vertices); each mesh carries the targets
         that move it.
     weights : ndarray, shape (n_frames, len(blendshapes.names)), optional
         Frame ``k`` (time ``k / fps``) of the weight animation.
+    fps : float, optional
+        Frame rate of ``weights``, in frames per second (required with them).
     vertex_colors : ndarray, shape (n_vertices, 4), optional
         Colour multipliers (``COLOR_0``), e.g. :func:`avhead.face.shading.mouth_shading`.
     skin_color : (3,) float, optional
@@ -163,6 +183,19 @@ def write_glb(
     camera : avhead.face.render.Camera, optional
         Added as the scene's perspective camera (e.g. :func:`avhead.face.render.face_camera`, the
         framing of the rendered video), with ``aspect`` (width / height).
+    aspect : float
+        Width over height of the camera's image; default 4/3.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` does not end in ``.glb``, or the blendshapes, weights, ``fps`` or vertex
+        colours do not fit the head.
     """
     import re
 
@@ -327,7 +360,23 @@ def write_glb(
 
 @dataclass
 class GlbMesh:
-    """One primitive of a glTF file in world coordinates (node transforms applied)."""
+    """One primitive of a glTF file in world coordinates (node transforms applied).
+
+    Parameters
+    ----------
+    node : int
+        Index of the node holding the mesh.
+    name : str
+        The mesh's name.
+    positions : ndarray, shape (n, 3)
+        Vertex positions, in world coordinates.
+    target_names : tuple of str
+        Names of the morph targets.
+    targets : ndarray, shape (K, n, 3), optional
+        Position deltas of the morph targets.
+    weights : ndarray, shape (K,), optional
+        Default morph weights.
+    """
 
     node: int
     name: str
@@ -339,6 +388,18 @@ class GlbMesh:
 
 @dataclass
 class GlbFile:
+    """The decoded contents of a glTF file (:func:`read_glb`).
+
+    Parameters
+    ----------
+    meshes : list of GlbMesh
+        Every primitive, in world coordinates.
+    animation : dict of int to (ndarray, ndarray)
+        Per animated node: ``(times (T,), weights (T, K))``, from the first animation.
+    extras : dict
+        The scene's ``extras``.
+    """
+
     meshes: list[GlbMesh]
     #: per animated node: (times (T,), weights (T, K)), from the first animation
     animation: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
@@ -414,7 +475,23 @@ def _local_matrix(node) -> np.ndarray:
 
 
 def read_glb(path) -> GlbFile:
-    """Decode a glTF/GLB file's meshes (world coordinates), morph targets and first animation."""
+    """Decode a glTF/GLB file's meshes (world coordinates), morph targets and first animation.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.glb`` or ``.gltf`` file.
+
+    Returns
+    -------
+    GlbFile
+        The decoded meshes, animation and extras.
+
+    Raises
+    ------
+    HeadError
+        If the file cannot be read or decoded.
+    """
     import pygltflib as g
 
     path = Path(path)
@@ -491,8 +568,23 @@ def read_glb(path) -> GlbFile:
 
 
 def evaluate_glb(glb: GlbFile, time: float) -> dict[int, np.ndarray]:
-    """Vertices of every morphing mesh at ``time`` (linear interpolation of its weight
-    samples), keyed by node index; meshes without animation are at their default weights."""
+    """Vertices of every morphing mesh at ``time``, keyed by node index.
+
+    Weights are linearly interpolated between their samples; meshes without animation are at
+    their default weights.
+
+    Parameters
+    ----------
+    glb : GlbFile
+        The decoded file.
+    time : float
+        The time, in seconds.
+
+    Returns
+    -------
+    dict of int to ndarray
+        Vertex positions, shape (n, 3), of each mesh's node.
+    """
     out = {}
     for mesh in glb.meshes:
         if mesh.targets is None:
@@ -508,13 +600,33 @@ def evaluate_glb(glb: GlbFile, time: float) -> dict[int, np.ndarray]:
 
 
 def read_morph_targets(path, head) -> tuple[tuple[str, ...], np.ndarray]:
-    """All morph targets of a glTF head on ``head`` (as :func:`avhead.face.head.load_head`
-    read ``path``): ``(names, deltas (K, head.n_vertices, 3))``, names as in the file
-    (:func:`avhead.retarget.arkit.glb_blendshapes` keeps the ARKit-named ones).
+    """All morph targets of a glTF head on ``head``.
+
+    ``head`` is ``path`` as :func:`avhead.face.head.load_head` read it; names are as in the
+    file (:func:`avhead.retarget.arkit.glb_blendshapes` keeps the ARKit-named ones).
 
     A part is matched to the primitive with the same vertices in the same order (trimesh keeps
     the file's order); a part made by a geometric split takes, per vertex, the target deltas of
     the nearest primitive vertex.
+
+    Parameters
+    ----------
+    path : str or Path
+        The glTF/GLB file.
+    head : Head
+        The head loaded from it.
+
+    Returns
+    -------
+    names : tuple of str
+        The morph target names.
+    deltas : ndarray, shape (K, head.n_vertices, 3)
+        Their deltas on the head's stacked vertices.
+
+    Raises
+    ------
+    HeadError
+        If the file cannot be read.
     """
     from scipy.spatial import cKDTree
 

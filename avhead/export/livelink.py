@@ -58,7 +58,25 @@ WEIGHTS_VERSION = 1
 
 
 def full_weights(weights: np.ndarray, names) -> np.ndarray:
-    """``(n_frames, 52)`` in ARKit order from weights of some of the names (others 0)."""
+    """``(n_frames, 52)`` in ARKit order from weights of some of the names (others 0).
+
+    Parameters
+    ----------
+    weights : ndarray, shape (n_frames, len(names))
+        Weights of the named blendshapes.
+    names : sequence of str
+        ARKit blendshape names of the columns.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, 52)
+        The weights in ARKit order.
+
+    Raises
+    ------
+    ConfigError
+        If the shape is wrong or a name is not an ARKit name.
+    """
     weights = np.asarray(weights, dtype=float)
     names = list(names)
     if weights.ndim != 2 or weights.shape[1] != len(names):
@@ -75,7 +93,20 @@ def full_weights(weights: np.ndarray, names) -> np.ndarray:
 
 
 def timecode(frame: int, fps: float) -> str:
-    """Live Link Face's ``HH:MM:SS:FF.fff`` for frame ``frame`` at ``fps``."""
+    """Live Link Face's ``HH:MM:SS:FF.fff`` for frame ``frame`` at ``fps``.
+
+    Parameters
+    ----------
+    frame : int
+        Frame index.
+    fps : float
+        Frame rate, in frames per second.
+
+    Returns
+    -------
+    str
+        The timecode.
+    """
     t = frame / fps
     seconds = math.floor(t + 1e-9)
     f = (t - seconds) * fps
@@ -109,6 +140,28 @@ def write_live_link_csv(path, weights, *, fps: float, head_rotation=None) -> Pat
     """Write ``weights`` ``(n_frames, 52)`` (ARKit order) as a Live Link Face CSV, atomically.
 
     ``head_rotation`` is ``(n_frames, 3)``: yaw, pitch, roll in radians (default 0).
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    weights : ndarray, shape (n_frames, 52)
+        Blendshape weights, ARKit order (clipped to [0, 1] on writing).
+    fps : float
+        Frame rate, in frames per second.
+    head_rotation : ndarray, shape (n_frames, 3), optional
+        Yaw, pitch, roll in radians; default 0.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ConfigError
+        If ``weights`` is not (n_frames >= 1, 52), ``fps`` is not positive, or
+        ``head_rotation`` has the wrong shape.
     """
     weights, head_rotation = _check(weights, fps, head_rotation)
     buf = io.StringIO()
@@ -129,8 +182,24 @@ def write_live_link_csv(path, weights, *, fps: float, head_rotation=None) -> Pat
 
 
 def read_live_link_csv(path) -> dict:
-    """Read a Live Link Face CSV: ``{"timecode": [...], "weights": (n, 52) ARKit order,
-    "head_rotation": (n, 3), "columns": header}``; the header must hold the 52 names."""
+    """Read a Live Link Face CSV; the header must hold the 52 ARKit names.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    dict
+        ``{"timecode": [...], "weights": (n, 52) ARKit order, "head_rotation": (n, 3),
+        "columns": header}``.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, its header lacks columns, or a row is malformed.
+    """
     path = Path(path)
     try:
         rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
@@ -172,7 +241,32 @@ def read_live_link_csv(path) -> dict:
 def write_weights_json(
     path, weights, *, fps: float, head_rotation=None, report: dict | None = None
 ) -> Path:
-    """Write the weights ``(n_frames, 52)`` as JSON (see the module docstring), atomically."""
+    """Write the weights ``(n_frames, 52)`` as JSON (see the module docstring), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+    weights : ndarray, shape (n_frames, 52)
+        Blendshape weights, ARKit order (clipped to [0, 1] on writing).
+    fps : float
+        Frame rate, in frames per second.
+    head_rotation : ndarray, shape (n_frames, 3), optional
+        Yaw, pitch, roll in radians; default 0.
+    report : dict, optional
+        The solver's report, stored as ``solver``.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ConfigError
+        If ``weights`` is not (n_frames >= 1, 52), ``fps`` is not positive, or
+        ``head_rotation`` has the wrong shape.
+    """
     weights, head_rotation = _check(weights, fps, head_rotation)
     doc = {
         "format": WEIGHTS_FORMAT,
@@ -195,7 +289,24 @@ def write_weights_json(
 
 
 def read_weights_json(path) -> dict:
-    """Read :func:`write_weights_json`'s file: the document with ``weights`` as an array."""
+    """Read :func:`write_weights_json`'s file: the document with ``weights`` as an array.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+
+    Returns
+    -------
+    dict
+        The document (``fps``, ``names``, ``weights`` as an ndarray of shape (n_frames, 52),
+        ``head_rotation``, ``solver``...).
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read or has another format or version.
+    """
     path = Path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))

@@ -53,7 +53,20 @@ def parse_formats(text: str | None) -> tuple[str, ...]:
 
 
 def export_paths(output, formats: Sequence[str]) -> dict[str, Path]:
-    """The file of each format beside ``output`` (``talk.mp4`` -> ``talk_arkit.csv``...)."""
+    """The file of each format beside ``output`` (``talk.mp4`` -> ``talk_arkit.csv``...).
+
+    Parameters
+    ----------
+    output : str or Path
+        The rendered video's path.
+    formats : sequence of str
+        Keys of :data:`EXPORT_FORMATS`.
+
+    Returns
+    -------
+    dict of str to Path
+        The file of each format.
+    """
     output = Path(output)
     return {f: output.with_name(EXPORT_FORMATS[f].format(stem=output.stem)) for f in formats}
 
@@ -61,9 +74,25 @@ def export_paths(output, formats: Sequence[str]) -> dict[str, Path]:
 def unit_blendshapes(rig, params, names: Sequence[str]):
     """The retargeted units as morph targets on ``rig.head`` and their weights per frame.
 
-    Returns ``(Blendshapes, weights (n_frames, K))``: target ``U`` is unit U's displacement at
-    1, ``U_neg`` its opposite (only when some frame is negative), weights ``max(±u, 0)``;
-    ``rest + Σ w_j target_j`` is exactly ``rig.deform_units(u)``.
+    Target ``U`` is unit U's displacement at 1, ``U_neg`` its opposite (only when some frame is
+    negative), weights ``max(±u, 0)``; ``rest + Σ w_j target_j`` is exactly
+    ``rig.deform_units(u)``.
+
+    Parameters
+    ----------
+    rig : Rig
+        The retargeting rig.
+    params : ndarray, shape (n_frames, len(names))
+        Unit values.
+    names : sequence of str
+        The Candide-3 units of ``params``.
+
+    Returns
+    -------
+    shapes : Blendshapes
+        The K morph targets.
+    weights : ndarray, shape (n_frames, K)
+        Their weights.
     """
     from avhead.retarget.arkit import Blendshapes
 
@@ -91,9 +120,23 @@ _REFERENCE: dict[tuple, object] = {}
 
 
 def reference_solver(*, smoothness: float = 0.0, units: Sequence[str] = MOUTH_UNITS):
-    """The solver on the reference rig: ICT-FaceKit (automatic calibration, cached rig) and its
-    ARKit expression deltas. Its weights are what avhead exports for heads without their own
-    blendshapes."""
+    """The solver on the reference rig: ICT-FaceKit and its ARKit expression deltas.
+
+    The rig uses the automatic calibration (cached). Its weights are what avhead exports for
+    heads without their own blendshapes.
+
+    Parameters
+    ----------
+    smoothness : float
+        Temporal smoothness of the solver; default 0.
+    units : sequence of str
+        The Candide-3 units of the parameter sequences; default the four mouth units.
+
+    Returns
+    -------
+    ArkitSolver
+        The fitted solver (cached per settings).
+    """
     from avhead.face.animation import get_rig
     from avhead.retarget.arkit import ArkitSolver, head_blendshapes
 
@@ -135,6 +178,45 @@ def export_animation(
     ``head_rotation`` ``(n_frames, 3)`` (yaw, pitch, roll, radians) goes to the CSV's head
     angles. ``blendshape_drive`` reuses a :class:`avhead.retarget.arkit.BlendshapeDrive`
     already fitted for the rendering (``drive="blendshapes"``).
+
+    Parameters
+    ----------
+    output : str or Path
+        The rendered video's path; exports are written beside it (:func:`export_paths`).
+    params : ndarray, shape (n_frames, len(names))
+        Unit values, one row per video frame.
+    names : sequence of str
+        The Candide-3 units of ``params``.
+    rig : Rig
+        The retargeting rig.
+    fps : float
+        Frame rate, in frames per second.
+    formats : sequence of str
+        Keys of :data:`EXPORT_FORMATS`; default all.
+    audio : ndarray, shape (n_samples,), optional
+        The speech (required for ``"wav"``).
+    sample_rate : int, optional
+        Its sample rate, in Hz (required with ``audio``).
+    drive : {"retarget", "blendshapes"}
+        How the head is animated; ``"blendshapes"`` exports the head's own ARKit weights.
+    smoothness : float
+        Temporal smoothness of the blendshape solver; default 0.
+    head_rotation : ndarray, shape (n_frames, 3), optional
+        Yaw, pitch, roll in radians.
+    blendshape_drive : BlendshapeDrive, optional
+        An already fitted drive (with ``drive="blendshapes"``).
+    aspect : float
+        Width over height of the glTF camera; default 4/3.
+
+    Returns
+    -------
+    dict of str to Path
+        The written file of each format.
+
+    Raises
+    ------
+    ConfigError
+        If ``drive`` or ``params`` is invalid, or the audio needed is missing.
     """
     from avhead.export.gltf import write_glb
     from avhead.export.livelink import full_weights, write_live_link_csv, write_weights_json

@@ -87,8 +87,26 @@ new GLTFLoader().load(q.get('glb'), (gltf) => {
 
 
 def find_three(three_dir: str | os.PathLike | None = None) -> Path:
-    """three.js's package folder: ``three_dir``, ``$AVHEAD_THREE``, or the repository's
-    ``node_modules/three`` (installed by ``npm ci``)."""
+    """three.js's package folder.
+
+    The first of ``three_dir``, ``$AVHEAD_THREE`` and the repository's ``node_modules/three``
+    (installed by ``npm ci``) that holds ``build/three.module.js``.
+
+    Parameters
+    ----------
+    three_dir : str or os.PathLike, optional
+        An explicit three.js package folder.
+
+    Returns
+    -------
+    Path
+        The folder.
+
+    Raises
+    ------
+    ConfigError
+        If three.js is not installed.
+    """
     candidates = [three_dir, os.environ.get("AVHEAD_THREE")]
     candidates.append(Path(__file__).resolve().parents[2] / "node_modules" / "three")
     for c in candidates:
@@ -140,9 +158,43 @@ def view_glb(
     timeout: float = 120.0,
     retries: int = 3,
 ) -> list[dict]:
-    """Open ``glb`` in three.js at each of ``times`` (seconds); returns what three.js read at
-    each (``{"time", "clips", "morphs": [{"name", "targets", "influences"}]}``), and writes a
-    PNG screenshot per time to ``screenshots`` (a list of paths, optional)."""
+    """Open ``glb`` in three.js at each of ``times`` and report what three.js read.
+
+    Optionally writes a PNG screenshot per time (headless Chromium).
+
+    Parameters
+    ----------
+    glb : str or Path
+        The glTF file.
+    times : sequence of float
+        Animation times, in seconds.
+    screenshots : sequence of str or Path, optional
+        One PNG path per time.
+    size : (width, height)
+        Viewport size, in pixels; default 640x480.
+    three_dir : str or os.PathLike, optional
+        three.js's package folder (see :func:`find_three`).
+    chromium : str, optional
+        The Chromium executable; default ``$AVHEAD_CHROMIUM``, ``chromium`` or
+        ``chromium-browser``.
+    timeout : float
+        Seconds allowed for each Chromium run; default 120.
+    retries : int
+        Extra attempts when the page is still loading; default 3.
+
+    Returns
+    -------
+    list of dict
+        Per time: ``{"time", "clips", "morphs": [{"name", "targets", "influences"}]}``.
+
+    Raises
+    ------
+    ConfigError
+        If the file, three.js or Chromium is missing, or ``screenshots`` does not match
+        ``times``.
+    RenderError
+        If Chromium fails or three.js does not render the file.
+    """
     glb = Path(glb)
     if not glb.is_file():
         raise ConfigError(f"{glb}: no such glTF file")
