@@ -35,7 +35,31 @@ __all__ = [
 
 @dataclass(frozen=True)
 class VideoInfo:
-    """What a container holds, as reported by its streams."""
+    """What a container holds, as reported by its streams.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    fps : float
+        Frame rate of the first video stream, in frames per second.
+    n_frames : int
+        Number of frames (from the stream, or estimated from the duration).
+    width, height : int
+        Frame size, in pixels.
+    duration : float
+        Duration of the video stream, in seconds.
+    video_start : float
+        Start time of the video stream, in seconds.
+    has_audio : bool
+        Whether the file has an audio stream.
+    audio_rate : int or None
+        Sample rate of the first audio stream, in Hz.
+    audio_channels : int or None
+        Its number of channels.
+    audio_start : float or None
+        Its start time, in seconds.
+    """
 
     path: Path
     fps: float
@@ -56,6 +80,19 @@ class Clip:
 
     ``audio[0]`` is the sample at the presentation time of ``frames[0]``; ``frame_times`` are
     seconds from that same origin.
+
+    Parameters
+    ----------
+    frames : ndarray of uint8, shape (n_frames, height, width, 3)
+        RGB frames.
+    frame_times : ndarray, shape (n_frames,)
+        Presentation times, in seconds.
+    fps : float
+        Frame rate, in frames per second.
+    audio : ndarray of float32, shape (n_samples, n_channels) or None
+        The aligned audio, in [-1, 1].
+    sample_rate : int or None
+        Its sample rate, in Hz.
     """
 
     frames: np.ndarray  # (n_frames, height, width, 3) uint8 RGB
@@ -88,7 +125,23 @@ def _stream_start(stream) -> float:
 
 
 def probe(path: str | Path) -> VideoInfo:
-    """Describe the first video stream (and first audio stream, if any) of ``path``."""
+    """Describe the first video stream (and first audio stream, if any) of ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+
+    Returns
+    -------
+    VideoInfo
+        The streams' properties.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no video stream, or its frame rate is unknown.
+    """
     path = Path(path)
     with _open(path) as container:
         if not container.streams.video:
@@ -123,7 +176,27 @@ def probe(path: str | Path) -> VideoInfo:
 def iter_frames(
     path: str | Path, *, max_frames: int | None = None
 ) -> Iterator[tuple[float, np.ndarray]]:
-    """Yield ``(time_s, rgb_frame)`` for each decoded video frame, time from the first frame."""
+    """Yield ``(time_s, rgb_frame)`` for each decoded video frame, time from the first frame.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+    max_frames : int, optional
+        Decode at most this many frames; default all.
+
+    Yields
+    ------
+    time_s : float
+        Seconds from the first frame.
+    rgb_frame : ndarray of uint8, shape (height, width, 3)
+        The frame.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no video stream, or decodes to no frames.
+    """
     import av
 
     path = Path(path)
@@ -155,7 +228,29 @@ def iter_frames(
 def read_video(
     path: str | Path, *, max_frames: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Decode all frames: ``(frames (n, h, w, 3) uint8, times (n,), fps)``."""
+    """Decode all frames: ``(frames (n, h, w, 3) uint8, times (n,), fps)``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+    max_frames : int, optional
+        Decode at most this many frames; default all.
+
+    Returns
+    -------
+    frames : ndarray of uint8, shape (n, height, width, 3)
+        RGB frames.
+    times : ndarray, shape (n,)
+        Seconds from the first frame.
+    fps : float
+        The stream's frame rate.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no video stream, or decodes to no frames.
+    """
     info = probe(path)
     times, frames = [], []
     for t, frame in iter_frames(path, max_frames=max_frames):
@@ -200,6 +295,25 @@ def read_audio(path: str | Path, *, align_to_video: bool = True) -> tuple[np.nda
     With ``align_to_video`` (and a video stream present), the samples are shifted so that
     sample 0 is at the presentation time of the first video frame: audio that starts later is
     padded with silence, audio that starts earlier is trimmed.
+
+    Parameters
+    ----------
+    path : str or Path
+        The audio or video file.
+    align_to_video : bool
+        Align sample 0 to the first video frame; default True.
+
+    Returns
+    -------
+    samples : ndarray of float32, shape (n, channels)
+        The audio, in [-1, 1].
+    sample_rate : int
+        Its sample rate, in Hz.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no audio stream, or decodes to no samples.
     """
     path = Path(path)
     samples, rate, audio_start = _decode_audio(path)
@@ -223,7 +337,25 @@ def read_audio(path: str | Path, *, align_to_video: bool = True) -> tuple[np.nda
 
 
 def read_clip(path: str | Path, *, max_frames: int | None = None) -> Clip:
-    """Frames, their times and the aligned audio (``None`` when the file has no audio)."""
+    """Frames, their times and the aligned audio (``None`` when the file has no audio).
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+    max_frames : int, optional
+        Decode at most this many frames; default all.
+
+    Returns
+    -------
+    Clip
+        The decoded clip.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no video stream, or decodes to no frames.
+    """
     frames, times, fps = read_video(path, max_frames=max_frames)
     info = probe(path)
     audio, rate = read_audio(path) if info.has_audio else (None, None)
@@ -239,6 +371,31 @@ class VideoWriter:
 
     The file appears only when the block exits without error. Frame sizes must be even
     (yuv420p). ``crf`` sets the quality (lower is better; 18 is visually lossless).
+
+    Parameters
+    ----------
+    path : str or Path
+        The mp4 file.
+    fps : float
+        Frame rate, in frames per second.
+    size : (width, height)
+        Frame size, in pixels (even numbers).
+    audio : ndarray, shape (n_samples,) or (n_samples, 1 or 2), optional
+        The waveform, in [-1, 1].
+    sample_rate : int, optional
+        Its sample rate, in Hz (required with ``audio``).
+    crf : int
+        H.264 constant rate factor; default 18.
+    preset : str
+        x264 speed preset; default ``"veryfast"``.
+    audio_bitrate : int
+        AAC bit rate, in bits per second; default 128000.
+
+    Raises
+    ------
+    ConfigError
+        If the size is not positive and even, ``fps`` is not positive, or the audio is invalid
+        or comes without ``sample_rate``.
     """
 
     def __init__(
@@ -394,6 +551,33 @@ def write_video(
     """Encode RGB ``frames`` (and ``audio``) to an mp4 at ``path``; returns the frame count.
 
     The frame size is taken from the first frame.
+
+    Parameters
+    ----------
+    path : str or Path
+        The mp4 file.
+    frames : iterable of ndarray of uint8, shape (height, width, 3)
+        RGB frames (even size).
+    fps : float
+        Frame rate, in frames per second.
+    audio : ndarray, shape (n_samples,) or (n_samples, 1 or 2), optional
+        The waveform, in [-1, 1].
+    sample_rate : int, optional
+        Its sample rate, in Hz (required with ``audio``).
+    crf : int
+        H.264 constant rate factor (lower is better); default 18.
+    preset : str
+        x264 speed preset; default ``"veryfast"``.
+
+    Returns
+    -------
+    int
+        The number of frames written.
+
+    Raises
+    ------
+    ConfigError
+        If there are no frames, they are not RGB, or the writer's settings are invalid.
     """
     iterator = iter(frames)
     try:
