@@ -58,7 +58,17 @@ _FLOOR = 1e-20
 
 @dataclass(frozen=True)
 class ActiveLevel:
-    """Result of :func:`active_level`: the level (dB re full-scale RMS) and the activity."""
+    """Result of :func:`active_level`: the level (dB re full-scale RMS) and the activity.
+
+    Parameters
+    ----------
+    level_db : float
+        Active speech level, in dB re full-scale RMS.
+    activity : float
+        Fraction of samples counted as active, in (0, 1].
+    rms_db : float
+        Plain RMS level over the whole signal, in dB.
+    """
 
     level_db: float
     activity: float  # fraction of samples counted as active, in (0, 1]
@@ -66,7 +76,18 @@ class ActiveLevel:
 
 
 def rms_db(x: np.ndarray) -> float:
-    """RMS level of ``x`` in dB re full scale (``-inf`` for silence)."""
+    """RMS level of ``x`` in dB re full scale (``-inf`` for silence).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Samples, any shape (full scale is 1).
+
+    Returns
+    -------
+    float
+        ``10 log10 mean(x**2)``; ``-inf`` when ``x`` is empty or all zeros.
+    """
     x = np.asarray(x, dtype=np.float64)
     if x.size == 0:
         return -math.inf
@@ -222,7 +243,20 @@ def make_noise(
 
 
 def raised_cosine_ramps(n_samples: int, *, ramp: int) -> np.ndarray:
-    """Envelope of ones with raised-cosine (Hann) fade-in and fade-out of ``ramp`` samples."""
+    """Envelope of ones with raised-cosine (Hann) fade-in and fade-out of ``ramp`` samples.
+
+    Parameters
+    ----------
+    n_samples : int
+        Length of the envelope.
+    ramp : int
+        Samples of each fade; capped at ``n_samples // 2``, 0 gives no fade.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_samples,)
+        The envelope, in (0, 1].
+    """
     env = np.ones(n_samples)
     ramp = min(int(ramp), n_samples // 2)
     if ramp > 0:
@@ -233,14 +267,49 @@ def raised_cosine_ramps(n_samples: int, *, ramp: int) -> np.ndarray:
 
 
 def noise_seed(seed: int, token: str, snr_db: float) -> int:
-    """A 63-bit seed for the noise of one (token, SNR), derived from the protocol seed."""
+    """A 63-bit seed for the noise of one (token, SNR), derived from the protocol seed.
+
+    Parameters
+    ----------
+    seed : int
+        The protocol's master seed.
+    token : str
+        Token id.
+    snr_db : float
+        SNR in dB (rounded to 3 decimals in the key).
+
+    Returns
+    -------
+    int
+        A non-negative seed below ``2**63``, from a sha256 of the three.
+    """
     key = f"avhead-noise|{int(seed)}|{token}|{float(snr_db):.3f}".encode()
     return int.from_bytes(hashlib.sha256(key).digest()[:8], "big") >> 1
 
 
 @dataclass(frozen=True)
 class MixResult:
-    """A mixed clip's audio and its measured levels (dB re full-scale RMS)."""
+    """A mixed clip's audio and its measured levels (dB re full-scale RMS).
+
+    Parameters
+    ----------
+    mixture : numpy.ndarray, shape (n_samples,)
+        Speech plus noise.
+    speech : numpy.ndarray, shape (n_samples,)
+        The scaled speech alone.
+    noise : numpy.ndarray, shape (n_samples,)
+        The scaled noise alone.
+    speech_level_db : float
+        Active level (or RMS) of the speech, as mixed.
+    noise_level_db : float
+        RMS of the noise over the token span.
+    measured_snr_db : float
+        SNR measured on the mix (speech level minus noise level over the span).
+    whole_clip_snr_db : float
+        Speech energy over noise energy across the whole clip, in dB.
+    peak_db : float
+        ``20 log10 max |mixture|``.
+    """
 
     mixture: np.ndarray  # shape (n_samples,)
     speech: np.ndarray  # the scaled speech alone, same length

@@ -36,12 +36,16 @@ FEATURES: tuple[str, ...] = ("voicing", "place", "manner", "viseme")
 class PhoneticTable:
     """The contents of ``phonetics.toml``.
 
-    Attributes
+    Parameters
     ----------
-    features : mapping feature -> tuple of its values (in display order)
-    consonants : mapping consonant id -> mapping feature -> value (and ``"ipa"``)
-    vowels : mapping vowel id -> mapping with ``"ipa"``
-    response_sets : mapping name -> raw table of a named response set
+    features : Mapping[str, tuple of str]
+        Feature name -> its values, in display order.
+    consonants : Mapping[str, Mapping[str, str]]
+        Consonant id -> mapping feature -> value (and ``"ipa"``).
+    vowels : Mapping[str, Mapping[str, str]]
+        Vowel id -> mapping with ``"ipa"``.
+    response_sets : Mapping[str, Mapping[str, object]]
+        Name -> raw table of a named response set.
     """
 
     features: Mapping[str, tuple[str, ...]]
@@ -127,6 +131,17 @@ class LabelSet:
 
     Build one with :meth:`from_labels` (e.g. from a protocol's response labels) or
     :func:`named_label_set`.
+
+    Parameters
+    ----------
+    labels : tuple of str
+        The response labels, in order.
+    consonant : Mapping[str, str or None]
+        Label -> its consonant id, None when the label does not split.
+    vowel : Mapping[str, str or None]
+        Label -> its vowel id, None for a bare consonant or a label that does not split.
+    name : str, optional
+        Name of the set (``"cv27"``...); empty when unnamed.
     """
 
     labels: tuple[str, ...]
@@ -191,12 +206,34 @@ class LabelSet:
 
 
 def label_set_names() -> tuple[str, ...]:
-    """Names of the packaged response sets (``cv27``, ``grid-letters``...)."""
+    """Names of the packaged response sets (``cv27``, ``grid-letters``...).
+
+    Returns
+    -------
+    tuple of str
+        The set names, as in ``phonetics.toml``.
+    """
     return tuple(phonetic_table().response_sets)
 
 
 def named_label_set(name: str) -> LabelSet:
-    """A packaged response set by name: ``named_label_set("cv27")`` is the paper's 27 syllables."""
+    """A packaged response set by name: ``named_label_set("cv27")`` is the paper's 27 syllables.
+
+    Parameters
+    ----------
+    name : str
+        Name of a packaged response set (one of :func:`label_set_names`).
+
+    Returns
+    -------
+    LabelSet
+        The set, named ``name``.
+
+    Raises
+    ------
+    VocabularyError
+        If ``name`` is not a packaged response set.
+    """
     table = phonetic_table()
     try:
         spec = table.response_sets[name]

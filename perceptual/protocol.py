@@ -60,6 +60,16 @@ __all__ = [
 def load_protocol(path: str | Path) -> Protocol:
     """Read, parse and validate a protocol TOML file.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The protocol file.
+
+    Returns
+    -------
+    Protocol
+        The validated protocol; its ``sha256`` is that of the file's bytes.
+
     Raises
     ------
     ProtocolError
@@ -81,7 +91,27 @@ def load_protocol(path: str | Path) -> Protocol:
 
 
 def parse_protocol(text: str, *, path: Path | None = None, sha256: str | None = None) -> Protocol:
-    """Parse and validate protocol TOML ``text`` (``path`` is used in messages and paths)."""
+    """Parse and validate protocol TOML ``text`` (``path`` is used in messages and paths).
+
+    Parameters
+    ----------
+    text : str
+        The protocol's TOML text.
+    path : pathlib.Path or None, optional
+        The file it came from: named in messages, and relative paths resolve against its folder.
+    sha256 : str or None, optional
+        Hex digest to record; None: the sha256 of ``text`` encoded as UTF-8.
+
+    Returns
+    -------
+    Protocol
+        The validated protocol.
+
+    Raises
+    ------
+    ProtocolError
+        When ``text`` is not valid TOML or breaks the schema; the message lists every problem.
+    """
     where = str(path) if path is not None else "<protocol>"
     try:
         raw = tomllib.loads(text)

@@ -67,6 +67,17 @@ class ResponseSet:
 
     ``labels`` are ASCII ids (``"ba"``, ``"shi"``); for a grid they are ``row + column`` in
     row-major order. ``display`` maps every label to the text shown on its button.
+
+    Parameters
+    ----------
+    labels : tuple of str
+        The response labels, in order.
+    rows : tuple of str, optional
+        Grid rows (consonants); empty for a plain list.
+    columns : tuple of str, optional
+        Grid columns (vowels); empty for a plain list.
+    display : Mapping[str, str], optional
+        Label -> button text; a label missing from it shows as itself.
     """
 
     labels: tuple[str, ...]
@@ -88,7 +99,21 @@ class ResponseSet:
 
 @dataclass(frozen=True)
 class FieldSpec:
-    """A field of the participant dialog."""
+    """A field of the participant dialog.
+
+    Parameters
+    ----------
+    name : str
+        ASCII id of the field, unique in the protocol.
+    label : str
+        Text shown next to the field.
+    kind : str
+        ``"text"``, ``"int"`` or ``"choice"``.
+    choices : tuple of str, optional
+        The alternatives of a ``"choice"`` field (empty otherwise).
+    required : bool, optional
+        Whether the dialog refuses an empty answer (default True).
+    """
 
     name: str
     label: str
@@ -99,7 +124,27 @@ class FieldSpec:
 
 @dataclass(frozen=True)
 class NoiseSpec:
-    """How the masking noise is made and mixed (see :mod:`perceptual.noise`)."""
+    """How the masking noise is made and mixed (see :mod:`perceptual.noise`).
+
+    Parameters
+    ----------
+    type : str, optional
+        ``"speech_shaped"`` (default) or ``"white"``.
+    snr_reference : str, optional
+        Speech level the SNR refers to: ``"active_level"`` (ITU-T P.56 active speech level,
+        default) or ``"rms"`` (RMS over the whole token).
+    level_reference : str, optional
+        What is held at ``level_dbfs`` across clips: ``"noise"`` (default), ``"speech"`` or
+        ``"mixture"``.
+    level_dbfs : float, optional
+        That level, in dB re full scale RMS (default -20).
+    lead_s, lag_s : float, optional
+        Noise before and after the token, in seconds (default 0.5 each).
+    ramp_s : float, optional
+        Raised-cosine fade-in/out of the noise, in seconds (default 0.05).
+    peak_limit_dbfs : float, optional
+        No sample may exceed this, in dBFS (default -1).
+    """
 
     type: str = "speech_shaped"
     snr_reference: str = "active_level"
@@ -113,7 +158,26 @@ class NoiseSpec:
 
 @dataclass(frozen=True)
 class OutputSpec:
-    """Size, rate and encoding of the clips."""
+    """Size, rate and encoding of the clips.
+
+    Parameters
+    ----------
+    width, height : int, optional
+        Frame size in pixels, even (default 320 x 320).
+    fps : float, optional
+        Frame rate of the clips (default 25).
+    sample_rate : int, optional
+        Audio rate in Hz (default 44100).
+    crf : int, optional
+        H.264 quality, 0-51, lower is better (default 18).
+    audio_bitrate : int, optional
+        AAC bit rate in bit/s (default 128000).
+    background : tuple of int, optional
+        RGB colour of blank frames and letterboxing (default mid grey).
+    face_margin : float, optional
+        Natural condition: margin added around the detected face box, as a fraction of its
+        size (default 0.35).
+    """
 
     width: int = 320
     height: int = 320
@@ -127,7 +191,20 @@ class OutputSpec:
 
 @dataclass(frozen=True)
 class HeadSpec:
-    """The head that the synthetic conditions (and a still audio-only screen) show."""
+    """The head that the synthetic conditions (and a still audio-only screen) show.
+
+    Parameters
+    ----------
+    name : str, optional
+        Reference-head name or head file; empty when no head is given.
+    calibration : str, optional
+        Calibration/rig file for that head; empty: the automatic calibration.
+    fill : float, optional
+        Fraction of the image height the Candide-3 face spans (default 0.9).
+    drive : str, optional
+        ``"retarget"`` (the paper's rule), ``"blendshapes"`` (the head's own ARKit morph
+        targets), or empty (the calibration's drive option, retarget by default).
+    """
 
     name: str = ""
     calibration: str = ""
@@ -143,7 +220,35 @@ class HeadSpec:
 
 @dataclass(frozen=True)
 class TokenSpec:
-    """Where the syllable tokens come from (see :mod:`perceptual.tokens`)."""
+    """Where the syllable tokens come from (see :mod:`perceptual.tokens`).
+
+    Parameters
+    ----------
+    source : str
+        ``"grid"`` or ``"folder"``.
+    path : str
+        The folder of recordings, or the GRID root (a protocol path string).
+    speaker : str, optional
+        GRID speaker (default ``"s1"``).
+    words : Mapping[str, str], optional
+        GRID: label -> word in the alignments (default: the labels themselves).
+    margin_before_s, margin_after_s : float, optional
+        GRID: seconds of audio/video kept around the aligned word (default 0.05).
+    max_per_label : int, optional
+        At most this many tokens per label (0, the default, keeps all).
+    labelling : str, optional
+        Folder: label from the file name (``"filename"``, default) or from a CSV (``"csv"``).
+    csv : str, optional
+        Folder: CSV with columns ``file,label`` (optional ``start_s,end_s``).
+    pattern : str, optional
+        Folder: regex whose named group ``label`` is applied to the file stem.
+    extensions : tuple of str, optional
+        Folder: file extensions taken as recordings.
+    corpus : str, optional
+        The AV-HMM's training corpus folder; empty: the one the model records.
+    exclude_training : bool, optional
+        Drop tokens from training utterances (default True); otherwise refuse to build.
+    """
 
     source: str
     path: str
@@ -162,7 +267,13 @@ class TokenSpec:
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """The AV-HMM used by the synthetic-from-audio condition."""
+    """The AV-HMM used by the synthetic-from-audio condition.
+
+    Parameters
+    ----------
+    path : str, optional
+        Protocol path string of the AV-HMM file; empty when no model is given.
+    """
 
     path: str = ""
 
@@ -173,7 +284,65 @@ class ModelSpec:
 
 @dataclass(frozen=True)
 class Protocol:
-    """A validated experiment protocol (fields documented in ``docs/protocols.md``)."""
+    """A validated experiment protocol (fields documented in ``docs/protocols.md``).
+
+    Parameters
+    ----------
+    name : str
+        ASCII name, used in file names and the store.
+    sha256 : str
+        Hex sha256 of the protocol text.
+    response : ResponseSet
+        The response alternatives.
+    conditions : tuple of str
+        The conditions presented (see :data:`CONDITIONS`).
+    snrs_db : tuple of float
+        The SNRs in dB (the adaptive grid for an adaptive protocol).
+    repetitions : int
+        Times each clip is presented to a participant.
+    randomisation : str
+        ``"full"`` or ``"blocked_by_snr"``.
+    practice_trials : int
+        Practice trials before the main ones (0 = none).
+    practice_feedback : bool
+        Whether practice answers are marked right or wrong.
+    break_every : int
+        A break after every this many trials (0 = none).
+    participants : int
+        Planned number of participants.
+    participant_fields : tuple of FieldSpec
+        The fields of the participant dialog.
+    seed : int
+        Master seed of noise, token choice and trial orders.
+    instructions : str
+        Text of the instruction screen.
+    description : str, optional
+        Free text.
+    practice_condition : str, optional
+        Condition of the practice clips (default ``"natural"``).
+    practice_snr_db : float or None, optional
+        SNR of the practice clips; None: the highest SNR.
+    audio_only_show : str, optional
+        What the audio-only condition shows: ``"blank"`` (default) or ``"still_head"``.
+    noise : NoiseSpec, optional
+        The masking noise.
+    output : OutputSpec, optional
+        Size, rate and encoding of the clips.
+    head : HeadSpec, optional
+        The head of the synthetic conditions.
+    tokens : TokenSpec or None, optional
+        Where the tokens come from (the parser requires it).
+    model : ModelSpec, optional
+        The AV-HMM of the synthetic-from-audio condition.
+    path : pathlib.Path or None, optional
+        The protocol file, or None when parsed from text.
+    text : str, optional
+        The protocol's TOML text.
+    procedure : str, optional
+        ``"fixed"`` (default) or ``"adaptive"``.
+    adaptive : AdaptiveSpec or None, optional
+        The adaptive tracks' settings (adaptive protocols only).
+    """
 
     name: str
     sha256: str
@@ -241,7 +410,20 @@ class Protocol:
 
 
 def resolve_protocol_path(value: str, base_dir: Path) -> Path:
-    """``data:REL`` -> the data folder; relative -> ``base_dir``; absolute -> itself."""
+    """``data:REL`` -> the data folder; relative -> ``base_dir``; absolute -> itself.
+
+    Parameters
+    ----------
+    value : str
+        A path string of a protocol (``~`` is expanded).
+    base_dir : pathlib.Path
+        Folder that relative paths are resolved against.
+
+    Returns
+    -------
+    pathlib.Path
+        The resolved path.
+    """
     if value.startswith("data:"):
         from avhead.data import data_dir
 

@@ -18,17 +18,45 @@ __all__ = ["templates_dir", "template_names", "template_path", "write_template"]
 
 
 def templates_dir() -> Path:
-    """The folder of the packaged templates (protocols and the files they come with)."""
+    """The folder of the packaged templates (protocols and the files they come with).
+
+    Returns
+    -------
+    pathlib.Path
+        ``perceptual/protocols`` of the installed package.
+    """
     return Path(str(resources.files("perceptual") / "protocols"))
 
 
 def template_names() -> tuple[str, ...]:
-    """Names of the protocol templates (file names without ``.toml``), sorted."""
+    """Names of the protocol templates (file names without ``.toml``), sorted.
+
+    Returns
+    -------
+    tuple of str
+        The template names.
+    """
     return tuple(sorted(p.stem for p in templates_dir().glob("*.toml")))
 
 
 def template_path(name: str) -> Path:
-    """The template file of ``name``; a :class:`ConfigError` names the known ones."""
+    """The template file of ``name``; a :class:`ConfigError` names the known ones.
+
+    Parameters
+    ----------
+    name : str
+        A template name (one of :func:`template_names`).
+
+    Returns
+    -------
+    pathlib.Path
+        The template's ``.toml`` file.
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is not a template.
+    """
     names = template_names()
     if name not in names:
         raise ConfigError(f"unknown protocol template {name!r}: expected one of {', '.join(names)}")
@@ -40,6 +68,26 @@ def write_template(name: str, output: str | os.PathLike, *, force: bool = False)
 
     Paths inside the protocol are relative to the file, so they now point next to ``output``:
     edit ``[tokens] path`` and ``[model] path`` (``avhead protocol check`` lists what is missing).
+
+    Parameters
+    ----------
+    name : str
+        A template name (one of :func:`template_names`).
+    output : str or os.PathLike
+        The protocol file to write; must end in ``.toml``. Missing parent folders are made.
+    force : bool, optional
+        Overwrite ``output`` if it exists (default False).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is unknown, or ``output`` is a folder, exists (without ``force``), does not
+        end in ``.toml`` or has a parent that is not a folder.
     """
     source = template_path(name)
     out = Path(output)

@@ -54,6 +54,21 @@ class Token:
 
     ``start_s``/``end_s`` delimit the part of ``video`` that is the token (``None``: the whole
     file); ``word`` is the aligned word span for GRID tokens (before margins).
+
+    Parameters
+    ----------
+    id : str
+        Unique token id (the file stem, or ``utterance:word`` for GRID).
+    label : str
+        The response label the token is an instance of.
+    video : pathlib.Path
+        The recording holding the token.
+    utterance : str
+        Id of the utterance it comes from (checked against the training set).
+    start_s, end_s : float or None, optional
+        Start and end of the token in ``video``, in seconds; None: the file's start or end.
+    word_start_s, word_end_s : float or None, optional
+        GRID: the aligned word span in seconds, before margins; None otherwise.
     """
 
     id: str
@@ -68,7 +83,23 @@ class Token:
 
 @dataclass(frozen=True)
 class TokenMedia:
-    """A token's frames and audio at the output rates (``audio`` covers exactly the frames)."""
+    """A token's frames and audio at the output rates (``audio`` covers exactly the frames).
+
+    Parameters
+    ----------
+    frames : numpy.ndarray, shape (n_frames, h, w, 3)
+        The frames at ``fps``, uint8 RGB.
+    audio : numpy.ndarray, shape (n_samples,)
+        Mono float64 audio, ``n_samples = round(n_frames / fps * sample_rate)``.
+    fps : float
+        Frame rate of ``frames``.
+    sample_rate : int
+        Sample rate of ``audio``, in Hz.
+    source_frames : numpy.ndarray, shape (n_frames,)
+        Index of the source frame shown at each frame.
+    source_fps : float, optional
+        Frame rate of the source video (default 25).
+    """
 
     frames: np.ndarray  # (n_frames, h, w, 3) uint8
     audio: np.ndarray  # (n_samples,) float64 mono, n_samples = round(n_frames / fps * rate)
@@ -84,7 +115,17 @@ class TokenMedia:
 
 @dataclass(frozen=True)
 class TrainingSet:
-    """The utterances an AV-HMM was trained on, and where that list came from."""
+    """The utterances an AV-HMM was trained on, and where that list came from.
+
+    Parameters
+    ----------
+    ids : frozenset of str
+        Utterance ids of the training data.
+    sources : frozenset of str, optional
+        Stems of the source files of those utterances.
+    origin : str, optional
+        Where the list came from, for messages (``"split 'train' of corpus ..."``).
+    """
 
     ids: frozenset[str]
     sources: frozenset[str] = frozenset()  # stems of the source files
@@ -124,7 +165,20 @@ class TrainingSet:
 
 
 def check_unseen(tokens: Sequence[Token], training: TrainingSet) -> None:
-    """Raise :class:`StimulusError` naming every token whose utterance was used in training."""
+    """Raise :class:`StimulusError` naming every token whose utterance was used in training.
+
+    Parameters
+    ----------
+    tokens : sequence of Token
+        The tokens to check.
+    training : TrainingSet
+        The model's training utterances.
+
+    Raises
+    ------
+    StimulusError
+        If any token overlaps ``training``.
+    """
     bad = [t for t in tokens if training.overlaps(t)]
     if bad:
         utts = sorted({t.utterance for t in bad})
@@ -139,7 +193,22 @@ def check_unseen(tokens: Sequence[Token], training: TrainingSet) -> None:
 def exclude_training(
     tokens: Sequence[Token], training: TrainingSet
 ) -> tuple[list[Token], list[Token]]:
-    """Split ``tokens`` into (unseen, dropped) with respect to ``training``."""
+    """Split ``tokens`` into (unseen, dropped) with respect to ``training``.
+
+    Parameters
+    ----------
+    tokens : sequence of Token
+        The tokens to split.
+    training : TrainingSet
+        The model's training utterances.
+
+    Returns
+    -------
+    unseen : list of Token
+        Tokens that do not overlap ``training``, in input order.
+    dropped : list of Token
+        Tokens that do, in input order.
+    """
     keep, drop = [], []
     for t in tokens:
         (drop if training.overlaps(t) else keep).append(t)
@@ -175,6 +244,17 @@ def folder_tokens(
         ``start_s``, ``end_s``.
     extensions : sequence of str
         Which files are recordings (``"filename"`` labelling).
+
+    Returns
+    -------
+    list of Token
+        One token per recording (or CSV row).
+
+    Raises
+    ------
+    StimulusError
+        If ``folder`` does not exist or holds no recordings, a file has no valid label, the
+        CSV is missing or invalid, or ``labelling`` is unknown.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -290,6 +370,17 @@ def grid_tokens(
         Kept around the aligned word; the cut snaps outwards to the source video frames.
     fps : float
         Source frame rate (GRID: 25).
+
+    Returns
+    -------
+    list of Token
+        One token per sentence whose letter word is in ``words``, cut to the word plus
+        margins; clips without a readable letter word are skipped with a warning.
+
+    Raises
+    ------
+    StimulusError
+        If the GRID clips cannot be listed.
     """
     from avhead.corpus.grid import list_grid_clips
     from avhead.errors import CorpusError
@@ -333,6 +424,24 @@ def tokens_from_protocol(protocol, *, training: TrainingSet | None = None) -> li
     those utterances are dropped when ``[tokens] exclude_training`` is true, otherwise their
     presence is an error. Every response label must keep at least one token. (``max_per_label``
     is applied by :func:`select_per_label`.)
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol; its ``[tokens]`` section says where the tokens are.
+    training : TrainingSet or None, optional
+        The model's training utterances; None: no check.
+
+    Returns
+    -------
+    list of Token
+        The tokens, sorted by id.
+
+    Raises
+    ------
+    StimulusError
+        If the protocol has no ``[tokens]``, the source cannot be read, a training utterance
+        remains with ``exclude_training = false``, or a label is left with no token.
     """
     spec = protocol.tokens
     if spec is None:
@@ -383,6 +492,24 @@ def select_per_label(
     """Keep at most ``max_per_label`` tokens per label (seeded choice): (kept, spare).
 
     ``max_per_label = 0`` keeps every token. Both lists are sorted by token id.
+
+    Parameters
+    ----------
+    tokens : sequence of Token
+        The candidate tokens.
+    labels : sequence of str
+        The labels to keep tokens of; tokens of other labels are left out of both lists.
+    max_per_label : int
+        Most tokens kept per label; 0 or less keeps all.
+    seed : int
+        Seed of the choice.
+
+    Returns
+    -------
+    kept : list of Token
+        The chosen tokens.
+    spare : list of Token
+        The others of those labels.
     """
     if max_per_label <= 0:
         return sorted(tokens, key=lambda t: t.id), []
@@ -445,7 +572,27 @@ def _cut_audio(
 
 
 def load_token_audio(token: Token, *, fps: float, sample_rate: int) -> np.ndarray:
-    """A token's mono audio at ``sample_rate``, exactly as :func:`load_token_media` cuts it."""
+    """A token's mono audio at ``sample_rate``, exactly as :func:`load_token_media` cuts it.
+
+    Parameters
+    ----------
+    token : Token
+        The token to read.
+    fps : float
+        Output frame rate (the audio length is a whole number of its frames).
+    sample_rate : int
+        Output sample rate, in Hz.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_samples,)
+        Mono float64 audio, ``n_samples = round(n_frames / fps * sample_rate)``.
+
+    Raises
+    ------
+    StimulusError
+        If the video has no audio, cannot be read, or the segment holds no frame.
+    """
     from avhead.errors import VideoError
     from avhead.video import probe, read_audio
 
@@ -476,6 +623,25 @@ def load_token_media(token: Token, *, fps: float, sample_rate: int) -> TokenMedi
     output frame shows the source frame covering its start time, and the audio is resampled to
     exactly ``round(n_frames / fps * sample_rate)`` samples (audio sample 0 = start of frame 0),
     with 5 ms raised-cosine fades at both ends.
+
+    Parameters
+    ----------
+    token : Token
+        The token to decode.
+    fps : float
+        Output frame rate.
+    sample_rate : int
+        Output sample rate, in Hz.
+
+    Returns
+    -------
+    TokenMedia
+        The frames, audio and source-frame indices.
+
+    Raises
+    ------
+    StimulusError
+        If the video cannot be read or the segment holds no frame.
     """
     from avhead.errors import VideoError
     from avhead.video import read_audio, read_video
