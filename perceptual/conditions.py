@@ -35,7 +35,23 @@ __all__ = [
 
 @dataclass
 class TokenContext:
-    """What a condition function needs to make the frames of one token's clips."""
+    """What a condition function needs to make the frames of one token's clips.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol being built.
+    plan : TokenPlan
+        The token's timing (lead, token and lag frames).
+    media : TokenMedia
+        The token's decoded frames and audio.
+    model_path : pathlib.Path or None, optional
+        The AV-HMM file (synthetic-from-audio condition).
+    head : str, optional
+        The head to render (synthetic conditions, still audio-only screen).
+    info : dict, optional
+        Per-condition notes for the manifest, filled in by the condition functions.
+    """
 
     protocol: Protocol
     plan: TokenPlan
@@ -60,7 +76,18 @@ class TokenContext:
 
 
 def frames_audio_only(ctx: TokenContext) -> np.ndarray:
-    """A blank frame of the background colour, or the still neutral head, for the whole clip."""
+    """A blank frame of the background colour, or the still neutral head, for the whole clip.
+
+    Parameters
+    ----------
+    ctx : TokenContext
+        The token and the protocol.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_frames, height, width, 3)
+        uint8 RGB frames covering the whole clip (lead, token and lag).
+    """
     w, h = ctx.size
     if ctx.protocol.audio_only_show == "still_head":
         from perceptual._synthesis import still_head_frame
@@ -73,7 +100,18 @@ def frames_audio_only(ctx: TokenContext) -> np.ndarray:
 
 
 def frames_natural(ctx: TokenContext) -> np.ndarray:
-    """The original video, cut to a stable face box and scaled to the output size."""
+    """The original video, cut to a stable face box and scaled to the output size.
+
+    Parameters
+    ----------
+    ctx : TokenContext
+        The token and the protocol.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_frames, height, width, 3)
+        uint8 RGB frames covering the whole clip (lead, token and lag).
+    """
     from perceptual.facecrop import crop_frames, stable_face_box
 
     w, h = ctx.size
@@ -83,14 +121,36 @@ def frames_natural(ctx: TokenContext) -> np.ndarray:
 
 
 def frames_synthetic_audio(ctx: TokenContext) -> np.ndarray:
-    """The head animated by HMM inversion of the clean token audio."""
+    """The head animated by HMM inversion of the clean token audio.
+
+    Parameters
+    ----------
+    ctx : TokenContext
+        The token and the protocol.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_frames, height, width, 3)
+        uint8 RGB frames covering the whole clip (lead, token and lag).
+    """
     from perceptual._synthesis import synthetic_from_audio
 
     return ctx.hold(synthetic_from_audio(ctx))
 
 
 def frames_synthetic_true(ctx: TokenContext) -> np.ndarray:
-    """The head animated by the mouth parameters tracked on the original video."""
+    """The head animated by the mouth parameters tracked on the original video.
+
+    Parameters
+    ----------
+    ctx : TokenContext
+        The token and the protocol.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_frames, height, width, 3)
+        uint8 RGB frames covering the whole clip (lead, token and lag).
+    """
     from perceptual._synthesis import synthetic_from_tracking
 
     return ctx.hold(synthetic_from_tracking(ctx))

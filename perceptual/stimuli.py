@@ -155,6 +155,22 @@ def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
 
 @dataclass(frozen=True)
 class BuildResult:
+    """What :func:`build_stimuli` did.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The stimulus-set folder.
+    n_clips : int
+        Clips in the set.
+    n_rendered : int
+        Clips rendered by this call.
+    n_skipped : int
+        Clips already finished and kept.
+    gain_db : float
+        The common gain applied to every clip, in dB.
+    """
+
     root: Path
     n_clips: int
     n_rendered: int
@@ -185,6 +201,17 @@ def build_stimuli(
         Override the protocol's ``[model] path`` and ``[head] name``.
     jobs : int, optional
         Worker processes (default: the number of cores; 1 renders in this process).
+
+    Returns
+    -------
+    BuildResult
+        The folder and the counts of rendered and kept clips.
+
+    Raises
+    ------
+    StimulusError
+        If ``out_dir`` is not a folder or holds something else, or planning fails (see
+        :func:`perceptual.stimulus_plan.plan_build`).
     """
     from avhead import __version__
     from avhead._atomic import atomic_write_text

@@ -34,7 +34,27 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ClipPlan:
-    """One clip to make: what it shows and hears, and its measured audio levels."""
+    """One clip to make: what it shows and hears, and its measured audio levels.
+
+    Parameters
+    ----------
+    id : str
+        Opaque clip id.
+    role : str
+        ``"main"`` or ``"practice"``.
+    condition : str
+        The condition the clip shows.
+    snr_db : float
+        Nominal SNR, in dB.
+    token : Token
+        The token it presents.
+    noise_seed : int
+        Seed of its noise.
+    measured_snr_db, whole_clip_snr_db : float
+        SNR measured over the token span and over the whole clip, in dB.
+    speech_level_dbfs, noise_level_dbfs : float
+        Speech and noise levels as mixed (before the common gain), in dBFS.
+    """
 
     id: str
     role: str  # "main" | "practice"
@@ -54,7 +74,19 @@ class ClipPlan:
 
 @dataclass(frozen=True)
 class TokenPlan:
-    """The timing of one token's clips (frames at the output rate)."""
+    """The timing of one token's clips (frames at the output rate).
+
+    Parameters
+    ----------
+    token : Token
+        The token.
+    lead_frames : int
+        Frames of noise before the token.
+    token_frames : int
+        Frames of the token itself.
+    lag_frames : int
+        Frames of noise after the token.
+    """
 
     token: Token
     lead_frames: int
@@ -68,6 +100,35 @@ class TokenPlan:
 
 @dataclass(frozen=True)
 class BuildPlan:
+    """A planned stimulus set: what :func:`plan_build` decided, before any clip is rendered.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol planned.
+    tokens : tuple of TokenPlan
+        The timing of every token used.
+    clips : tuple of ClipPlan
+        Every clip to make, main and practice.
+    spectrum : tuple of numpy.ndarray or None
+        (frequencies, power) of the tokens' long-term spectrum for speech-shaped noise; None
+        for white noise.
+    gain_db : float
+        Gain applied to every clip so that no peak exceeds the limit (0 or negative).
+    max_peak_dbfs : float
+        The highest clip peak after that gain, in dBFS.
+    model_sha256 : str, optional
+        Hex sha256 of the AV-HMM file (empty when not needed).
+    head : str, optional
+        The head used (empty when no condition needs one).
+    head_sha256 : str, optional
+        Fingerprint of the head (empty when not needed).
+    training_origin : str, optional
+        Where the training-utterance list came from (empty when none).
+    dropped_training_tokens : int, optional
+        Tokens dropped because their utterance was used in training.
+    """
+
     protocol: Protocol
     tokens: tuple[TokenPlan, ...]
     clips: tuple[ClipPlan, ...]
@@ -189,6 +250,17 @@ def plan_build(
         Overrides ``[model] path`` of the protocol.
     head : str, optional
         Overrides ``[head] name``.
+
+    Returns
+    -------
+    BuildPlan
+        The plan.
+
+    Raises
+    ------
+    StimulusError
+        If the model file is missing, the training utterances cannot be known when a model is
+        used, the synthesis dependencies or head are unavailable, or the tokens fall short.
     """
     from perceptual.noise import long_term_spectrum, noise_seed
     from perceptual.tokens import load_token_audio, select_per_label, tokens_from_protocol

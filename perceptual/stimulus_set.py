@@ -83,7 +83,20 @@ _REQUIRED = ("id", "file", "sha256", "role", "condition", "snr_db", "label", "to
 
 
 def sha256_file(path: str | Path, *, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
+    """Hex sha256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    chunk : int, optional
+        Bytes read at a time (default 1 MiB).
+
+    Returns
+    -------
+    str
+        The 64-character hex digest.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         while block := fh.read(chunk):
@@ -93,7 +106,46 @@ def sha256_file(path: str | Path, *, chunk: int = 1 << 20) -> str:
 
 @dataclass(frozen=True)
 class Clip:
-    """One manifest entry; ``path`` is the absolute path of its file."""
+    """One manifest entry; ``path`` is the absolute path of its file.
+
+    Parameters
+    ----------
+    id : str
+        Opaque clip id.
+    file : str
+        Path of the clip file inside the set (``clips/<id>.mp4``).
+    path : pathlib.Path
+        The clip file (set root joined with ``file``).
+    sha256 : str
+        Hex sha256 of the file.
+    size_bytes : int
+        File size; -1 when not recorded (no size check).
+    role : str
+        ``"main"`` or ``"practice"``.
+    condition : str
+        The condition the clip shows.
+    snr_db : float
+        Nominal SNR, in dB.
+    label : str
+        Response label of the token.
+    token : str
+        Token id.
+    duration_s : float, optional
+        Clip duration in seconds (NaN when not recorded).
+    n_frames : int, optional
+        Number of frames (0 when not recorded).
+    measured_snr_db, whole_clip_snr_db : float, optional
+        SNR measured over the token span and over the whole clip (see
+        :class:`perceptual.noise.MixResult`); NaN when not recorded.
+    speech_level_dbfs, noise_level_dbfs : float, optional
+        Speech and noise levels as mixed, in dBFS; NaN when not recorded.
+    gain_db : float, optional
+        Gain applied to the whole set to respect the peak limit (default 0).
+    noise_seed : int, optional
+        Seed of the clip's noise.
+    extra : Mapping[str, Any], optional
+        The entry's other fields.
+    """
 
     id: str
     file: str
@@ -118,6 +170,20 @@ class Clip:
 
 @dataclass(frozen=True)
 class ReferenceNoise:
+    """The reference noise file of a set, at presentation level.
+
+    Parameters
+    ----------
+    file : str
+        Path of the file inside the set (``reference/noise.wav``).
+    path : pathlib.Path
+        The file.
+    sha256 : str
+        Hex sha256 of the file (empty when not recorded).
+    level_dbfs : float
+        Its RMS level in dBFS (NaN when not recorded).
+    """
+
     file: str
     path: Path
     sha256: str
@@ -126,7 +192,25 @@ class ReferenceNoise:
 
 @dataclass(frozen=True)
 class VerifyReport:
-    """What :meth:`StimulusSet.verify` found; ``ok`` when nothing is wrong."""
+    """What :meth:`StimulusSet.verify` found; ``ok`` when nothing is wrong.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The stimulus-set folder.
+    n_expected : int
+        Files the manifest lists (clips and reference noise).
+    n_checked : int
+        Of those, the files found.
+    missing : tuple of str, optional
+        Listed files that are absent.
+    altered : tuple of str, optional
+        Listed files whose size or sha256 differs.
+    unexpected : tuple of str, optional
+        Files in ``clips/`` the manifest does not list.
+    count_problem : str, optional
+        How the clip counts differ from the plan's; empty when they match.
+    """
 
     root: Path
     n_expected: int
@@ -158,7 +242,33 @@ class VerifyReport:
 
 @dataclass(frozen=True)
 class StimulusSet:
-    """An opened stimulus set (see the module docstring)."""
+    """An opened stimulus set (see the module docstring).
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The stimulus-set folder.
+    protocol_name, protocol_sha256, protocol_text : str
+        Name, sha256 and TOML text of the protocol the set was built from.
+    model_sha256 : str
+        Hex sha256 of the AV-HMM file (empty when no model was used).
+    head : str
+        The head used (empty when none).
+    seeds : Mapping[str, Any]
+        The seeds recorded in the manifest.
+    created : str
+        When the set was built (as recorded).
+    avhead_version : str
+        The avhead version that built it.
+    clips : tuple of Clip
+        The manifest entries.
+    reference_noise : ReferenceNoise or None, optional
+        The reference noise file, if recorded.
+    plan : Mapping[str, Any], optional
+        The build plan summary (``n_main``, ``n_practice``...).
+    meta : Mapping[str, Any], optional
+        The whole manifest.
+    """
 
     root: Path
     protocol_name: str
@@ -266,6 +376,11 @@ def load_stimulus_set(folder: str | Path, *, check_files: bool = True) -> Stimul
     StimulusError
         The folder or manifest is missing or malformed, or clip files are missing or have
         another size than recorded (the message names them).
+
+    Returns
+    -------
+    StimulusSet
+        The opened set.
     """
     root = Path(folder)
     manifest = root / MANIFEST_JSON

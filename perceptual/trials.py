@@ -43,7 +43,25 @@ ROLES = ("practice", "main")
 
 @dataclass(frozen=True)
 class ClipSpec:
-    """What the trial planner needs to know about one clip of a stimulus set."""
+    """What the trial planner needs to know about one clip of a stimulus set.
+
+    Parameters
+    ----------
+    id : str
+        Clip id.
+    file : str
+        Clip file inside the stimulus set.
+    role : str
+        ``"main"`` or ``"practice"``.
+    condition : str
+        The condition the clip shows.
+    snr_db : float or None
+        SNR in dB (None when not given).
+    label : str
+        The correct answer.
+    token : str
+        Token id (may be empty).
+    """
 
     id: str
     file: str
@@ -82,6 +100,33 @@ class Trial:
     0-based position among the main trials (``None`` for practice), ``block`` 0 for practice and
     1, 2, ... for the main blocks (a single block 1 when the order is fully random).
     ``label`` is the correct answer; ``break_before`` says a break screen comes first.
+
+    Parameters
+    ----------
+    index : int
+        Position in the session's list, 0-based (practice first).
+    role : str
+        ``"main"`` or ``"practice"``.
+    main_index : int or None
+        Position among the main trials, 0-based; None for practice.
+    block : int
+        0 for practice, 1, 2, ... for the main blocks.
+    repetition : int
+        Which presentation of the clip this is, 0-based.
+    stimulus_id : str
+        Clip id.
+    stimulus_file : str
+        Clip file inside the stimulus set.
+    condition : str
+        The condition the clip shows.
+    snr_db : float or None
+        SNR in dB.
+    label : str
+        The correct answer.
+    token : str
+        Token id.
+    break_before : bool, optional
+        Whether a break screen comes first (default False).
     """
 
     index: int
@@ -102,6 +147,18 @@ def participant_seed(seed: int, participant: str) -> int:
     """The order seed of one participant: a stable hash of the protocol seed and the id.
 
     Unlike Python's ``hash``, it does not change between runs or machines.
+
+    Parameters
+    ----------
+    seed : int
+        The protocol's master seed.
+    participant : str
+        Participant id.
+
+    Returns
+    -------
+    int
+        A non-negative 63-bit seed.
     """
     digest = hashlib.sha256(f"{int(seed)}\x00{participant}".encode()).digest()
     return int.from_bytes(digest[:8], "big") >> 1  # a non-negative int64
@@ -205,6 +262,28 @@ def plan_session(protocol: Any, clips: Sequence[Any], participant: str) -> list[
     ``break_every`` of :class:`perceptual.protocol.Protocol`; ``clips`` are the stimulus set's
     clip records (any objects with the manifest's clip fields). Each main clip is presented
     ``protocol.repetitions`` times (``docs/protocols.md``).
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol (or any object with those fields).
+    clips : sequence
+        The stimulus set's clips (:class:`ClipSpec`, or records with the manifest's fields).
+    participant : str
+        Participant id; seeds the order with :func:`participant_seed`.
+
+    Returns
+    -------
+    list of Trial
+        Practice trials first, then ``repetitions`` presentations of each main clip.
+
+    Raises
+    ------
+    ConfigError
+        If the protocol's randomisation, repetitions, practice or break settings are invalid.
+    StimulusError
+        If a clip has an unknown role, there is no main clip, or practice trials are asked
+        for without practice clips.
     """
     return plan_trials(
         clips=[c if isinstance(c, ClipSpec) else ClipSpec.from_clip(c) for c in clips],
