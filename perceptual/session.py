@@ -47,7 +47,15 @@ _log = logging.getLogger(__name__)
 
 
 class Session:
-    """One participant's progress through a stored trial list (see :func:`start_session`)."""
+    """One participant's progress through a stored trial list (see :func:`start_session`).
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The store holding the session.
+    record : SessionRecord
+        The stored session; its planned trials and answers are read from ``store``.
+    """
 
     def __init__(self, store: ResponseStore, record: SessionRecord) -> None:
         self.store = store
@@ -184,6 +192,47 @@ def start_session(
     is used). Raises :class:`StoreError` when the id already has a session and ``resume`` is
     false, when there is nothing to resume, or when the existing session was made with another
     protocol or stimulus set or is already complete.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    participant : str
+        Participant id.
+    trials : sequence of Trial or None
+        The planned trial list of a new session; None when resuming.
+    protocol_name, protocol_sha256 : str
+        Name and sha256 of the protocol.
+    stimuli_sha256 : str
+        sha256 of the stimulus set's manifest (see :func:`manifest_sha256`).
+    stimuli_path : str
+        The stimulus-set folder.
+    seed : int
+        The participant's order seed.
+    randomisation : str
+        The protocol's randomisation, or ``"adaptive"`` for an adaptive session.
+    response_labels : sequence of str
+        The response alternatives.
+    participant_info : Mapping[str, Any] or None, optional
+        Answers of the participant dialog.
+    kind : str, optional
+        ``"human"`` (default) or ``"simulated"``.
+    resume : bool, optional
+        Continue the participant's existing session instead of creating one (default False).
+    protocol, stimulus_set : optional
+        The protocol and stimulus set, for an adaptive session (read from the session's
+        stimulus folder when not given).
+
+    Returns
+    -------
+    Session
+        The session, positioned at its first unanswered trial (an :class:`AdaptiveSession`
+        when ``randomisation`` is ``"adaptive"``).
+
+    Raises
+    ------
+    StoreError
+        In the cases above, or when a new session has no trial list.
     """
     existing = store.find_session(participant)
     if existing is None:
@@ -246,6 +295,25 @@ def resume_session(
 
     An adaptive session recomputes its tracks from the stored trials; it needs its protocol and
     stimulus set, which are read from the session's stimulus folder when not given.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    participant : str
+        Participant id.
+    protocol, stimulus_set : optional
+        The protocol and stimulus set of an adaptive session.
+
+    Returns
+    -------
+    Session
+        The session, marked running (an :class:`AdaptiveSession` when adaptive).
+
+    Raises
+    ------
+    StoreError
+        If the participant has no session or has completed it.
     """
     existing = store.find_session(participant)
     if existing is None:
@@ -269,7 +337,23 @@ def resume_session(
 
 
 def manifest_sha256(folder: str | Path) -> str:
-    """sha256 of a stimulus set's ``manifest.json`` bytes: the identity the store records."""
+    """sha256 of a stimulus set's ``manifest.json`` bytes: the identity the store records.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        The stimulus-set folder.
+
+    Returns
+    -------
+    str
+        Hex sha256 of ``folder/manifest.json``.
+
+    Raises
+    ------
+    StoreError
+        If the manifest cannot be read.
+    """
     path = Path(folder) / "manifest.json"
     try:
         return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -291,6 +375,33 @@ def open_session(
 
     A new session's list is planned by :func:`perceptual.trials.plan_session` (adaptive
     protocols: :func:`perceptual.adaptive.plan_adaptive_session`).
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    protocol : Protocol
+        The protocol.
+    stimulus_set : StimulusSet
+        The stimulus set built from it.
+    participant : str
+        Participant id.
+    participant_info : Mapping[str, Any] or None, optional
+        Answers of the participant dialog.
+    kind : str, optional
+        ``"human"`` (default) or ``"simulated"``.
+    resume : bool, optional
+        Continue the participant's existing session (default False).
+
+    Returns
+    -------
+    Session
+        As :func:`start_session`.
+
+    Raises
+    ------
+    StoreError
+        As :func:`start_session`, or when the manifest cannot be read.
     """
     folder = Path(stimulus_set.root)
     existing = store.find_session(participant)
@@ -326,7 +437,24 @@ def open_session(
 
 
 class AdaptiveSession(Session):
-    """A session whose main trials get their SNR from per-condition adaptive tracks."""
+    """A session whose main trials get their SNR from per-condition adaptive tracks.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The store holding the session.
+    record : SessionRecord
+        The stored session; the tracks are replayed from its answered trials.
+    protocol : Protocol
+        The adaptive protocol of the session.
+    stimulus_set : StimulusSet
+        Its stimulus set (the clips of every SNR a track can reach).
+
+    Raises
+    ------
+    StoreError
+        If ``protocol`` is not adaptive.
+    """
 
     def __init__(
         self, store: ResponseStore, record: SessionRecord, *, protocol: Any, stimulus_set: Any

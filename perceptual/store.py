@@ -168,7 +168,41 @@ CSV_COLUMNS: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class SessionRecord:
-    """One row of the ``sessions`` table."""
+    """One row of the ``sessions`` table.
+
+    Parameters
+    ----------
+    session : str
+        Session id.
+    participant : str
+        Pseudonymous participant id (one session per participant).
+    kind : str
+        ``"human"`` or ``"simulated"``.
+    protocol_name, protocol_sha256 : str
+        Name and sha256 of the protocol.
+    stimuli_sha256 : str
+        sha256 of the stimulus set's ``manifest.json``.
+    stimuli_path : str
+        The stimulus-set folder.
+    seed : int
+        The participant's order seed.
+    randomisation : str
+        The protocol's randomisation, or ``"adaptive"``.
+    response_labels : tuple of str
+        The response alternatives.
+    participant_info : Mapping[str, Any]
+        Answers of the participant dialog.
+    app_version : str
+        The avhead version that created the session.
+    n_trials : int
+        Planned trials.
+    created_utc : str
+        Creation time, UTC, ISO-8601.
+    status : str
+        ``"running"``, ``"interrupted"`` or ``"completed"``.
+    ended_utc : str or None
+        When the session ended, None while it has not.
+    """
 
     session: str
     participant: str
@@ -190,7 +224,40 @@ class SessionRecord:
 
 @dataclass(frozen=True)
 class Response:
-    """One answered trial (a row of the ``responses`` table)."""
+    """One answered trial (a row of the ``responses`` table).
+
+    Parameters
+    ----------
+    session : str
+        Session id.
+    trial : int
+        Trial index in the session's list.
+    participant : str
+        Participant id.
+    stimulus_id : str
+        Clip id presented.
+    response : str
+        The label chosen.
+    correct : bool
+        Whether it is the clip's label.
+    rt_ms : float
+        Reaction time in ms from the appearance of the response grid (pauses subtracted).
+    input : str
+        ``"mouse"``, ``"key"`` or ``"simulated"``.
+    trial_onset_utc : str
+        Wall-clock time the clip was started (after the fixation), UTC ISO-8601.
+    clip_onset_ms : float or None
+        Measured delay from the trial onset to the clip's first painted frame (None for
+        simulations).
+    av_offset_ms : float or None
+        Measured audio-video offset, in ms (None for simulations).
+    response_utc : str
+        Wall-clock time of the answer, UTC ISO-8601.
+    app_version : str
+        The avhead version that recorded it.
+    protocol_sha256 : str
+        sha256 of the protocol.
+    """
 
     session: str
     trial: int
@@ -209,7 +276,13 @@ class Response:
 
 
 def utc_now() -> str:
-    """The current time, UTC, ISO-8601 with microseconds."""
+    """The current time, UTC, ISO-8601 with microseconds.
+
+    Returns
+    -------
+    str
+        E.g. ``"2026-01-31T12:00:00.000000+00:00"``.
+    """
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
@@ -218,6 +291,21 @@ def validate_participant_id(participant: str) -> str:
 
     Ids are 1-32 characters of letters, digits, ``.``, ``_`` and ``-``, starting with a letter
     or digit: codes such as ``P07`` or ``K3X9QH``, never names or e-mail addresses.
+
+    Parameters
+    ----------
+    participant : str
+        The id to check.
+
+    Returns
+    -------
+    str
+        ``participant`` unchanged.
+
+    Raises
+    ------
+    StoreError
+        If ``participant`` is not a valid id.
     """
     if not isinstance(participant, str) or not _PARTICIPANT_RE.fullmatch(participant):
         raise StoreError(
@@ -228,7 +316,18 @@ def validate_participant_id(participant: str) -> str:
 
 
 def new_participant_id(prefix: str = "P-") -> str:
-    """A fresh random pseudonymous id such as ``P-7K3QXM`` (30 bits of randomness)."""
+    """A fresh random pseudonymous id such as ``P-7K3QXM`` (30 bits of randomness).
+
+    Parameters
+    ----------
+    prefix : str, optional
+        Put before the 6 random Crockford base32 characters (default ``"P-"``).
+
+    Returns
+    -------
+    str
+        The new id.
+    """
     return prefix + "".join(secrets.choice(_ID_ALPHABET) for _ in range(6))
 
 
@@ -237,6 +336,19 @@ class ResponseStore:
 
     Use as a context manager, or call :meth:`close`. One process writes at a time; readers may
     open the same file concurrently (WAL).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The store file (SQLite); a new one is created owner-only.
+    create : bool, optional
+        Create the file and its schema when absent (default True); False: it must exist.
+
+    Raises
+    ------
+    StoreError
+        If ``path`` is a folder, is absent with ``create=False``, cannot be created, or is not
+        a response store of this format.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
@@ -703,7 +815,25 @@ class ResponseStore:
 
 
 def read_responses(path: str | os.PathLike[str], **kwargs: Any):
-    """The responses of a store file as a DataFrame (see :meth:`ResponseStore.to_dataframe`)."""
+    """The responses of a store file as a DataFrame (see :meth:`ResponseStore.to_dataframe`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An existing store file.
+    **kwargs
+        Passed to :meth:`ResponseStore.to_dataframe`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per trial (by default only answered ones), columns :data:`CSV_COLUMNS`.
+
+    Raises
+    ------
+    StoreError
+        If the file does not exist or is not a response store.
+    """
     with ResponseStore(path, create=False) as store:
         return store.to_dataframe(**kwargs)
 
