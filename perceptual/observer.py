@@ -60,6 +60,11 @@ def default_viseme_classes() -> Mapping[str, str]:
     """Consonant -> viseme class, from the shared phonetic table (:mod:`perceptual.phonetics`).
 
     Keyed by the table's consonant ids (``"sh"``) and by their IPA symbols (``"ʃ"``).
+
+    Returns
+    -------
+    Mapping[str, str]
+        Read-only mapping consonant id or IPA symbol -> viseme class.
     """
     from perceptual.phonetics import phonetic_table
 
@@ -73,7 +78,20 @@ def default_viseme_classes() -> Mapping[str, str]:
 
 @dataclass(frozen=True)
 class PsychometricCurve:
-    """Logistic psychometric curve over SNR in dB: 50 % of the way up at ``threshold_db``."""
+    """Logistic psychometric curve over SNR in dB: 50 % of the way up at ``threshold_db``.
+
+    Parameters
+    ----------
+    threshold_db : float
+        SNR of the curve's midpoint, in dB (finite).
+    spread_db : float
+        Logistic scale σ, in dB (positive).
+
+    Raises
+    ------
+    ConfigError
+        If either value is out of range.
+    """
 
     threshold_db: float
     spread_db: float
@@ -105,7 +123,36 @@ def _default_within() -> Mapping[str, float]:
 
 @dataclass(frozen=True)
 class ObserverModel:
-    """Parameters of a population of simulated participants (see the module docstring)."""
+    """Parameters of a population of simulated participants (see the module docstring).
+
+    Parameters
+    ----------
+    curves : Mapping[str, PsychometricCurve], optional
+        Condition -> psychometric curve (default: fits to the paper's Table 1).
+    lapse : float, optional
+        Lapse rate λ, in [0, 1) (default 0.02).
+    threshold_sd_db : float, optional
+        SD of the participants' threshold shifts δ, in dB (default 1.5).
+    within_class : Mapping[str, float], optional
+        Condition -> probability that a consonant error stays in the viseme class.
+    vowel_error : float, optional
+        Probability that an error changes the vowel, in [0, 1) (default 0.1).
+    viseme_classes : Mapping[str, str], optional
+        Consonant -> viseme class (default :func:`default_viseme_classes`).
+    rt_mu_ms, rt_sigma_ms, rt_tau_ms : float, optional
+        Ex-Gaussian reaction-time mean, SD and exponential mean, in ms.
+    rt_difficulty_ms : float, optional
+        Added reaction time times ``1 - p`` (hard trials are slower), in ms.
+    rt_error_ms : float, optional
+        Added reaction time of an error, in ms.
+    speed_sd : float, optional
+        SD of the log of the participants' speed factors (default 0.15).
+
+    Raises
+    ------
+    ConfigError
+        If a probability or SD is out of range.
+    """
 
     curves: Mapping[str, PsychometricCurve] = field(default_factory=_default_curves)
     lapse: float = 0.02
@@ -174,7 +221,22 @@ class ObserverModel:
 
 
 class LabelSpace:
-    """The response labels with their consonant and vowel (from a response set's grid)."""
+    """The response labels with their consonant and vowel (from a response set's grid).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The response labels (at least 2).
+    rows, columns : sequence of str, optional
+        The grid's consonants and vowels; with ``grid``, each label gets its (row, column).
+    grid : sequence of sequence of str, optional
+        The labels laid out as ``rows`` x ``columns``; None: a plain list (uniform confusions).
+
+    Raises
+    ------
+    ConfigError
+        If there are fewer than 2 labels.
+    """
 
     def __init__(
         self,
@@ -209,7 +271,21 @@ class LabelSpace:
 
 @dataclass
 class SimulatedParticipant:
-    """One simulated observer with its own threshold shift, speed and random stream."""
+    """One simulated observer with its own threshold shift, speed and random stream.
+
+    Parameters
+    ----------
+    participant : str
+        Participant id.
+    model : ObserverModel
+        The population parameters.
+    shift_db : float
+        The participant's threshold shift δ, in dB.
+    speed : float
+        Factor on the reaction times.
+    rng : numpy.random.Generator
+        The participant's random stream.
+    """
 
     participant: str
     model: ObserverModel
@@ -255,7 +331,29 @@ class SimulatedParticipant:
 def make_panel(
     n: int, *, model: ObserverModel | None = None, seed: int = 0, prefix: str = "sim-"
 ) -> list[SimulatedParticipant]:
-    """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits."""
+    """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits.
+
+    Parameters
+    ----------
+    n : int
+        Number of participants (>= 1).
+    model : ObserverModel or None, optional
+        Population parameters (default :class:`ObserverModel`).
+    seed : int, optional
+        Seed of the traits and random streams (default 0).
+    prefix : str, optional
+        Put before the zero-padded number (default ``"sim-"``).
+
+    Returns
+    -------
+    list of SimulatedParticipant
+        The panel, in id order.
+
+    Raises
+    ------
+    ConfigError
+        If ``n`` is not an integer >= 1.
+    """
     if int(n) != n or n < 1:
         raise ConfigError(f"the number of simulated participants must be >= 1, got {n!r}")
     model = model or ObserverModel()
@@ -276,6 +374,22 @@ def run_simulated_session(
     """Answer the session's remaining trials (at most ``limit``); returns how many were answered.
 
     Each answer goes through :meth:`Session.record`, i.e. the real store, committed one by one.
+
+    Parameters
+    ----------
+    session : Session
+        An open session.
+    observer : SimulatedParticipant
+        Who answers.
+    space : LabelSpace
+        The response labels.
+    limit : int or None, optional
+        Most trials to answer; None: all remaining.
+
+    Returns
+    -------
+    int
+        Trials answered.
     """
     done = 0
     while session.current is not None and (limit is None or done < limit):
@@ -301,6 +415,35 @@ def simulate_experiment(
 
     Returns the participant ids. Raises :class:`~perceptual.errors.StoreError` before anything is
     written when one of the ids already has a session in ``store``.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The store the sessions are written to (kind ``"simulated"``).
+    protocol : Protocol
+        The protocol.
+    stimulus_set : StimulusSet
+        Its stimulus set.
+    n_participants : int
+        Number of simulated participants.
+    model : ObserverModel or None, optional
+        Population parameters (default :class:`ObserverModel`).
+    seed : int, optional
+        Seed of the panel (default 0).
+    prefix : str, optional
+        Participant id prefix (default ``"sim-"``).
+
+    Returns
+    -------
+    list of str
+        The participant ids.
+
+    Raises
+    ------
+    StoreError
+        If an id already has a session in ``store``.
+    ConfigError
+        If a condition of the set has no curve in ``model``, or ``n_participants`` < 1.
     """
     model = model or ObserverModel()
     space = LabelSpace.from_response_set(protocol.response)
