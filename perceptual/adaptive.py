@@ -68,7 +68,39 @@ ADAPTIVE_METHODS = ("updown", "quest_plus")
 
 @dataclass(frozen=True)
 class AdaptiveSpec:
-    """The ``[adaptive]`` table of a protocol (``docs/protocols.md``)."""
+    """The ``[adaptive]`` table of a protocol (``docs/protocols.md``).
+
+    Parameters
+    ----------
+    method : str, optional
+        ``"updown"`` (default) or ``"quest_plus"``.
+    target : float, optional
+        Proportion correct the tracks aim at (default 0.7071).
+    start_snr_db : float, optional
+        First SNR of every track, in dB (default 0).
+    min_snr_db, max_snr_db : float, optional
+        Limits of the SNR grid, in dB (default -30 and 6).
+    snr_step_db : float, optional
+        Grid spacing, in dB (default 2).
+    max_trials : int, optional
+        Trials per track (default 50).
+    stop_reversals : int, optional
+        Also stop a track after this many reversals (0, the default: by trials only).
+    down : int, optional
+        ``updown``: correct answers in a row before a step down (default 2).
+    step_db : float, optional
+        ``updown``: the down step after the initial reversals, in dB (default 2).
+    initial_step_db : float, optional
+        ``updown``: the down step before ``initial_reversals`` reversals, in dB (default 4).
+    initial_reversals : int, optional
+        ``updown``: reversals made with the initial step (default 2).
+    threshold_reversals : int, optional
+        ``updown``: even number of last reversals averaged for the threshold (default 8).
+    quest_spreads_db : tuple of float, optional
+        ``quest_plus``: the spreads (σ, dB) of the parameter grid.
+    quest_lapse : float, optional
+        ``quest_plus``: the lapse rate of the model (default 0.02).
+    """
 
     method: str = "updown"
     target: float = 0.7071
@@ -166,7 +198,20 @@ class AdaptiveSpec:
 
 
 def snr_on_grid(level: np.ndarray | float, *, spec: AdaptiveSpec) -> np.ndarray:
-    """The grid SNR nearest to ``level`` (clipped to the limits); works on arrays."""
+    """The grid SNR nearest to ``level`` (clipped to the limits); works on arrays.
+
+    Parameters
+    ----------
+    level : numpy.ndarray or float
+        Track levels, in dB.
+    spec : AdaptiveSpec
+        Gives the grid.
+
+    Returns
+    -------
+    numpy.ndarray
+        Grid SNRs in dB, the shape of ``level`` (0-d for a float).
+    """
     k = np.round((np.asarray(level, float) - spec.min_snr_db) / spec.snr_step_db)
     n = len(spec.grid) - 1
     return np.round(spec.min_snr_db + spec.snr_step_db * np.clip(k, 0, n), 6)
@@ -184,6 +229,19 @@ class UpDownState:
     ``level`` the continuous track level (dB), ``run`` correct answers in a row since the last
     step, ``direction`` of the last step (-1 down, +1 up, 0 none yet), ``n_reversals``,
     ``n_trials``.
+
+    Parameters
+    ----------
+    level : numpy.ndarray of float
+        The continuous track levels, in dB.
+    run : numpy.ndarray of int
+        Correct answers in a row since the last step.
+    direction : numpy.ndarray of int
+        Direction of the last step: -1 down, +1 up, 0 none yet.
+    n_reversals : numpy.ndarray of int
+        Reversals so far.
+    n_trials : numpy.ndarray of int
+        Trials so far.
     """
 
     level: np.ndarray
@@ -221,10 +279,20 @@ def updown_update(
     Parameters
     ----------
     state : UpDownState
+        The tracks' current state.
     correct : ndarray of bool, the state's shape
         The answers to the SNRs ``state.presented(spec=spec)``.
+    spec : AdaptiveSpec
+        The staircase's settings.
     active : ndarray of bool, optional
         Tracks that ran this trial (the others keep their state); default all.
+
+    Returns
+    -------
+    state : UpDownState
+        The new state.
+    reversal : numpy.ndarray of bool
+        Whether each track's answer made a reversal (the state's shape).
     """
     correct = np.asarray(correct, bool)
     active = np.ones(correct.shape, bool) if active is None else np.asarray(active, bool)
@@ -252,6 +320,20 @@ def updown_threshold(
     """Mean presented SNR at the last even number of reversals after the initial ones.
 
     NaN when fewer than two such reversals exist.
+
+    Parameters
+    ----------
+    snrs : sequence of float
+        The presented SNRs of one track, in trial order, in dB.
+    reversals : sequence of bool
+        Whether each trial made a reversal (same length).
+    spec : AdaptiveSpec
+        Gives ``initial_reversals`` and ``threshold_reversals``.
+
+    Returns
+    -------
+    float
+        The threshold estimate in dB, or NaN.
     """
     at = [float(s) for s, r in zip(snrs, reversals, strict=True) if r][spec.initial_reversals :]
     n = min(len(at), spec.threshold_reversals)
@@ -266,7 +348,23 @@ def updown_threshold(
 
 @dataclass
 class Track:
-    """One condition's track: its history and the rule's state."""
+    """One condition's track: its history and the rule's state.
+
+    Parameters
+    ----------
+    condition : str
+        The condition of the track.
+    spec : AdaptiveSpec
+        The adaptive settings.
+    n_labels : int
+        Number of response labels (the guess rate is 1 / n_labels).
+    snrs : list of float, optional
+        Presented SNRs so far, in dB.
+    correct : list of bool, optional
+        Answers so far.
+    reversals : list of bool, optional
+        Whether each trial made a reversal.
+    """
 
     condition: str
     spec: AdaptiveSpec
@@ -298,7 +396,25 @@ class Track:
 
 @dataclass
 class UpDownTrack(Track):
-    """An up-down staircase (one track of :func:`updown_update`)."""
+    """An up-down staircase (one track of :func:`updown_update`).
+
+    Parameters
+    ----------
+    condition : str
+        The condition of the track.
+    spec : AdaptiveSpec
+        The adaptive settings.
+    n_labels : int
+        Number of response labels (the guess rate is 1 / n_labels).
+    snrs : list of float, optional
+        Presented SNRs so far, in dB.
+    correct : list of bool, optional
+        Answers so far.
+    reversals : list of bool, optional
+        Whether each trial made a reversal.
+    state : UpDownState or None, optional
+        Ignored: set to the start state on creation.
+    """
 
     state: UpDownState | None = None
 
@@ -320,7 +436,25 @@ class UpDownTrack(Track):
 
 @dataclass
 class QuestPlusTrack(Track):
-    """QUEST+ over (threshold, spread) of a cumulative Gaussian, guess 1/K, fixed lapse."""
+    """QUEST+ over (threshold, spread) of a cumulative Gaussian, guess 1/K, fixed lapse.
+
+    Parameters
+    ----------
+    condition : str
+        The condition of the track.
+    spec : AdaptiveSpec
+        The adaptive settings.
+    n_labels : int
+        Number of response labels (the guess rate is 1 / n_labels).
+    snrs : list of float, optional
+        Presented SNRs so far, in dB.
+    correct : list of bool, optional
+        Answers so far.
+    reversals : list of bool, optional
+        Whether each trial made a reversal.
+    _qp, _next : optional
+        Internal state, set on creation (leave the defaults).
+    """
 
     _qp: Any = None
     _next: float | None = None
@@ -384,7 +518,22 @@ _TRACKS = {"updown": UpDownTrack, "quest_plus": QuestPlusTrack}
 
 
 class Tracks:
-    """The tracks of one session, one per condition."""
+    """The tracks of one session, one per condition.
+
+    Parameters
+    ----------
+    spec : AdaptiveSpec
+        The adaptive settings; ``spec.method`` picks the track class.
+    conditions : sequence of str
+        One track per condition.
+    n_labels : int
+        Number of response labels.
+
+    Raises
+    ------
+    ConfigError
+        If ``spec.method`` is unknown.
+    """
 
     def __init__(self, spec: AdaptiveSpec, conditions: Sequence[str], *, n_labels: int) -> None:
         if spec.method not in _TRACKS:
@@ -424,7 +573,23 @@ class Tracks:
 
 
 class ClipIndex:
-    """The main clips of a stimulus set by (token, condition, SNR), checked against a grid."""
+    """The main clips of a stimulus set by (token, condition, SNR), checked against a grid.
+
+    Parameters
+    ----------
+    clips : sequence
+        The stimulus set's clips (practice clips and clips without an SNR are ignored).
+    spec : AdaptiveSpec
+        Gives the SNR grid every (token, condition) must cover.
+    tolerance_db : float, optional
+        Largest allowed difference between a clip's measured and nominal SNR (default 0.2 dB).
+
+    Raises
+    ------
+    StimulusError
+        If a clip's measured SNR is off by more than ``tolerance_db``, or a grid point has no
+        clip.
+    """
 
     def __init__(self, clips: Sequence[Any], *, spec: AdaptiveSpec, tolerance_db: float = 0.2):
         self.spec = spec
@@ -557,7 +722,22 @@ def plan_adaptive_trials(
 
 
 def resolve_trial(trial: Trial, snr_db: float, clip: Any) -> Trial:
-    """``trial`` with its presented SNR and clip filled in."""
+    """``trial`` with its presented SNR and clip filled in.
+
+    Parameters
+    ----------
+    trial : Trial
+        A planned main trial of an adaptive session.
+    snr_db : float
+        The SNR presented, in dB.
+    clip : Clip
+        The clip presented (its ``id`` and ``file`` are used).
+
+    Returns
+    -------
+    Trial
+        A copy of ``trial`` with ``snr_db``, ``stimulus_id`` and ``stimulus_file`` set.
+    """
     return replace(
         trial, snr_db=float(snr_db), stimulus_id=str(clip.id), stimulus_file=str(clip.file)
     )
@@ -577,7 +757,29 @@ def p_correct_logistic(
 
 
 def plan_adaptive_session(protocol: Any, clips: Any, participant: str) -> list[Trial]:
-    """The trial list of ``participant`` for an adaptive ``protocol`` and a set's clips."""
+    """The trial list of ``participant`` for an adaptive ``protocol`` and a set's clips.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        An adaptive protocol.
+    clips : sequence
+        The stimulus set's clips.
+    participant : str
+        Participant id (seeds the order).
+
+    Returns
+    -------
+    list of Trial
+        As :func:`plan_adaptive_trials`.
+
+    Raises
+    ------
+    StimulusError
+        If the clips do not cover the SNR grid, or a condition has no main clip.
+    ConfigError
+        If ``max_trials`` is below 1.
+    """
     from perceptual.trials import participant_seed
 
     spec = protocol.adaptive
