@@ -24,7 +24,15 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Experiment:
-    """A checked protocol and stimulus set that belong together."""
+    """A checked protocol and stimulus set that belong together.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol.
+    stimulus_set : StimulusSet
+        The stimulus set built from it.
+    """
 
     protocol: Any  # perceptual.protocol.Protocol
     stimulus_set: Any  # perceptual.stimulus_set.StimulusSet
@@ -44,6 +52,19 @@ def load_experiment(
         (same sha256). Without it, the manifest's copy is used.
     verify : bool
         Also hash every file and look for unexpected files (a few hundred ms for a full set).
+
+    Returns
+    -------
+    Experiment
+        The protocol and the stimulus set.
+
+    Raises
+    ------
+    StimulusError
+        If the set cannot be opened, does not match its manifest, has a clip whose label is
+        not a response of the protocol, or lacks the practice clips the protocol asks for.
+    ProtocolError
+        If ``protocol`` cannot be read or is not the protocol the set was built from.
     """
     from perceptual.protocol import load_protocol
     from perceptual.stimulus_set import load_stimulus_set

@@ -23,7 +23,17 @@ _CASCADE = None
 
 @dataclass(frozen=True)
 class CropBox:
-    """A crop rectangle in source pixels (``x, y`` top-left; ``w, h`` size)."""
+    """A crop rectangle in source pixels (``x, y`` top-left; ``w, h`` size).
+
+    Parameters
+    ----------
+    x, y : int
+        Top-left corner, in pixels.
+    w, h : int
+        Width and height, in pixels.
+    detected : bool, optional
+        False when no face was found and the whole frame is used (default True).
+    """
 
     x: int
     y: int
@@ -48,7 +58,24 @@ def _cascade():
 
 
 def detect_face(frame: np.ndarray) -> tuple[int, int, int, int] | None:
-    """The largest frontal face in an RGB frame as (x, y, w, h), or ``None``."""
+    """The largest frontal face in an RGB frame as (x, y, w, h), or ``None``.
+
+    Parameters
+    ----------
+    frame : numpy.ndarray, shape (height, width, 3)
+        A uint8 RGB frame.
+
+    Returns
+    -------
+    tuple of int or None
+        (x, y, w, h) of the largest face found by OpenCV's Haar cascade, in pixels; None when
+        there is none.
+
+    Raises
+    ------
+    ConfigError
+        If OpenCV's face cascade cannot be loaded.
+    """
     import cv2
 
     gray = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
@@ -71,12 +98,19 @@ def stable_face_box(
     Parameters
     ----------
     frames : ndarray, shape (n_frames, height, width, 3)
+        The token's uint8 RGB frames.
     aspect : float
         Output width / height.
     margin : float
         Added on every side, as a fraction of the face size.
     n_probe : int
         Number of frames (evenly spread) the face is detected on.
+
+    Returns
+    -------
+    CropBox
+        The box, of aspect ``aspect``, inside the frame; the whole frame (``detected`` False)
+        when no face is found.
     """
     n, height, width = frames.shape[:3]
     picks = np.unique(np.linspace(0, n - 1, min(n_probe, n)).round().astype(int))
@@ -107,7 +141,22 @@ def _fit(cx, cy, bw, bh, aspect, width, height, *, detected) -> CropBox:
 
 
 def crop_frames(frames: np.ndarray, box: CropBox, *, size: tuple[int, int]) -> np.ndarray:
-    """Cut ``box`` out of every frame and scale to ``size`` = (width, height)."""
+    """Cut ``box`` out of every frame and scale to ``size`` = (width, height).
+
+    Parameters
+    ----------
+    frames : numpy.ndarray, shape (n_frames, height, width, 3)
+        uint8 RGB frames.
+    box : CropBox
+        The region to cut.
+    size : tuple of int
+        Output (width, height), in pixels.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_frames, size[1], size[0], 3)
+        The cropped, scaled frames.
+    """
     import cv2
 
     out_w, out_h = size

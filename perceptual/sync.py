@@ -66,11 +66,26 @@ def best_lag(reference: np.ndarray, moving: np.ndarray, *, max_lag: int = 3) -> 
 
     A positive lag means ``moving`` is late: ``moving[t + lag]`` matches ``reference[t]``.
 
+    Parameters
+    ----------
+    reference : numpy.ndarray, shape (n,)
+        The reference sequence.
+    moving : numpy.ndarray, shape (n,)
+        The sequence whose shift is sought (same length).
+    max_lag : int, optional
+        Lags from ``-max_lag`` to ``max_lag`` are tried (default 3).
+
     Returns
     -------
     lag : int
+        The best lag (0 when no lag gives a correlation).
     correlation : float
         The correlation at that lag (NaN if either sequence is constant).
+
+    Raises
+    ------
+    ConfigError
+        If the sequences are not 1-D of one length, or shorter than ``2 * max_lag + 3``.
     """
     a = np.asarray(reference, dtype=np.float64)
     b = np.asarray(moving, dtype=np.float64)
