@@ -106,6 +106,29 @@ def confusion_matrix(
 
     ``condition`` and ``snr_db`` select trials (None: all). Rows and columns list every class of
     the response set in its order, including classes never presented or never answered.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    level : str, optional
+        One of :data:`LEVELS` (default ``"consonant"``).
+    condition : str or None, optional
+        Only trials of this condition.
+    snr_db : float or None, optional
+        Only trials at this SNR, in dB.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Integer counts, index ``stimulus`` and columns ``response``, both the classes of
+        ``level``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``level`` or ``condition`` is unknown, or ``level`` needs labels that split into
+        consonant + vowel (or have vowels) and these do not.
     """
     stim, resp, classes = _level_columns(responses, level)
     mask = np.ones(len(stim), dtype=bool)
@@ -131,7 +154,25 @@ def confusion_matrix(
 def confusion_matrices(
     responses: Responses, *, level: str = "consonant"
 ) -> dict[tuple[str, float], pd.DataFrame]:
-    """:func:`confusion_matrix` for every condition x SNR present, keyed ``(condition, snr_db)``."""
+    """:func:`confusion_matrix` for every condition x SNR present, keyed ``(condition, snr_db)``.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    level : str, optional
+        One of :data:`LEVELS` (default ``"consonant"``).
+
+    Returns
+    -------
+    dict
+        ``(condition, snr_db)`` -> counts as :func:`confusion_matrix`.
+
+    Raises
+    ------
+    AnalysisError
+        As :func:`confusion_matrix`.
+    """
     return {
         (condition, snr): confusion_matrix(responses, level=level, condition=condition, snr_db=snr)
         for condition in responses.conditions
@@ -145,6 +186,13 @@ def feature_scores(responses: Responses, *, levels: Sequence[str] | None = None)
     ``levels`` defaults to consonant, vowel (when the labels have vowels) and the features
     voicing, place, manner, viseme.
 
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses whose labels split into consonant + vowel.
+    levels : sequence of str or None, optional
+        Levels of :data:`LEVELS` to score; None: the default above.
+
     Returns
     -------
     DataFrame
@@ -153,6 +201,11 @@ def feature_scores(responses: Responses, *, levels: Sequence[str] | None = None)
         trials whose response falls in the stimulus's class (for ``viseme``: viseme-class
         accuracy); ``chance`` is the accuracy of a guesser who answers uniformly over the
         response set.
+
+    Raises
+    ------
+    AnalysisError
+        If the labels do not split into consonant + vowel, or a level is invalid.
     """
     if not responses.labels.splits:
         raise AnalysisError(

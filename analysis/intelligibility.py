@@ -64,10 +64,23 @@ def _correct_column(responses: Responses, scoring: str) -> str:
 def proportion_correct(responses: Responses, *, scoring: str = "syllable") -> pd.DataFrame:
     """Proportion correct per participant x condition x SNR.
 
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses (:func:`analysis.responses.load_responses`).
+    scoring : {"syllable", "consonant"}, optional
+        Whole label (default) or its consonant only.
+
     Returns
     -------
-    DataFrame with columns ``participant, condition, snr_db, n_trials, n_correct, p_correct``,
-    one row per observed cell.
+    pandas.DataFrame
+        Columns ``participant, condition, snr_db, n_trials, n_correct, p_correct``, one row per
+        observed cell.
+
+    Raises
+    ------
+    AnalysisError
+        If ``scoring`` is unknown, or is ``"consonant"`` for labels that do not split.
     """
     column = _correct_column(responses, scoring)
     grouped = responses.trials.groupby(
@@ -130,6 +143,28 @@ def bootstrap_ci(
 
     Returns ``(nan, nan)`` when the interval is undefined (fewer than 3 participants, or a
     degenerate bootstrap distribution, e.g. every participant scored 1).
+
+    Parameters
+    ----------
+    samples : tuple of numpy.ndarray, each shape (n_participants,)
+        Paired samples (one value per participant each).
+    statistic : callable
+        ``statistic(*samples, axis=-1)``, vectorised over the last axis.
+    confidence : float, optional
+        Confidence level (default 0.95).
+    n_resamples : int, optional
+        Bootstrap resamples (default 9999).
+    method : str, optional
+        Interval method of :func:`scipy.stats.bootstrap` (default ``"BCa"``).
+    expand : bool, optional
+        Apply the small-sample expansion (default False).
+    rng : numpy.random.Generator, int or None, optional
+        Seed or generator of the resampling (default 0: reproducible).
+
+    Returns
+    -------
+    low, high : float
+        The interval bounds, or NaN.
     """
     n = len(samples[0])
     if n < 3:
@@ -161,6 +196,18 @@ def expanded_level(confidence: float, n: int) -> float:
     1 - 2 Φ(-sqrt(n / (n - 1)) t_{n-1}(1 - α/2)) with α = 1 - confidence (Hesterberg 2015,
     "What teachers should know about the bootstrap", The American Statistician 69(4)). For 20
     participants a 95 % interval is read at the 96.8 % level.
+
+    Parameters
+    ----------
+    confidence : float
+        The nominal confidence level, in (0, 1).
+    n : int
+        Number of participants (at least 2).
+
+    Returns
+    -------
+    float
+        The level at which to read the bootstrap interval.
     """
     alpha = 1.0 - confidence
     z = np.sqrt(n / (n - 1)) * stats.t.ppf(1 - alpha / 2, n - 1)
@@ -171,9 +218,10 @@ def expanded_level(confidence: float, n: int) -> float:
 class IntelligibilityScores:
     """Scores of one scoring rule.
 
-    Attributes
+    Parameters
     ----------
-    scoring : ``"syllable"`` or ``"consonant"``
+    scoring : {"syllable", "consonant"}
+        The scoring rule.
     per_participant : DataFrame
         :func:`proportion_correct`'s table.
     summary : DataFrame
@@ -187,8 +235,11 @@ class IntelligibilityScores:
     cv_participants : DataFrame
         C_V per participant: ``participant, snr_db, synthetic, c_a, c_n, c_s, cv``.
     confidence : float
+        Confidence level of the intervals.
     n_resamples : int
+        Bootstrap resamples per interval.
     seed : int
+        Seed of the bootstrap.
     expanded : bool
         Whether the intervals carry the small-sample expansion (:func:`expanded_level`).
     """
@@ -246,6 +297,17 @@ def intelligibility_scores(
     expand : widen the BCa intervals for the number of participants (:func:`expanded_level`);
         without it, 95 % BCa intervals of C_V cover 93 % with 20 participants and 90 % with 10
         (``benchmarks/cv_coverage.py``)
+
+    Returns
+    -------
+    IntelligibilityScores
+        Per-participant scores, the per-SNR summary and C_V.
+
+    Raises
+    ------
+    AnalysisError
+        If ``confidence`` is not in (0, 1), ``n_resamples`` is below 100, or ``scoring`` is
+        invalid for these responses.
     """
     if not 0 < confidence < 1:
         raise AnalysisError(f"confidence must be in (0, 1), got {confidence}")

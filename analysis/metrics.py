@@ -152,5 +152,24 @@ def acc(true, estimated, *, per_parameter: bool = False, aggregate: str = "mean"
     """Average correlation coefficient between true and estimated trajectories (eq. 7).
 
     Same parameters as :func:`amse`.
+
+    Parameters
+    ----------
+    true, estimated : ndarray, shape (n_frames, n_params), or sequences of such arrays
+        One utterance, or a held-out set (one array per utterance).
+    per_parameter : bool
+        Return the value of each parameter (shape (n_params,)) instead of their mean.
+    aggregate : {"mean", "pooled"}
+        For a set: mean over utterances of per-utterance values, or pooled over all frames.
+
+    Returns
+    -------
+    float or ndarray, shape (n_params,)
+        The Pearson correlation (NaN where a trajectory is constant; the mean ignores NaN).
+
+    Raises
+    ------
+    AnalysisError
+        If ``aggregate`` is unknown or the arrays do not pair up.
     """
     return _score(true, estimated, 1, per_parameter, aggregate)

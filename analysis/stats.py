@@ -68,19 +68,26 @@ CONTRASTS: tuple[tuple[str, str], ...] = (
 class RegressionResult:
     """A fitted logistic model of correct ~ condition x SNR.
 
-    Attributes
+    Parameters
     ----------
-    method : one-line description of the model and fit
-    coefficients : DataFrame, columns ``term, estimate, se, ci_low, ci_high, z, p``
-        (log-odds; treatment coding; t reference when ``test`` is F)
-    terms : DataFrame, columns ``term, df, statistic, p`` (Wald chi² or F, see ``test``)
-    contrasts : DataFrame
-        columns ``snr_db, contrast, log_odds, se, odds_ratio, ci_low, ci_high, p`` (interval on
-        the odds-ratio scale)
-    test : ``"chi2"`` or ``"F"``
-    n_obs, n_participants, n_items : sizes
-    converged : whether the optimiser reported success
-    notes : warnings collected during the fit
+    method : str
+        One-line description of the model and fit.
+    coefficients : pandas.DataFrame
+        Columns ``term, estimate, se, ci_low, ci_high, z, p`` (log-odds; treatment coding;
+        t reference when ``test`` is F).
+    terms : pandas.DataFrame
+        Columns ``term, df, statistic, p`` (Wald chi² or F, see ``test``).
+    contrasts : pandas.DataFrame
+        Columns ``snr_db, contrast, log_odds, se, odds_ratio, ci_low, ci_high, p`` (interval on
+        the odds-ratio scale).
+    test : {"chi2", "F"}
+        The reference distribution of the tests.
+    n_obs, n_participants, n_items : int
+        Numbers of trials, participants and items.
+    converged : bool
+        Whether the optimiser reported success.
+    notes : tuple of str, optional
+        Warnings collected during the fit.
     """
 
     method: str
@@ -241,8 +248,28 @@ def _tables(beta, cov, names, terms, pairs, *, test: str, df_denominator: int | 
 
 @single_threaded  # per-cluster solves: BLAS threads only add hand-off stalls
 def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
-    """Logistic GLM with two-way (participant, item) cluster-robust covariance; see the module
-    docstring."""
+    """Logistic GLM with two-way (participant, item) cluster-robust covariance.
+
+    See the module docstring.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    scoring : {"syllable", "consonant"}, optional
+        Whole label (default) or its consonant only.
+
+    Returns
+    -------
+    RegressionResult
+        The fitted model, its Wald tests and the condition contrasts per SNR.
+
+    Raises
+    ------
+    AnalysisError
+        If ``scoring`` is invalid for these responses, there are fewer than two conditions, or
+        fewer than 3 participants or items.
+    """
     from statsmodels.genmod import families
     from statsmodels.genmod.generalized_linear_model import GLM
 
@@ -302,7 +329,26 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
 
 @single_threaded
 def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
-    """Population-averaged logistic GEE clustered on participants; see the module docstring."""
+    """Population-averaged logistic GEE clustered on participants; see the module docstring.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    scoring : {"syllable", "consonant"}, optional
+        Whole label (default) or its consonant only.
+
+    Returns
+    -------
+    RegressionResult
+        The fitted model, its Wald tests and the condition contrasts per SNR.
+
+    Raises
+    ------
+    AnalysisError
+        If ``scoring`` is invalid for these responses, there are fewer than two conditions, or
+        fewer than 3 participants.
+    """
     from statsmodels.genmod import cov_struct, families
     from statsmodels.genmod.generalized_estimating_equations import GEE
 
