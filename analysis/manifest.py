@@ -27,14 +27,19 @@ __all__ = ["Manifest", "load_manifest", "check_responses", "manifest_labels"]
 class Manifest:
     """What the report needs from a stimulus manifest.
 
-    Attributes
+    Parameters
     ----------
-    path : the manifest file
-    protocol_name, protocol_sha256 : the protocol the stimuli were made with
-    protocol_text : the TOML text of the protocol ('' when absent)
-    clips : DataFrame with one row per clip (``id, role, condition, snr_db, label`` and, when
-        present, ``token, measured_snr_db``)
-    model_sha256, head : provenance fields ('' when absent)
+    path : pathlib.Path
+        The manifest file.
+    protocol_name, protocol_sha256 : str
+        The protocol the stimuli were made with.
+    protocol_text : str
+        The TOML text of the protocol ('' when absent).
+    clips : pandas.DataFrame
+        One row per clip: ``id, role, condition, snr_db, label, token, measured_snr_db``
+        (``token`` '' and ``measured_snr_db`` NaN when absent).
+    model_sha256, head : str, optional
+        Provenance fields ('' when absent).
     """
 
     path: Path
@@ -51,7 +56,24 @@ class Manifest:
 
 
 def load_manifest(path: str | os.PathLike[str]) -> Manifest:
-    """Read a stimulus manifest (``STIMULI/manifest.json`` or the folder ``STIMULI``)."""
+    """Read a stimulus manifest (``STIMULI/manifest.json`` or the folder ``STIMULI``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The manifest file, or the stimulus-set folder holding ``manifest.json``.
+
+    Returns
+    -------
+    Manifest
+        The manifest's protocol, provenance and clip table.
+
+    Raises
+    ------
+    AnalysisError
+        If the file is missing, not JSON, of another format or version, or has no clips,
+        malformed or duplicated clips, unknown conditions or non-numeric SNRs.
+    """
     path = Path(path)
     if path.is_dir():
         path = path / "manifest.json"
@@ -122,6 +144,19 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
 def check_responses(responses: Responses, manifest: Manifest) -> list[str]:
     """Check responses against the manifest; returns notes for the report.
 
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    manifest : Manifest
+        The manifest of the stimulus set they were collected with.
+
+    Returns
+    -------
+    list of str
+        Notes: the stimulus-id check, participants with fewer trials than main clips, and the
+        measured SNRs of the main clips.
+
     Raises
     ------
     AnalysisError
@@ -185,6 +220,21 @@ def manifest_labels(manifest: Manifest):
     Read from the protocol's TOML text (``[response]`` with ``labels``, or ``consonants`` /
     ``rows`` and ``vowels`` / ``columns``); failing that, the labels of the clips when no
     packaged set holds them all.
+
+    Parameters
+    ----------
+    manifest : Manifest
+        A loaded manifest.
+
+    Returns
+    -------
+    LabelSet or None
+        The response set, or None when a packaged set holds every clip label.
+
+    Raises
+    ------
+    AnalysisError
+        If the protocol text is not TOML.
     """
     import tomllib
 

@@ -42,7 +42,19 @@ def _nanmean(a, axis=None):
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """True and estimated visual parameters of one utterance, shape (n_frames, n_visual)."""
+    """True and estimated visual parameters of one utterance, shape (n_frames, n_visual).
+
+    Parameters
+    ----------
+    id : str
+        Utterance id.
+    true : numpy.ndarray, shape (n_frames, n_visual)
+        The tracked visual parameters.
+    estimated : numpy.ndarray, shape (n_frames, n_visual)
+        The parameters estimated from the audio.
+    fps : float
+        Frame rate, in frames per second.
+    """
 
     id: str
     true: np.ndarray
@@ -59,17 +71,24 @@ class Trajectory:
 class ModelEvaluation:
     """AMSE and ACC of a model on a corpus split.
 
-    Attributes
+    Parameters
     ----------
     visual_names : tuple of str
+        Names of the visual parameters.
     utterance_ids : tuple of str
+        The utterances evaluated, in order.
     amse_per_utterance, acc_per_utterance : ndarray, shape (n_utterances, n_visual)
         Eqs. 6-7 per utterance and parameter (NaN where undefined: constant trajectory).
     trajectories : tuple of Trajectory
+        True and estimated trajectories of every utterance.
     method, init, split : str
-    model_path, corpus_path : str
-    smoothing : float
+        Conversion method, its initialisation, and the corpus split evaluated.
+    model_path, corpus_path : str, optional
+        The model file and corpus folder ('' when not recorded).
+    smoothing : float, optional
         Gaussian smoothing of the estimates (frames; 0: none).
+    extra : dict, optional
+        Further fields, added to :meth:`to_dict`'s output.
     """
 
     visual_names: tuple[str, ...]

@@ -61,7 +61,7 @@ _MAX_LISTED = 5
 class Responses:
     """Validated main-trial responses.
 
-    Attributes
+    Parameters
     ----------
     trials : DataFrame
         One row per main trial with the columns ``participant`` (str), ``condition`` (categorical,
@@ -113,6 +113,25 @@ def resolve_label_set(
     ``labels`` may be a LabelSet, an object with a ``labels`` attribute (a protocol's response set),
     a packaged set's name (``"cv27"``), a comma-separated string or an iterable of labels. ``None``
     picks the first packaged set that holds every stimulus label.
+
+    Parameters
+    ----------
+    labels : LabelSet, str, iterable of str or None
+        The response set, in one of the forms above.
+    stimulus_labels : iterable of str, optional
+        The stimulus labels, used to pick a packaged set when ``labels`` is None.
+
+    Returns
+    -------
+    LabelSet
+        The response set.
+
+    Raises
+    ------
+    AnalysisError
+        If ``labels`` is None and no packaged set holds every stimulus label.
+    VocabularyError
+        If a name is not a packaged set, or the labels are empty or repeated.
     """
     if isinstance(labels, LabelSet):
         return labels
@@ -182,6 +201,11 @@ def load_responses(
     AnalysisError
         on a missing file, missing columns, unknown conditions, non-numeric SNRs, empty cells or
         responses outside the response set; the message names the file, column and rows.
+
+    Returns
+    -------
+    Responses
+        The validated main trials (practice rows dropped).
     """
     path = Path(path)
     if not path.is_file():
@@ -246,6 +270,28 @@ def responses_from_frame(
     """Validate a table of responses (one trial per row) and add the derived columns.
 
     ``where`` names each row in error messages (defaults to ``row 1, row 2...``).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One trial per row, with at least the columns :data:`REQUIRED_COLUMNS`.
+    labels : LabelSet, str, iterable of str or None, optional
+        The response set (see :func:`resolve_label_set`).
+    source : str, optional
+        Where the table came from, for messages.
+    where : sequence of str or None, optional
+        A name per row, for messages.
+
+    Returns
+    -------
+    Responses
+        The validated main trials (practice rows dropped).
+
+    Raises
+    ------
+    AnalysisError
+        On missing columns, no (main) trials, unknown roles or conditions, non-numeric SNRs,
+        empty cells, or labels outside the response set.
     """
     frame = frame.reset_index(drop=True)
     if where is None:
