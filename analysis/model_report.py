@@ -58,7 +58,19 @@ PARAMETER_TITLES = {
 
 
 def metrics_table(evaluation) -> pd.DataFrame:
-    """AMSE / ACC per parameter and overall: mean over utterances and pooled over frames."""
+    """AMSE / ACC per parameter and overall: mean over utterances and pooled over frames.
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``parameter`` (each visual parameter, then ``overall``); float columns ``AMSE``,
+        ``ACC`` (mean over utterances) and ``AMSE*``, ``ACC*`` (pooled over frames).
+    """
     pooled = evaluation.pooled()
     table = pd.DataFrame(
         {
@@ -73,7 +85,19 @@ def metrics_table(evaluation) -> pd.DataFrame:
 
 
 def per_utterance_table(evaluation) -> pd.DataFrame:
-    """One row per utterance: frames, AMSE and ACC overall and per parameter."""
+    """One row per utterance: frames, AMSE and ACC overall and per parameter.
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``utterance, n_frames, amse, acc``, then ``amse_<name>`` and ``acc_<name>`` per
+        visual parameter.
+    """
     with np.errstate(invalid="ignore"):
         rows = {
             "utterance": list(evaluation.utterance_ids),
@@ -96,7 +120,18 @@ def _rowmean(a: np.ndarray) -> np.ndarray:
 
 
 def plot_utterance_distribution(evaluation):
-    """Box plots (with every utterance as a dot) of per-utterance AMSE and ACC, per parameter."""
+    """Box plots (with every utterance as a dot) of per-utterance AMSE and ACC, per parameter.
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure (AMSE and ACC panels).
+    """
     from analysis.figures import new_figure
 
     names = [*evaluation.visual_names, "overall"]
@@ -157,6 +192,30 @@ def plot_fig5(evaluation, corpus, *, utterances: Sequence[str] | None = None, ma
 
     ``utterances`` picks them by id; by default the first held-out utterances, as many as fit in
     ``max_seconds`` (at least one, at most three, like the paper's three sentences).
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+    corpus : Corpus
+        The corpus holding the utterances' audio (looked up by id).
+    utterances : sequence of str or None, optional
+        Utterance ids to show; None: the default above.
+    max_seconds : float, optional
+        Total duration the default choice fits in (default 12 s).
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+        The figure.
+    chosen : list of str
+        The utterance ids shown.
+
+    Raises
+    ------
+    AnalysisError
+        If an utterance is not in the evaluated split, or the utterances have different
+        sample rates.
     """
     from analysis.figures import new_figure
 
@@ -258,14 +317,38 @@ def plot_fig5(evaluation, corpus, *, utterances: Sequence[str] | None = None, ma
 
 
 def training_overlap(evaluation, training_utterances: Sequence[str] | None) -> list[str]:
-    """Evaluated utterances that are among the model's training utterances (sorted)."""
+    """Evaluated utterances that are among the model's training utterances (sorted).
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+    training_utterances : sequence of str or None
+        The model's training utterance ids; None or empty: none known.
+
+    Returns
+    -------
+    list of str
+        The overlapping ids, sorted.
+    """
     if not training_utterances:
         return []
     return sorted(set(evaluation.utterance_ids) & {str(u) for u in training_utterances})
 
 
 def model_training_utterances(model_path: str | os.PathLike[str]) -> list[str] | None:
-    """The utterance ids a model file records as its training data, or None if it does not."""
+    """The utterance ids a model file records as its training data, or None if it does not.
+
+    Parameters
+    ----------
+    model_path : str or os.PathLike
+        The AV-HMM file.
+
+    Returns
+    -------
+    list of str or None
+        The ids in the model's ``utterances`` metadata, or None.
+    """
     from avhead.model import load_model
 
     ids = load_model(model_path).metadata.get("utterances")
@@ -297,6 +380,30 @@ def write_model_report(
     default the evaluation's ``corpus_path`` is opened. ``training_utterances`` (the ids the model
     was trained on, e.g. ``model.metadata["utterances"]``) makes the report flag evaluated
     utterances the model has seen (see :func:`training_overlap`).
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+    out_dir : str or os.PathLike
+        The report folder, created or replaced (only a folder this function wrote).
+    corpus : Corpus, optional
+        Supplies the Fig. 5 waveforms (see above).
+    utterances : sequence of str or None, optional
+        Utterances of Fig. 5 (see :func:`plot_fig5`).
+    training_utterances : sequence of str or None, optional
+        The model's training utterance ids.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``, holding the metric tables, figures, ``report.html`` and ``report.json``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``out_dir`` is a file or a non-empty folder without ``report.json``, or Fig. 5
+        cannot be drawn (see :func:`plot_fig5`).
     """
     from analysis.figures import save_figure
     from analysis.report_builder import embedded_image as _img

@@ -79,7 +79,32 @@ def _snr_label(value: object) -> str:
 
 @dataclass(frozen=True)
 class ResponseAnalysis:
-    """Everything the responses report shows."""
+    """Everything the responses report shows.
+
+    Parameters
+    ----------
+    responses : Responses
+        The validated responses.
+    scores : dict of str to IntelligibilityScores
+        Scores per scoring rule (``"syllable"``, and ``"consonant"`` when the labels split and
+        have vowels).
+    features : pandas.DataFrame or None
+        :func:`analysis.confusion.feature_scores`, None when the labels do not split.
+    confusions : dict or None
+        Consonant confusion matrices per (condition, SNR), None when the labels do not split.
+    regressions : dict of str to RegressionResult or str
+        ``"cluster"`` and ``"gee"`` fits, or the reason a fit failed.
+    items : pandas.DataFrame
+        Proportion correct per stimulus label (rows) and condition (columns).
+    manifest : Manifest or None
+        The stimulus manifest the responses were checked against.
+    notes : list of str, optional
+        Notes for the report.
+    seconds : float, optional
+        Time the analysis took, in seconds.
+    thresholds : ThresholdAnalysis or None, optional
+        Psychometric fits, thresholds and visual benefit in dB, or None when they failed.
+    """
 
     responses: Responses
     scores: dict[str, IntelligibilityScores]
@@ -123,6 +148,37 @@ def analyse_responses(
 
     Also the psychometric fits per condition (``target``, ``n_boot``, ``engine``: see
     :func:`analysis.threshold_report.analyse_thresholds`).
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    manifest : Manifest or None, optional
+        Check the responses against this stimulus manifest (:func:`check_responses`).
+    confidence : float, optional
+        Confidence level of the intervals (default 0.95).
+    n_resamples : int, optional
+        Bootstrap resamples per score interval (default 9999).
+    seed : int, optional
+        Seed of the bootstraps (default 0).
+    expand : bool, optional
+        Small-sample expansion of the score intervals (default True).
+    target : float, optional
+        Proportion correct of the psychometric thresholds (default 0.7071).
+    n_boot : int, optional
+        Bootstrap resamples of the psychometric fits (default 400).
+    engine : str, optional
+        Psychometric fit engine (default ``"ml"``).
+
+    Returns
+    -------
+    ResponseAnalysis
+        Every table of the report; fits that fail are recorded as notes or messages.
+
+    Raises
+    ------
+    AnalysisError
+        If the responses disagree with ``manifest``, or the scores cannot be computed.
     """
     start = time.perf_counter()
     notes: list[str] = []
@@ -343,6 +399,25 @@ def write_response_report(
 
     The page is the sections of :data:`SECTIONS`, in order; the data files (tables as CSV)
     and ``report.json`` are written beside it.
+
+    Parameters
+    ----------
+    analysis : ResponseAnalysis
+        The result of :func:`analyse_responses`.
+    out_dir : str or os.PathLike
+        The report folder, created or replaced (only a folder this function wrote).
+    input_path : str, os.PathLike or None, optional
+        The responses file, recorded (with its sha256) in ``report.json``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``out_dir`` is a file or a non-empty folder without ``report.json``.
     """
     out_dir = Path(out_dir)
     with atomic_folder(out_dir, marker=MARKER) as tmp:

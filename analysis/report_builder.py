@@ -42,7 +42,20 @@ code{background:#f4f4f4;padding:0 .2em}
 
 
 def html_page(title: str, body: str) -> str:
-    """A standalone HTML page with the reports' style."""
+    """A standalone HTML page with the reports' style.
+
+    Parameters
+    ----------
+    title : str
+        Page title (escaped).
+    body : str
+        HTML of the body (inserted as is).
+
+    Returns
+    -------
+    str
+        The whole HTML document.
+    """
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>\n{body}\n"
@@ -51,7 +64,20 @@ def html_page(title: str, body: str) -> str:
 
 
 def embedded_image(path: Path, alt: str) -> str:
-    """An ``<img>`` with the PNG at ``path`` embedded (base64)."""
+    """An ``<img>`` with the PNG at ``path`` embedded (base64).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A PNG file.
+    alt : str
+        The image's alternative text (escaped).
+
+    Returns
+    -------
+    str
+        A ``<p>`` holding the ``<img>``.
+    """
     data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
     return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
 
