@@ -69,7 +69,18 @@ CONDITION_NAMES: Mapping[str, str] = {
 
 
 def new_figure(width: float, height: float):
-    """A Figure on the Agg canvas (works without a display, independent of pyplot)."""
+    """A Figure on the Agg canvas (works without a display, independent of pyplot).
+
+    Parameters
+    ----------
+    width, height : float
+        Figure size, in inches (at 100 dpi, constrained layout).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The empty figure.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -81,7 +92,24 @@ def new_figure(width: float, height: float):
 def save_figure(
     fig, stem: str | os.PathLike[str], *, formats: Sequence[str] = ("png",), dpi: int = 120
 ) -> list[Path]:
-    """Save ``fig`` as ``stem.png`` (and ``stem.pdf``...) atomically; returns the paths."""
+    """Save ``fig`` as ``stem.png`` (and ``stem.pdf``...) atomically; returns the paths.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    stem : str or os.PathLike
+        Path without suffix; each format's suffix replaces any it has.
+    formats : sequence of str, optional
+        File formats (default ``("png",)``).
+    dpi : int, optional
+        Resolution of raster formats (default 120).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, one per format.
+    """
     stem = Path(stem)
     paths = []
     for fmt in formats:
@@ -102,7 +130,20 @@ def _metadata(fmt: str) -> dict[str, object]:
 
 
 def figure_png_bytes(fig, *, dpi: int = 110) -> bytes:
-    """PNG bytes of ``fig`` (for embedding in HTML)."""
+    """PNG bytes of ``fig`` (for embedding in HTML).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    dpi : int, optional
+        Resolution (default 110).
+
+    Returns
+    -------
+    bytes
+        The PNG file's bytes.
+    """
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata=_metadata("png"))
     return buf.getvalue()
@@ -126,6 +167,20 @@ def plot_scores(
     ``curves`` (condition -> a fit with ``.curve(x)``, e.g. a pooled
     :class:`analysis.psychometric.PsychometricFit`) draws the fitted psychometric functions
     through the points instead of joining them with straight lines.
+
+    Parameters
+    ----------
+    scores : IntelligibilityScores
+        The scores to plot.
+    title : str or None, optional
+        Figure title; None: a default naming the scoring and number of participants.
+    curves : Mapping or None, optional
+        Condition -> fitted curve, as above.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig = new_figure(6.0, 4.2)
     ax = fig.add_subplot()
@@ -168,7 +223,20 @@ def plot_scores(
 
 
 def plot_cv(scores: IntelligibilityScores, *, clip: tuple[float, float] = (-1.0, 1.5)):
-    """C_V (eq. 8 from the means) per SNR with its bootstrap interval; participants' C_V in grey."""
+    """C_V (eq. 8 from the means) per SNR with its bootstrap interval; participants' C_V in grey.
+
+    Parameters
+    ----------
+    scores : IntelligibilityScores
+        The scores whose C_V is plotted.
+    clip : tuple of float, optional
+        (low, high) range the participants' values are clipped to (default (-1, 1.5)).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     fig = new_figure(6.0, 4.2)
     ax = fig.add_subplot()
     cv = scores.cv
@@ -223,7 +291,22 @@ def plot_cv(scores: IntelligibilityScores, *, clip: tuple[float, float] = (-1.0,
 
 
 def plot_confusions(matrices: Mapping[str, pd.DataFrame], *, title: str, ipa: bool = True):
-    """Row-normalised confusion heatmaps, one panel per condition (counts written in the cells)."""
+    """Row-normalised confusion heatmaps, one panel per condition (counts written in the cells).
+
+    Parameters
+    ----------
+    matrices : Mapping[str, pandas.DataFrame]
+        Panel name (a condition) -> confusion counts (:func:`analysis.confusion.confusion_matrix`).
+    title : str
+        Figure title.
+    ipa : bool, optional
+        Label consonants by their IPA symbols (default True).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     table = phonetic_table()
     names = list(matrices)
     n = len(names)
@@ -280,7 +363,20 @@ def plot_confusions(matrices: Mapping[str, pd.DataFrame], *, title: str, ipa: bo
 
 
 def plot_feature_transmission(features: pd.DataFrame, *, levels: Sequence[str] | None = None):
-    """Relative information transmitted (T / H) vs SNR, one panel per feature."""
+    """Relative information transmitted (T / H) vs SNR, one panel per feature.
+
+    Parameters
+    ----------
+    features : pandas.DataFrame
+        :func:`analysis.confusion.feature_scores`'s table.
+    levels : sequence of str or None, optional
+        Levels to plot, one panel each; None: every level of ``features`` but ``vowel``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     levels = list(levels or [x for x in dict.fromkeys(features["level"]) if x != "vowel"])
     fig = new_figure(2.6 * len(levels) + 0.6, 3.4)
     axes = fig.subplots(1, len(levels), squeeze=False, sharey=True)[0]
@@ -310,6 +406,18 @@ def plot_psychometric(fits, *, title: str | None = None):
     all participants' trials at each SNR, their area proportional to the number of trials.
     Curves: the pooled fits. At the target proportion correct each condition's threshold is
     marked with its 95 % interval.
+
+    Parameters
+    ----------
+    fits : ConditionFits
+        Pooled and per-participant fits per condition.
+    title : str or None, optional
+        Figure title; None: a default.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig = new_figure(6.4, 4.4)
     ax = fig.add_subplot()
@@ -384,6 +492,22 @@ def plot_tracks(
 
     Filled markers are correct answers, open ones wrong; reversals are ringed in black.
     ``thresholds`` ((condition, participant) -> dB) draws each track's fitted threshold.
+
+    Parameters
+    ----------
+    tracks : pandas.DataFrame
+        One row per trial with ``participant, condition, step, snr_db, correct, reversal``.
+    participants : sequence of str or None, optional
+        Participants to show; None: all, sorted.
+    max_participants : int, optional
+        Most participants shown (default 3).
+    thresholds : Mapping or None, optional
+        (condition, participant) -> threshold in dB, drawn as a dotted line.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     parts = (
         list(participants) if participants is not None else sorted(tracks["participant"].unique())
