@@ -18,7 +18,20 @@ Formatter = Callable[[object], str]
 
 
 def format_number(value: object, decimals: int = 4) -> str:
-    """``0.74074`` -> ``"0.7407"``; NaN/None -> ``"–"``; integers stay integers; text unchanged."""
+    """``0.74074`` -> ``"0.7407"``; NaN/None -> ``"–"``; integers stay integers; text unchanged.
+
+    Parameters
+    ----------
+    value : object
+        A number, bool, None or anything else.
+    decimals : int, optional
+        Decimals of a float (default 4); with 0, integral floats print as integers.
+
+    Returns
+    -------
+    str
+        The text (bools as ``yes``/``no``, infinities as ``∞``/``−∞``).
+    """
     if value is None:
         return "–"
     if isinstance(value, bool):
@@ -66,7 +79,24 @@ def to_markdown(
     formatters: Mapping[str, Formatter] | None = None,
     headers: Mapping[str, str] | None = None,
 ) -> str:
-    """GitHub-flavoured Markdown; numbers right-aligned."""
+    """GitHub-flavoured Markdown; numbers right-aligned.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The table; its index is the first column.
+    decimals : int or Mapping[str, int], optional
+        Decimals of numbers, for all columns or per column name (default 4).
+    formatters : Mapping[str, Formatter] or None, optional
+        Column name -> function formatting its values (overrides ``decimals``).
+    headers : Mapping[str, str] or None, optional
+        Column name -> header text shown instead.
+
+    Returns
+    -------
+    str
+        The Markdown table, ending in a newline.
+    """
     header, rows = _cells(table, decimals, formatters or {})
     header = [(headers or {}).get(h, h) for h in header]
     widths = [
@@ -117,7 +147,28 @@ def to_latex(
     caption: str | None = None,
     label: str | None = None,
 ) -> str:
-    """A ``table`` environment with a booktabs ``tabular`` (``headers`` may hold raw LaTeX)."""
+    """A ``table`` environment with a booktabs ``tabular`` (``headers`` may hold raw LaTeX).
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The table; its index is the first column.
+    decimals : int or Mapping[str, int], optional
+        Decimals of numbers, for all columns or per column name (default 4).
+    formatters : Mapping[str, Formatter] or None, optional
+        Column name -> function formatting its values (overrides ``decimals``).
+    headers : Mapping[str, str] or None, optional
+        Column name -> header text shown instead.
+    caption : str or None, optional
+        Caption (escaped).
+    label : str or None, optional
+        LaTeX ``\\label`` key.
+
+    Returns
+    -------
+    str
+        The LaTeX source, ending in a newline.
+    """
     header, rows = _cells(table, decimals, formatters or {})
     header = [(headers or {}).get(h, latex_escape(h)) for h in header]
     spec = "l" + "r" * (len(header) - 1)
@@ -147,7 +198,28 @@ def to_html(
     caption: str | None = None,
     css_class: str = "avhead",
 ) -> str:
-    """An HTML ``<table>`` fragment (``headers`` may hold raw HTML, e.g. ``C<sub>A</sub>``)."""
+    """An HTML ``<table>`` fragment (``headers`` may hold raw HTML, e.g. ``C<sub>A</sub>``).
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The table; its index is the first column.
+    decimals : int or Mapping[str, int], optional
+        Decimals of numbers, for all columns or per column name (default 4).
+    formatters : Mapping[str, Formatter] or None, optional
+        Column name -> function formatting its values (overrides ``decimals``).
+    headers : Mapping[str, str] or None, optional
+        Column name -> header text shown instead.
+    caption : str or None, optional
+        Caption (escaped).
+    css_class : str, optional
+        Class of the ``<table>`` (default ``"avhead"``).
+
+    Returns
+    -------
+    str
+        The HTML fragment, ending in a newline.
+    """
     header, rows = _cells(table, decimals, formatters or {})
     header = [(headers or {}).get(h, html.escape(h)) for h in header]
     out = [f'<table class="{css_class}">']
@@ -167,5 +239,16 @@ def to_html(
 
 
 def to_csv(table: pd.DataFrame) -> str:
-    """CSV with full precision (``repr`` of floats), index as the first column."""
+    """CSV with full precision (``repr`` of floats), index as the first column.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The table.
+
+    Returns
+    -------
+    str
+        The CSV text, ``\\n`` line ends.
+    """
     return table.to_csv(float_format=None, lineterminator="\n")
