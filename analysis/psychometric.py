@@ -60,7 +60,26 @@ _BETA_BOUNDS = (0.05, 60.0)
 def psi(
     x: np.ndarray, *, alpha: np.ndarray, beta: np.ndarray, guess: float, lapse: np.ndarray
 ) -> np.ndarray:
-    """ψ(x) on broadcasting arrays."""
+    """ψ(x) on broadcasting arrays.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        SNRs, in dB.
+    alpha : numpy.ndarray
+        Midpoint α of F, in dB.
+    beta : numpy.ndarray
+        Spread β of F, in dB (positive).
+    guess : float
+        Guess rate γ.
+    lapse : numpy.ndarray
+        Lapse rate λ.
+
+    Returns
+    -------
+    numpy.ndarray
+        Proportion correct ψ(x), the broadcast shape.
+    """
     z = np.clip((np.asarray(x, float) - alpha) / beta, -60, 60)
     return guess + (1.0 - guess - lapse) / (1.0 + np.exp(-z))
 
@@ -68,7 +87,26 @@ def psi(
 def inverse_psi(
     p: float, *, alpha: np.ndarray, beta: np.ndarray, guess: float, lapse: np.ndarray
 ) -> np.ndarray:
-    """The SNR where ψ = ``p`` (NaN where ψ never reaches it)."""
+    """The SNR where ψ = ``p`` (NaN where ψ never reaches it).
+
+    Parameters
+    ----------
+    p : float
+        Proportion correct.
+    alpha : numpy.ndarray
+        Midpoint α of F, in dB.
+    beta : numpy.ndarray
+        Spread β of F, in dB (positive).
+    guess : float
+        Guess rate γ.
+    lapse : numpy.ndarray
+        Lapse rate λ.
+
+    Returns
+    -------
+    numpy.ndarray
+        The SNRs in dB, the broadcast shape of the parameters.
+    """
     f = (p - guess) / (1.0 - guess - np.asarray(lapse, float))
     with np.errstate(divide="ignore", invalid="ignore"):
         x = np.asarray(alpha, float) + np.asarray(beta, float) * np.log(f / (1.0 - f))
@@ -101,8 +139,12 @@ def fit_batch(
         γ, fixed.
     lapse : float or ndarray (n_fits,), optional
         Fix λ at this value (per fit); default free within [0, ``lapse_max``].
+    lapse_max : float, optional
+        Upper bound of a free λ (default 0.1).
     beta : float or ndarray (n_fits,), optional
         Fix the spread β (per fit), e.g. at a condition's pooled estimate; default free.
+    n_iter : int, optional
+        Fisher-scoring iterations (default 40).
 
     Returns
     -------
@@ -225,7 +267,43 @@ def _deviance(k, n, p):
 
 @dataclass(frozen=True)
 class PsychometricFit:
-    """One fitted psychometric function (see the module docstring for the quantities)."""
+    """One fitted psychometric function (see the module docstring for the quantities).
+
+    Parameters
+    ----------
+    condition : str
+        The condition fitted.
+    participant : str or None
+        The participant, None for a fit pooled over participants.
+    guess : float
+        Guess rate γ (fixed).
+    target : float
+        Proportion correct of ``threshold``.
+    alpha, beta, lapse : float
+        Fitted α (dB), β (dB) and λ.
+    threshold : float
+        SNR where ψ equals ``target``, in dB.
+    threshold_50 : float
+        SNR where ψ is halfway from chance to perfect, in dB.
+    slope : float
+        dψ/dx at α, per dB.
+    ci : dict of str to tuple of float
+        Quantity name -> (low, high) interval.
+    deviance : float
+        Deviance of the fit.
+    p_deviance : float
+        Bootstrap p-value of the deviance (NaN without bootstrap).
+    n_trials : int
+        Trials fitted.
+    x, k, n : numpy.ndarray, shape (n_levels,)
+        SNR levels (dB), correct answers and trials at each.
+    boot_threshold, boot_threshold_50 : numpy.ndarray, optional
+        Bootstrap replicates of the thresholds (empty without bootstrap).
+    engine : str, optional
+        ``"ml"`` (default) or ``"psignifit"``.
+    confidence : float, optional
+        Level of the intervals (default 0.95).
+    """
 
     condition: str
     participant: str | None  # None: pooled over participants
@@ -400,7 +478,44 @@ def fit_psychometric(
     participant: str | None = None,
     engine: str = "ml",
 ) -> PsychometricFit:
-    """Fit one data set of trials (SNR, correct) — see the module docstring."""
+    """Fit one data set of trials (SNR, correct) — see the module docstring.
+
+    Parameters
+    ----------
+    snr_db : sequence of float
+        SNR of each trial, in dB (finite).
+    correct : sequence of bool
+        Whether each trial was answered correctly.
+    guess : float
+        Guess rate γ (1 / K).
+    target : float, optional
+        Proportion correct of the threshold (default 0.7071).
+    n_boot : int, optional
+        Parametric-bootstrap data sets (default 500; 0: no intervals).
+    confidence : float, optional
+        Level of the intervals (default 0.95).
+    lapse : float or None, optional
+        Fix λ at this value; None: free within [0, 0.1].
+    seed : int, optional
+        Seed of the bootstrap (default 0).
+    condition : str, optional
+        Condition name, recorded and used in messages.
+    participant : str or None, optional
+        Participant id, recorded (None: pooled).
+    engine : {"ml", "psignifit"}, optional
+        Maximum likelihood (default) or psignifit 4.
+
+    Returns
+    -------
+    PsychometricFit
+        The fit.
+
+    Raises
+    ------
+    AnalysisError
+        If the arrays are empty or of different lengths, an SNR is not finite, not
+        0 < guess < target < 1, or ``engine`` is unknown.
+    """
     snr = np.asarray(snr_db, float)
     ok = np.asarray(correct, bool)
     if snr.size == 0 or snr.shape != ok.shape:
@@ -503,7 +618,23 @@ def _fit_psignifit(x, k, n, *, guess, target, confidence, condition, participant
 
 @dataclass(frozen=True)
 class ConditionFits:
-    """Pooled and per-participant fits of every condition, and the visual benefit."""
+    """Pooled and per-participant fits of every condition, and the visual benefit.
+
+    Parameters
+    ----------
+    pooled : dict of str to PsychometricFit
+        Condition -> fit pooled over participants.
+    per_participant : dict of (str, str) to PsychometricFit
+        (condition, participant) -> fit.
+    guess : float
+        Guess rate γ of the fits.
+    target : float
+        Proportion correct of the thresholds.
+    benefit : pandas.DataFrame
+        Overall visual benefit (:func:`visual_benefit`).
+    benefit_participants : pandas.DataFrame
+        Visual benefit per participant.
+    """
 
     pooled: dict[str, PsychometricFit]
     per_participant: dict[tuple[str, str], PsychometricFit]
@@ -593,6 +724,25 @@ def visual_benefit(
     bootstrap thresholds (independent data); overall it is the mean over participants with an
     expanded BCa bootstrap over participants. ``ratio`` = (SRT_A − SRT_S) / (SRT_A − SRT_N), the
     share of the natural face's benefit the synthetic head gives (the threshold analogue of C_V).
+
+    Parameters
+    ----------
+    per_participant : dict of (str, str) to PsychometricFit
+        (condition, participant) -> fit.
+    confidence : float, optional
+        Level of the intervals (default 0.95).
+    seed : int, optional
+        Seed of the bootstraps (default 0).
+    which : {"threshold", "threshold_50"}, optional
+        Which threshold the benefit is computed on (default ``"threshold"``).
+
+    Returns
+    -------
+    overall : pandas.DataFrame
+        Columns ``contrast, condition, benefit_db, low, high, sd, n_participants`` (the ratio
+        rows hold the ratio in ``benefit_db``).
+    per_participant : pandas.DataFrame
+        Columns ``participant, contrast, condition, benefit_db, low, high``.
     """
     q = (100 * (1 - confidence) / 2, 100 * (1 + confidence) / 2)
     participants = sorted({p for (_, p) in per_participant})
@@ -686,6 +836,33 @@ def fit_conditions(
     """Fit every condition of :class:`analysis.responses.Responses`, pooled and per participant.
 
     Trials without noise (``snr_db`` infinite) are left out (they have no place on the axis).
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    target : float, optional
+        Proportion correct of the thresholds (default 0.7071).
+    n_boot : int, optional
+        Parametric-bootstrap data sets per fit (default 500).
+    confidence : float, optional
+        Level of the intervals (default 0.95).
+    seed : int, optional
+        Seed of the bootstraps (default 0).
+    lapse : float or None, optional
+        Fix λ at this value; None: free.
+    engine : {"ml", "psignifit"}, optional
+        Engine of the pooled fits (the per-participant fits are always ``"ml"``).
+
+    Returns
+    -------
+    ConditionFits
+        The fits and the visual benefit; the guess rate is 1 / number of labels.
+
+    Raises
+    ------
+    AnalysisError
+        If no trial has a finite SNR, or ``engine`` is unknown.
     """
     trials = responses.trials
     trials = trials[np.isfinite(trials["snr_db"].to_numpy(float))]
@@ -746,6 +923,16 @@ def tracks(responses) -> pd.DataFrame:
     Columns ``participant, condition, step`` (0-based within the track), ``snr_db``, ``correct``,
     ``reversal`` (the SNR changed direction at this trial: the previous change went the other
     way).
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses (ordered by ``trial`` when that column is present).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per trial, the columns above; empty when there are no trials.
     """
     t = responses.trials
     order = "trial" if "trial" in t.columns else None

@@ -61,7 +61,7 @@ _GH_W = _GH_W / _GH_W.sum()
 class SimulationTruth:
     """The truth behind a simulation.
 
-    Attributes
+    Parameters
     ----------
     scores : DataFrame, index snr_db, columns conditions
         Expected proportion correct (population of participants; over this item set, or over the
@@ -70,8 +70,10 @@ class SimulationTruth:
         eq. (8) of ``scores``.
     beta : DataFrame, index snr_db, columns conditions
         Cell logits of the generative model.
-    item_effects : mapping label -> v_i
-    participant_effects : mapping participant -> u_p
+    item_effects : Mapping[str, float]
+        Label -> its item effect v_i (logit scale).
+    participant_effects : Mapping[str, float]
+        Participant -> its effect u_p (logit scale).
     """
 
     scores: pd.DataFrame
