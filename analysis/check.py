@@ -44,7 +44,20 @@ def _finite(x: Any) -> float | None:
 
 
 def baseline_from_evaluation(evaluation, *, model_sha256: str | None = None) -> dict[str, Any]:
-    """The baseline record of an evaluation."""
+    """The baseline record of an evaluation.
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The evaluation (:func:`analysis.model_eval.evaluate_model`).
+    model_sha256 : str or None, optional
+        Hex sha256 of the model file, recorded as is.
+
+    Returns
+    -------
+    dict
+        The JSON-able baseline: format, version, provenance, settings and the AMSE/ACC figures.
+    """
     d = evaluation.to_dict()
     return {
         "format": BASELINE_FORMAT,
@@ -70,7 +83,24 @@ def baseline_from_evaluation(evaluation, *, model_sha256: str | None = None) -> 
 
 
 def load_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read and check a baseline file."""
+    """Read and check a baseline file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The baseline JSON file.
+
+    Returns
+    -------
+    dict
+        The baseline record.
+
+    Raises
+    ------
+    AnalysisError
+        If the file is missing, not JSON, of another format or version, lacks a field, or its
+        AMSE/ACC are not numbers.
+    """
     path = Path(path)
     if not path.is_file():
         raise AnalysisError(f"baseline {path} does not exist (create it with --update-baseline)")
@@ -103,8 +133,23 @@ def load_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def write_baseline(path: str | os.PathLike[str], baseline: dict[str, Any]) -> Path:
-    """Write a baseline atomically; its model and corpus paths are recorded relative to the
-    baseline's folder (or to the reference-data folder), so that it means the same elsewhere."""
+    """Write a baseline atomically, with portable model and corpus paths.
+
+    Its model and corpus paths are recorded relative to the baseline's folder (or to the
+    reference-data folder), so that it means the same elsewhere.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The baseline JSON file to write.
+    baseline : dict
+        The record (:func:`baseline_from_evaluation`); not modified.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     from avhead.data import portable_path
 
     path = Path(path)
@@ -118,7 +163,23 @@ def write_baseline(path: str | os.PathLike[str], baseline: dict[str, Any]) -> Pa
 
 @dataclass(frozen=True)
 class CheckRow:
-    """One compared value."""
+    """One compared value.
+
+    Parameters
+    ----------
+    metric : str
+        ``"AMSE"`` or ``"ACC"``.
+    parameter : str
+        A visual parameter or ``"overall"``.
+    baseline : float or None
+        The baseline's value (None: not recorded or not finite).
+    current : float or None
+        The evaluation's value (None: undefined).
+    tolerance : float or None
+        Allowed worsening; None: shown, not enforced.
+    status : str
+        ``"ok"``, ``"REGRESSION"``, ``"improved"``, ``"new"`` or ``"undefined"``.
+    """
 
     metric: str  # "AMSE" or "ACC"
     parameter: str  # a visual parameter or "overall"
@@ -136,7 +197,15 @@ class CheckRow:
 
 @dataclass(frozen=True)
 class CheckResult:
-    """The comparison of an evaluation with a baseline."""
+    """The comparison of an evaluation with a baseline.
+
+    Parameters
+    ----------
+    rows : tuple of CheckRow
+        Every compared value: overall, then per parameter, for AMSE and ACC.
+    settings : dict
+        The evaluation's settings (split, method, ...) and its sizes.
+    """
 
     rows: tuple[CheckRow, ...]
     settings: dict[str, Any]
@@ -188,6 +257,22 @@ def compare(
     parameter_tolerance: float | None = None,
 ) -> CheckResult:
     """Compare an evaluation with a baseline (see the module docstring).
+
+    Parameters
+    ----------
+    evaluation : ModelEvaluation
+        The current evaluation.
+    baseline : dict
+        A baseline record (:func:`load_baseline`).
+    tolerance : float, optional
+        Allowed worsening of the overall AMSE and ACC (default 0.01).
+    parameter_tolerance : float or None, optional
+        Allowed worsening per parameter; None: per-parameter values are shown, not enforced.
+
+    Returns
+    -------
+    CheckResult
+        The compared values and their status.
 
     Raises
     ------

@@ -78,6 +78,24 @@ _NAMES = {
 
 @dataclass(frozen=True)
 class ThresholdAnalysis:
+    """Psychometric fits, thresholds and visual benefit of a set of responses.
+
+    Parameters
+    ----------
+    responses : Responses
+        The validated responses.
+    fits : ConditionFits
+        Pooled and per-participant fits and the visual benefit.
+    adaptive : bool
+        Whether the design is adaptive (SNRs differ between participants or conditions).
+    tracks : pandas.DataFrame
+        :func:`analysis.psychometric.tracks` for an adaptive design, else empty.
+    settings : dict, optional
+        ``target, n_boot, confidence, seed, engine`` of the analysis.
+    seconds : float, optional
+        Time the analysis took, in seconds.
+    """
+
     responses: Responses
     fits: ConditionFits
     adaptive: bool
@@ -87,7 +105,19 @@ class ThresholdAnalysis:
 
 
 def protocol_target(manifest) -> float | None:
-    """The ``[adaptive] target`` of the protocol inside a manifest (None when there is none)."""
+    """The ``[adaptive] target`` of the protocol inside a manifest (None when there is none).
+
+    Parameters
+    ----------
+    manifest : Manifest or None
+        A stimulus manifest (:func:`analysis.manifest.load_manifest`).
+
+    Returns
+    -------
+    float or None
+        The target (0.7071 when the table omits it); None when the protocol text is absent,
+        not TOML, not adaptive, or its target is not a number.
+    """
     text = getattr(manifest, "protocol_text", None) if manifest is not None else None
     if not text:
         return None
@@ -111,7 +141,33 @@ def analyse_thresholds(
     seed: int = 0,
     engine: str = "ml",
 ) -> ThresholdAnalysis:
-    """Fit every condition (pooled and per participant) and compute the visual benefit."""
+    """Fit every condition (pooled and per participant) and compute the visual benefit.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    target : float, optional
+        Proportion correct of the thresholds, between the guess rate and 1 (default 0.7071).
+    n_boot : int, optional
+        Parametric-bootstrap data sets per fit (default 400).
+    confidence : float, optional
+        Level of the intervals (default 0.95).
+    seed : int, optional
+        Seed of the bootstraps (default 0).
+    engine : {"ml", "psignifit"}, optional
+        Engine of the pooled fits (default ``"ml"``).
+
+    Returns
+    -------
+    ThresholdAnalysis
+        The fits, the design kind and (adaptive) the tracks.
+
+    Raises
+    ------
+    AnalysisError
+        If ``target`` is out of range, no trial has a finite SNR, or ``engine`` is unknown.
+    """
     start = time.perf_counter()
     guess = 1.0 / len(responses.labels.labels)
     if not guess < target < 1.0:
@@ -146,7 +202,19 @@ def _interval(lo: float, hi: float, digits: int = 1) -> str:
 
 
 def threshold_display(fits: ConditionFits) -> pd.DataFrame:
-    """The threshold table as shown (strings with intervals), one row per condition."""
+    """The threshold table as shown (strings with intervals), one row per condition.
+
+    Parameters
+    ----------
+    fits : ConditionFits
+        The fits.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``condition`` (display names); text columns for the thresholds, slope and lapse
+        with their intervals, the participants' mean threshold, deviance p and trials.
+    """
     t = fits.threshold_table()
     rows = []
     for r in t.itertuples():
@@ -170,6 +238,19 @@ def threshold_display(fits: ConditionFits) -> pd.DataFrame:
 
 
 def benefit_display(fits: ConditionFits) -> pd.DataFrame:
+    """The visual-benefit table as shown (strings with intervals), one row per contrast.
+
+    Parameters
+    ----------
+    fits : ConditionFits
+        The fits.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``visual benefit`` (the contrast); text columns mean, interval, sd over
+        participants and participants.
+    """
     rows = []
     for r in fits.benefit.itertuples():
         is_ratio = r.contrast.startswith("ratio")
@@ -190,6 +271,15 @@ def threshold_section(report, analysis: ThresholdAnalysis, *, with_figure: bool 
     """Add the threshold tables, files and (``with_figure``) Fig. 6 and the tracks to ``report``.
 
     ``report`` is an :class:`analysis.report_builder.ReportBuilder`.
+
+    Parameters
+    ----------
+    report : ReportBuilder
+        The report being built (files are written to its folder).
+    analysis : ThresholdAnalysis
+        The result of :func:`analyse_thresholds`.
+    with_figure : bool, optional
+        Add the fitted psychometric functions figure (default True).
     """
     from analysis import figures
 
@@ -272,7 +362,27 @@ def write_threshold_report(
     *,
     input_path: str | os.PathLike[str] | None = None,
 ) -> Path:
-    """The report folder of an adaptive design (atomically)."""
+    """The report folder of an adaptive design (atomically).
+
+    Parameters
+    ----------
+    analysis : ThresholdAnalysis
+        The result of :func:`analyse_thresholds`.
+    out_dir : str or os.PathLike
+        The report folder, created or replaced (only a folder this function wrote).
+    input_path : str, os.PathLike or None, optional
+        The responses file, whose sha256 is recorded in ``report.json``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``out_dir`` is a file or a non-empty folder without ``report.json``.
+    """
     import hashlib
 
     from analysis.report_builder import ReportBuilder
