@@ -61,7 +61,19 @@ _N_MFCC_DEFAULT = 11
 
 @dataclass(frozen=True, order=True)
 class SweepPoint:
-    """One combination of hyper-parameters."""
+    """One combination of hyper-parameters.
+
+    Parameters
+    ----------
+    n_states : int
+        HMM states N.
+    n_mixtures : int
+        Gaussians per state M.
+    context : int
+        Audio context frames on each side of the current one.
+    covariance : str, optional
+        Covariance type of the Gaussians (default ``"full"``).
+    """
 
     n_states: int
     n_mixtures: int
@@ -96,7 +108,29 @@ def sweep_grid(
     contexts: Iterable[int],
     covariances: Iterable[str] = ("full",),
 ) -> list[SweepPoint]:
-    """Every combination of the given values (duplicates removed), sorted."""
+    """Every combination of the given values (duplicates removed), sorted.
+
+    Parameters
+    ----------
+    states : iterable of int
+        Numbers of states (>= 1).
+    mixtures : iterable of int
+        Numbers of Gaussians per state (>= 1).
+    contexts : iterable of int
+        Context widths (>= 0).
+    covariances : iterable of str, optional
+        Covariance types (default ``("full",)``).
+
+    Returns
+    -------
+    list of SweepPoint
+        The grid, sorted.
+
+    Raises
+    ------
+    ConfigError
+        If a list is empty, a value is not an integer in range, or a covariance is unknown.
+    """
     states = _positive_ints("states", states, minimum=1)
     mixtures = _positive_ints("mixtures", mixtures, minimum=1)
     contexts = _positive_ints("context", contexts, minimum=0)
@@ -115,7 +149,30 @@ def sweep_grid(
 
 @dataclass(frozen=True)
 class SweepSettings:
-    """What every combination shares: methods evaluated, EM settings, seeds, splits."""
+    """What every combination shares: methods evaluated, EM settings, seeds, splits.
+
+    Parameters
+    ----------
+    methods : tuple of str, optional
+        Conversion methods evaluated on every model (default hmmi, mmse, viterbi).
+    init : str, optional
+        Initialisation of the HMM inversion (default ``"conditional"``).
+    n_iter : int, optional
+        Most EM iterations (default 30).
+    tol : float, optional
+        EM convergence tolerance (default 1e-4).
+    covariance_floor : float, optional
+        Floor of the covariances, as in :class:`~avhead.training.TrainingSettings`.
+    random_state : int, optional
+        Seed of training and conversion (default 0).
+    train_split, test_split : str, optional
+        Corpus splits trained and evaluated on (default ``"train"``, ``"test"``).
+
+    Raises
+    ------
+    ConfigError
+        If a method is unknown or repeated, or another setting is invalid.
+    """
 
     methods: tuple[str, ...] = ("hmmi", "mmse", "viterbi")
     init: str = "conditional"
@@ -197,6 +254,23 @@ def run_point(
 
     An :class:`~avhead.errors.AvheadError` (e.g. too few frames for N·M Gaussians) gives a
     record with ``status = "failed"`` and the message instead of raising.
+
+    Parameters
+    ----------
+    corpus_path : str
+        The corpus folder.
+    point : SweepPoint
+        The combination.
+    settings : SweepSettings
+        The shared settings.
+    model_path : str or None, optional
+        Save the trained model there; None: not saved.
+
+    Returns
+    -------
+    dict
+        Strict-JSON record: ``point, key, host, status``, training and held-out figures and
+        ``methods`` (AMSE/ACC per method), or ``error``; ``seconds``.
     """
     import platform
 
@@ -270,7 +344,31 @@ def _finite(value: Any) -> Any:
 
 @dataclass(frozen=True)
 class SweepReport:
-    """What a :func:`run_sweep` call did."""
+    """What a :func:`run_sweep` call did.
+
+    Parameters
+    ----------
+    output : pathlib.Path
+        The sweep folder.
+    n_points : int
+        Combinations of the sweep.
+    n_new : int
+        Combinations run by this call.
+    n_skipped : int
+        Combinations already done.
+    failed : dict of str to str
+        Key -> error message of each combination that failed.
+    elapsed_s : float
+        Wall time of the call, in seconds.
+    table : pathlib.Path
+        The results table (``results.csv``).
+    heatmap : pathlib.Path or None
+        The heatmap, None when no combination succeeded.
+    scheduler : str
+        The Dask scheduler used.
+    extra : dict, optional
+        Further fields.
+    """
 
     output: Path
     n_points: int
@@ -344,7 +442,23 @@ def _check_output(
 
 
 def load_results(output: str | Path) -> list[dict[str, Any]]:
-    """Every finished and failed combination recorded in ``output/points/``."""
+    """Every finished and failed combination recorded in ``output/points/``.
+
+    Parameters
+    ----------
+    output : str or pathlib.Path
+        The sweep folder.
+
+    Returns
+    -------
+    list of dict
+        The records (:func:`run_point`), by file name; empty when there is none.
+
+    Raises
+    ------
+    AnalysisError
+        If a record cannot be read.
+    """
     folder = Path(output) / "points"
     records = []
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
@@ -356,7 +470,23 @@ def load_results(output: str | Path) -> list[dict[str, Any]]:
 
 
 def local_cluster(n_workers: int | None = None):
-    """A :class:`distributed.LocalCluster` on 127.0.0.1: one single-threaded process per core."""
+    """A :class:`distributed.LocalCluster` on 127.0.0.1: one single-threaded process per core.
+
+    Parameters
+    ----------
+    n_workers : int or None, optional
+        Worker processes; None: the default number of jobs (the cores).
+
+    Returns
+    -------
+    distributed.LocalCluster
+        The running cluster (close it when done).
+
+    Raises
+    ------
+    ConfigError
+        If ``n_workers`` is not a positive integer.
+    """
     from distributed import LocalCluster
 
     from avhead.corpus.build import default_jobs
@@ -411,13 +541,33 @@ def run_sweep(
     output : path
         The sweep folder (see the module docstring).
     settings : SweepSettings, optional
+        The shared settings (default :class:`SweepSettings`).
     scheduler : str, optional
         Address of an existing Dask scheduler (``tcp://HOST:PORT``); default: a
         :func:`local_cluster` of ``n_workers`` processes started for this sweep.
+    n_workers : int, optional
+        Processes of the local cluster (default: the cores); unused with ``scheduler``.
     save_models : bool
         Keep every trained model in ``output/models/``.
+    connect_timeout : float, optional
+        Seconds to wait for ``scheduler`` (default 10).
     on_record : callable, optional
         Called with each finished record (after it is stored).
+
+    Returns
+    -------
+    SweepReport
+        Counts, failures and the table and heatmap files.
+
+    Raises
+    ------
+    ConfigError
+        If there is no point, or ``n_workers`` is invalid.
+    AnalysisError
+        If ``output`` holds something else or a sweep with another corpus or settings, or the
+        scheduler cannot be reached.
+    CorpusError
+        If the corpus cannot be opened or lacks a split.
     """
     from distributed import as_completed
 
