@@ -16,7 +16,22 @@ METRICS = ("amse", "acc", "amse_pooled", "acc_pooled", "seconds")
 
 
 def results_table(records: Sequence[dict[str, Any]], methods: Sequence[str]):
-    """One row per combination (a pandas DataFrame), sorted by covariance, N, M, t_c."""
+    """One row per combination (a pandas DataFrame), sorted by covariance, N, M, t_c.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        Sweep records (:func:`analysis.sweep.load_results`).
+    methods : sequence of str
+        Conversion methods whose scores become columns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``n_states, n_mixtures, context, covariance``, ``status``, training and
+        held-out figures, ``<method>_<metric>`` per method, sizes, ``total_seconds`` and
+        ``error``; empty when there is no record.
+    """
     import pandas as pd
 
     rows = []
@@ -64,6 +79,22 @@ def plot_heatmap(table, path: str | Path, *, methods: Sequence[str], title: str 
 
     Each metric has one colour scale for all its panels; the best cell of each panel is framed
     in red; a dash marks a combination that failed.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        :func:`results_table`'s table.
+    path : str or pathlib.Path
+        The image file to write.
+    methods : sequence of str
+        Methods shown, one column of panels each.
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     import matplotlib
 
