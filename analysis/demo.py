@@ -51,7 +51,37 @@ HEADS = ("lee-perry-smith", "ict-facekit")
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo builds. The defaults are the paper's configuration on all of GRID s1."""
+    """What the demo builds. The defaults are the paper's configuration on all of GRID s1.
+
+    Parameters
+    ----------
+    output : pathlib.Path
+        The demo folder (corpus, model, stimuli, responses, reports).
+    states, mixtures, context : int, optional
+        AV-HMM states N, Gaussians per state M and audio context t_c (default 28, 5, 3).
+    participants : int, optional
+        Simulated participants (default 20).
+    jobs : int, optional
+        Worker processes of the builds (default: the cores, at most 4).
+    protocol : pathlib.Path, optional
+        The experiment protocol (default the packaged ``grid-letters.toml``).
+    test_list : pathlib.Path or None, optional
+        Held-out utterance list of the corpus (default the packaged one).
+    clips : tuple of str or None, optional
+        Reduced runs: only these GRID clips (train and test); None keeps everything.
+    labels : tuple of str or None, optional
+        Reduced runs: restrict the protocol to these response labels.
+    snrs_db : tuple of float or None, optional
+        Reduced runs: restrict the protocol to these SNRs.
+    heads : tuple of str, optional
+        Reference heads animated (default both).
+    animation_size : str, optional
+        Frame size of the animations, ``"WxH"`` (default ``"640x480"``).
+    iterations : int or None, optional
+        Most EM iterations; None: the training default.
+    extra : dict, optional
+        Further options (``test``: held-out clips of a reduced run, ``quiet``).
+    """
 
     output: Path
     states: int = 28
@@ -249,7 +279,30 @@ def _reduced_protocol(config: DemoConfig, grid_root: Path | None, out: Path, mod
 
 
 def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict:
-    """Run every stage (skipping the ones already done); returns where everything is."""
+    """Run every stage (skipping the ones already done); returns where everything is.
+
+    Parameters
+    ----------
+    config : DemoConfig
+        What to build.
+    echo : callable, optional
+        Called with each progress line (default :func:`print`).
+
+    Returns
+    -------
+    dict
+        Output name (``"corpus"``, ``"model"``, ``"Table-1 report"``...) -> path (a list of
+        paths for the talking-head videos).
+
+    Raises
+    ------
+    ConfigError
+        If the protocol file is missing.
+    DataError
+        If the reference data is absent and cannot be fetched.
+    AvheadError
+        If a stage fails.
+    """
     from avhead.data import DATA_ENV, data_dir
 
     out = Path(config.output).resolve()
