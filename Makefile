@@ -9,10 +9,16 @@ STAMP := $(VENV)/.avhead-installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
+# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against;
+# the online experiment: npm (jsPsych from the npm registry), espeak-ng (the sound-check words),
+# chromium + chromium-driver (its browser tests, through Selenium).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
-	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	nodejs npm espeak-ng chromium chromium-driver
+# jsPsych 8 and its plugins, pinned by perceptual/web/package-lock.json (node_modules is not
+# committed; `avhead experiment web` also runs npm ci itself when they are missing).
+WEB_MODULES := perceptual/web/node_modules/.package-lock.json
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).
@@ -26,7 +32,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv bench clean
+.PHONY: all demo test check-model lint format deps venv web-deps bench clean
 
 all: test
 
@@ -40,7 +46,12 @@ $(STAMP): pyproject.toml | deps
 	$(PY) -m pip install --quiet -e '.[test]'
 	@touch $@
 
-venv: $(STAMP)
+venv: $(STAMP) $(WEB_MODULES)
+
+$(WEB_MODULES): perceptual/web/package.json perceptual/web/package-lock.json | deps
+	cd perceptual/web && npm ci --no-audit --no-fund --loglevel=error
+
+web-deps: $(WEB_MODULES)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
@@ -51,7 +62,7 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint
+test: lint $(WEB_MODULES)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory check-model
 

@@ -344,6 +344,27 @@ def _records(frame: pd.DataFrame) -> list[dict]:
     return json.loads(frame.to_json(orient="records", double_precision=15))
 
 
+def _timing_section(trials: pd.DataFrame, tmp: Path, files: list[str]) -> list[str]:
+    """Clip-onset distribution per mode (lab / online), when the responses carry it."""
+    from analysis import figures
+    from analysis.timing import clip_onset_summary, plot_clip_onsets
+
+    summary = clip_onset_summary(trials)
+    if summary.empty:
+        return []
+    atomic_write_text(tmp / "timing.csv", summary.to_csv(index=False, lineterminator="\n"))
+    figures.save_figure(plot_clip_onsets(trials), tmp / "timing", formats=("png",))
+    files += ["timing.csv", "timing.png"]
+    return [
+        "<h2>Presentation timing</h2>",
+        "<p class=\"note\">Delay from each trial's onset to its clip's first frame, ms: lab "
+        "sessions measured by the Qt player, online sessions by the browser "
+        "(<code>requestVideoFrameCallback</code>).</p>",
+        tables.to_html(summary.set_index("mode"), decimals=1, caption="Clip onset (ms)"),
+        _img(tmp / "timing.png", "clip onset distribution per mode"),
+    ]
+
+
 def write_response_report(
     analysis: ResponseAnalysis,
     out_dir: str | os.PathLike[str],
@@ -534,6 +555,7 @@ def write_response_report(
                 frame.index.name = "level, SNR"
                 body.append(tables.to_html(frame, decimals=3, caption=cap))
             body += confusion_html
+        body += _timing_section(trials, tmp, files)
         body.append("<h2>Items</h2>")
         items = analysis.items.copy()
         table = phonetic_table()

@@ -1,12 +1,12 @@
 """Reading and validating perceptual-test responses (a plain CSV or the GUI's SQLite store).
 
 One trial per row. Required columns: ``participant, condition, snr_db, stimulus_label, response``;
-optional: ``session, trial, rt_ms, token, stimulus_id, role, correct`` (the columns of the store's
-CSV export, see ``docs/formats.md``). Conditions are ``audio_only, natural, synthetic_audio,
-synthetic_true``. Rows whose ``role`` is ``practice`` are dropped; correctness is recomputed from
-the labels (a stored ``correct`` that disagrees is logged). Every problem raises
-:class:`~avhead.errors.AnalysisError` naming the file, the column and the row (CSV: the line
-number in the file, header = line 1).
+optional: ``session, trial, rt_ms, token, stimulus_id, role, correct, mode, clip_onset_ms`` (the
+columns of the store's CSV export, see ``docs/formats.md``). Conditions are ``audio_only,
+natural, synthetic_audio, synthetic_true``. Rows whose ``role`` is ``practice`` are dropped;
+correctness is recomputed from the labels (a stored ``correct`` that disagrees is logged). Every
+problem raises :class:`~avhead.errors.AnalysisError` naming the file, the column and the row (CSV:
+the line number in the file, header = line 1).
 """
 
 from __future__ import annotations
@@ -304,10 +304,10 @@ def responses_from_frame(
                 f"{_where(source, rows, column)}"
             )
 
-    for column in ("session", "token", "stimulus_id"):
+    for column in ("session", "token", "stimulus_id", "mode"):
         if column in frame.columns:
             out[column] = frame[column].astype("string").str.strip().fillna("").astype(str)
-    for column in ("trial", "rt_ms"):
+    for column in ("trial", "rt_ms", "clip_onset_ms"):
         if column in frame.columns:
             out[column] = _to_float(frame, column, where, source, allow_empty=True)
     if "token" in out.columns and (out["token"] != "").all():

@@ -1,11 +1,13 @@
 """Reading the GUI's response store (SQLite) by its documented schema, read-only.
 
 The store (``perceptual.store``, ``docs/experiment.md``) has the tables ``meta`` (``format`` =
-``avhead-responses``, ``version`` = 1), ``sessions`` (one per participant: protocol name and hash,
-response labels as a JSON list, ``kind`` human / simulated, status), ``trials`` (the planned
+``avhead-responses``, ``version`` = 1 or 2), ``sessions`` (one per participant: protocol name and
+hash, response labels as a JSON list, ``kind`` human / simulated, ``mode`` lab / online from
+version 2, status), ``trials`` (the planned
 trials: role, condition, snr_db, stimulus_id, stimulus_label, token) and ``responses`` (one per
-answered trial: response, correct, rt_ms). Analysis reads the file with :mod:`sqlite3` in
-read-only mode (``mode=ro``): it never writes to, locks or imports the GUI's code, so a report can
+answered trial: response, correct, rt_ms, clip_onset_ms). Analysis reads the file with
+:mod:`sqlite3` in read-only mode (``mode=ro``): it never writes to, locks or imports the GUI's
+code, so a report can
 be built while an experiment is running.
 """
 
@@ -23,12 +25,14 @@ from avhead.errors import AnalysisError
 __all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
 
 STORE_FORMAT = "avhead-responses"
-STORE_VERSION = "1"
+STORE_VERSION = "2"
+STORE_VERSIONS = ("1", "2")  # 2 added sessions.mode (lab / online) and the screening table
 KINDS = ("human", "simulated")
 
 _SQL = """
 SELECT s.participant, s.session, s.kind, t.trial, t.role, t.condition, t.snr_db,
-       t.stimulus_id, t.token, t.stimulus_label, r.response, r.correct, r.rt_ms
+       t.stimulus_id, t.token, t.stimulus_label, r.response, r.correct, r.rt_ms,
+       r.clip_onset_ms, {mode} AS mode
 FROM trials t
 JOIN sessions s ON s.session = t.session
 JOIN responses r ON r.session = t.session AND r.trial = t.trial
@@ -59,7 +63,8 @@ def read_store(
     Returns
     -------
     frame : DataFrame, the columns of :data:`analysis.responses.REQUIRED_COLUMNS` plus
-        ``session, trial, role, stimulus_id, token, correct, rt_ms``
+        ``session, trial, role, stimulus_id, token, correct, rt_ms, clip_onset_ms, mode``
+        (``mode``: ``lab`` or ``online``; ``lab`` for every session of a version-1 store)
     where : list of str, each row's name for error messages (``session S trial N``)
     labels : the sessions' response set (None when the store has no sessions)
 
@@ -84,18 +89,19 @@ def read_store(
             raise AnalysisError(
                 f"{path}: expected a store of format {STORE_FORMAT!r}, found {meta.get('format')!r}"
             )
-        if meta.get("version") != STORE_VERSION:
+        if meta.get("version") not in STORE_VERSIONS:
             raise AnalysisError(
                 f"{path}: response store version {meta.get('version')!r} is not supported "
-                f"(analysis reads version {STORE_VERSION})"
+                f"(analysis reads versions {', '.join(STORE_VERSIONS)})"
             )
+        mode = "s.mode" if meta.get("version") != "1" else "'lab'"
         try:
             sessions = pd.read_sql_query(
                 "SELECT session, participant, kind, protocol_name, protocol_sha256, "
                 "response_labels FROM sessions",
                 con,
             )
-            frame = pd.read_sql_query(_SQL, con)
+            frame = pd.read_sql_query(_SQL.format(mode=mode), con)
         except (sqlite3.Error, pd.errors.DatabaseError) as exc:
             raise AnalysisError(
                 f"{path}: the store's tables are not as documented ({exc})"

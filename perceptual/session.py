@@ -138,6 +138,7 @@ def start_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
 ) -> Session:
     """Create the session of ``participant`` or, with ``resume=True``, continue it.
 
@@ -166,6 +167,7 @@ def start_session(
             response_labels=response_labels,
             participant_info=participant_info,
             kind=kind,
+            mode=mode,
         )
         _log.info("participant %s: new session %s", participant, record.session)
         return Session(store, record)
@@ -233,6 +235,7 @@ def open_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
 ) -> Session:
     """:func:`start_session` for a :class:`~perceptual.protocol.Protocol` and a stimulus set.
 
@@ -257,4 +260,5 @@ def open_session(
         participant_info=participant_info,
         kind=kind,
         resume=resume,
+        mode=mode,
     )

@@ -15,6 +15,12 @@ Tables (``docs/experiment.md`` documents every column):
 ``responses``  one row per answered trial: response, correct, reaction time, trial onset, the
                measured clip onset and audio-video offset, timestamps, app version, protocol hash.
 ``events``     what happened around the trials: start, resume, breaks, interruption, completion.
+``screening``  online screening (headphone and sound checks) per participant, passed or
+               screened out; a screened-out participant has a row here and no session.
+
+Version 2 added ``sessions.mode`` (``lab`` for the Qt app and simulations, ``online`` for the
+browser) and the ``screening`` table; a version-1 file is upgraded in place when opened (one
+transaction, its sessions get ``mode = 'lab'``).
 
 The file is created readable and writable by its owner only (mode 0600; SQLite gives its ``-wal``
 and ``-shm`` files the same mode). Participants are identified by pseudonymous ids only
@@ -55,7 +61,8 @@ __all__ = [
 ]
 
 FORMAT = "avhead-responses"
-VERSION = 1
+VERSION = 2
+MODES = ("lab", "online")
 STATUSES = ("running", "interrupted", "completed")
 KINDS = ("human", "simulated")
 INPUTS = ("mouse", "key", "simulated")
@@ -65,7 +72,8 @@ _log = logging.getLogger(__name__)
 _PARTICIPANT_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,31}")
 _ID_ALPHABET = "0123456789ABCDEFGHJKMNPQRSTVWXYZ"  # Crockford base32: no I, L, O, U
 
-_SCHEMA = """
+_SCHEMA = (
+    """
 CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -86,7 +94,8 @@ CREATE TABLE sessions (
     n_trials         INTEGER NOT NULL,
     created_utc      TEXT NOT NULL,
     status           TEXT NOT NULL CHECK (status IN ('running', 'interrupted', 'completed')),
-    ended_utc        TEXT
+    ended_utc        TEXT,
+    mode             TEXT NOT NULL DEFAULT 'lab' CHECK (mode IN ('lab', 'online'))
 );
 CREATE TABLE trials (
     session        TEXT NOT NULL REFERENCES sessions (session),
@@ -130,6 +139,22 @@ CREATE TABLE events (
     detail  TEXT NOT NULL DEFAULT ''
 );
 """
+    + ""
+)
+
+_SCREENING_SCHEMA = """
+CREATE TABLE IF NOT EXISTS screening (
+    participant      TEXT PRIMARY KEY,
+    mode             TEXT NOT NULL CHECK (mode IN ('lab', 'online')),
+    passed           INTEGER NOT NULL CHECK (passed IN (0, 1)),
+    result           TEXT NOT NULL,
+    participant_info TEXT NOT NULL,
+    environment      TEXT NOT NULL,
+    protocol_sha256  TEXT NOT NULL,
+    stimuli_sha256   TEXT NOT NULL,
+    t_utc            TEXT NOT NULL
+);
+"""
 
 #: Columns of :meth:`ResponseStore.to_dataframe` and the CSV export, in order (PsychoPy-like:
 #: ``participant``, ``session``, ``date``, ``expName``, ``trials.thisN``, ``resp.keys``,
@@ -164,6 +189,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "av_offset_ms",
     "response_utc",
     "kind",
+    "mode",
 )
 
 
@@ -187,6 +213,7 @@ class SessionRecord:
     created_utc: str
     status: str
     ended_utc: str | None
+    mode: str = "lab"
 
 
 @dataclass(frozen=True)
@@ -325,7 +352,9 @@ class ResponseStore:
             f"INSERT INTO meta (key, value) VALUES ({_sql_text(k)}, {_sql_text(v)});"
             for k, v in meta
         )
-        self._con.executescript("BEGIN IMMEDIATE;" + _SCHEMA + inserts + "COMMIT;")
+        self._con.executescript(
+            "BEGIN IMMEDIATE;" + _SCHEMA + _SCREENING_SCHEMA + inserts + "COMMIT;"
+        )
 
     def _check_format(self) -> None:
         try:
@@ -338,11 +367,25 @@ class ResponseStore:
             raise StoreError(
                 f"{self.path}: expected format {FORMAT!r}, found {meta.get('format')!r}"
             )
-        if meta.get("version") != str(VERSION):
+        if meta.get("version") == "1":
+            self._upgrade_from_1()
+        elif meta.get("version") != str(VERSION):
             raise StoreError(
                 f"{self.path}: response store version {meta.get('version')} is not supported "
-                f"(this avhead reads version {VERSION})"
+                f"(this avhead reads versions 1 and {VERSION})"
             )
+
+    def _upgrade_from_1(self) -> None:
+        """Version 1 -> 2 in one transaction: ``sessions.mode`` (all 'lab') and ``screening``."""
+        _log.info("response store %s: upgrading from version 1 to %d", self.path, VERSION)
+        self._con.executescript(
+            "BEGIN IMMEDIATE;"
+            "ALTER TABLE sessions ADD COLUMN mode TEXT NOT NULL DEFAULT 'lab' "
+            "CHECK (mode IN ('lab', 'online'));"
+            + _SCREENING_SCHEMA
+            + f"UPDATE meta SET value = '{VERSION}' WHERE key = 'version';"
+            "COMMIT;"
+        )
 
     # -- sessions -------------------------------------------------------------------------------
 
@@ -360,14 +403,20 @@ class ResponseStore:
         response_labels: Sequence[str],
         participant_info: Mapping[str, Any] | None = None,
         kind: str = "human",
+        mode: str = "lab",
+        created_utc: str | None = None,
     ) -> SessionRecord:
         """Create a session with its planned trial list (one transaction).
 
+        ``mode`` is ``"lab"`` (the Qt app, simulations) or ``"online"`` (the browser);
+        ``created_utc`` defaults to now (an import gives the browser's start time).
         Raises :class:`StoreError` when ``participant`` already has a session in this store.
         """
         validate_participant_id(participant)
         if kind not in KINDS:
             raise StoreError(f"session kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        if mode not in MODES:
+            raise StoreError(f"session mode must be one of {', '.join(MODES)}, got {mode!r}")
         if not trials:
             raise StoreError("cannot create a session with an empty trial list")
         labels = tuple(str(x) for x in response_labels)
@@ -386,11 +435,14 @@ class ResponseStore:
                 f"{existing.status})"
             )
         session = "s-" + secrets.token_hex(6)
-        now = utc_now()
+        now = created_utc or utc_now()
         info = dict(participant_info or {})
         with self._transaction() as con:
             con.execute(
-                "INSERT INTO sessions VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                "INSERT INTO sessions (session, participant, kind, protocol_name, protocol_sha256, "
+                "stimuli_sha256, stimuli_path, seed, randomisation, response_labels, "
+                "participant_info, app_version, n_trials, created_utc, status, ended_utc, mode) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     session,
                     participant,
@@ -408,6 +460,7 @@ class ResponseStore:
                     now,
                     "running",
                     None,
+                    mode,
                 ),
             )
             con.executemany(
@@ -616,6 +669,65 @@ class ResponseStore:
             ) from exc
         return values
 
+    # -- screening (online) ---------------------------------------------------------------------
+
+    def record_screening(
+        self,
+        participant: str,
+        *,
+        passed: bool,
+        result: Mapping[str, Any],
+        protocol_sha256: str,
+        stimuli_sha256: str,
+        participant_info: Mapping[str, Any] | None = None,
+        environment: Mapping[str, Any] | None = None,
+        mode: str = "online",
+        t_utc: str | None = None,
+    ) -> None:
+        """Store a participant's screening outcome (one durable transaction).
+
+        Raises :class:`StoreError` when the participant was already screened.
+        """
+        validate_participant_id(participant)
+        if mode not in MODES:
+            raise StoreError(f"screening mode must be one of {', '.join(MODES)}, got {mode!r}")
+        try:
+            self._con.execute(
+                "INSERT INTO screening VALUES (?,?,?,?,?,?,?,?,?)",
+                (
+                    participant,
+                    mode,
+                    int(bool(passed)),
+                    json.dumps(dict(result), sort_keys=True),
+                    json.dumps(dict(participant_info or {}), sort_keys=True, ensure_ascii=False),
+                    json.dumps(dict(environment or {}), sort_keys=True, ensure_ascii=False),
+                    protocol_sha256,
+                    stimuli_sha256,
+                    t_utc or utc_now(),
+                ),
+            )
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(
+                f"participant {participant} has already been screened in {self.path} ({exc})"
+            ) from exc
+
+    def screening(self, participant: str) -> dict[str, Any] | None:
+        """The screening row of ``participant`` (``passed`` as bool, JSON fields decoded)."""
+        row = self._con.execute(
+            "SELECT * FROM screening WHERE participant = ?", (participant,)
+        ).fetchone()
+        if row is None:
+            return None
+        out = dict(row)
+        out["passed"] = bool(out["passed"])
+        for key in ("result", "participant_info", "environment"):
+            out[key] = json.loads(out[key])
+        return out
+
+    def screenings(self) -> list[dict[str, Any]]:
+        rows = self._con.execute("SELECT participant FROM screening ORDER BY t_utc, participant")
+        return [self.screening(r[0]) for r in rows.fetchall()]
+
     # -- export ---------------------------------------------------------------------------------
 
     def to_dataframe(self, *, include_practice: bool = True, include_unanswered: bool = False):
@@ -635,7 +747,8 @@ class ResponseStore:
                    t.condition, t.snr_db, t.stimulus_id, t.stimulus_file, t.token,
                    t.stimulus_label, r.response, r.response AS "resp.keys", r.correct,
                    r.correct AS "resp.corr", r.rt_ms, r.rt_ms / 1000.0 AS "resp.rt", r.input,
-                   r.trial_onset_utc, r.clip_onset_ms, r.av_offset_ms, r.response_utc, s.kind
+                   r.trial_onset_utc, r.clip_onset_ms, r.av_offset_ms, r.response_utc, s.kind,
+                   s.mode
             FROM trials t JOIN sessions s ON s.session = t.session
             {join} responses r ON r.session = t.session AND r.trial = t.trial
             {where}
@@ -692,4 +805,5 @@ def _session_record(row: sqlite3.Row) -> SessionRecord:
         created_utc=row["created_utc"],
         status=row["status"],
         ended_utc=row["ended_utc"],
+        mode=row["mode"],
     )

@@ -11,7 +11,11 @@ fi
 missing=()
 for pkg in "${packages[@]}"; do
   status=$(dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null || true)
-  [[ "$status" == "install ok installed" ]] || missing+=("$pkg")
+  [[ "$status" == "install ok installed" ]] && continue
+  # a tool installed another way (npm bundled with NodeSource's nodejs) counts as present:
+  # installing Debian's package over it would conflict
+  [[ "$pkg" == "npm" ]] && command -v npm >/dev/null 2>&1 && continue
+  missing+=("$pkg")
 done
 [[ ${#missing[@]} -eq 0 ]] && exit 0
 if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then

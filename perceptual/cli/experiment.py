@@ -1,4 +1,4 @@
-"""``avhead experiment run|simulate|export``: run a session, simulate participants, export CSV."""
+"""``avhead experiment run|simulate|export|web|serve|import``: the test, in the lab and online."""
 
 from __future__ import annotations
 
@@ -94,11 +94,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--include-unanswered", action="store_true", help="also planned trials not answered"
     )
     p_exp.set_defaults(func=run)
+
+    from perceptual.cli.experiment_web import add_parsers
+
+    add_parsers(sub, common_options)
     return parser
 
 
 def run(args: argparse.Namespace) -> int | None:
-    action = {"run": _run, "simulate": _simulate, "export": _export}[args.experiment_command]
+    from perceptual.cli.experiment_web import ACTIONS
+
+    actions = {"run": _run, "simulate": _simulate, "export": _export, **ACTIONS}
+    action = actions[args.experiment_command]
     return action(args)
 
 

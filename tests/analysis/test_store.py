@@ -191,8 +191,8 @@ def test_not_a_store(tmp_path):
 
 
 def test_wrong_version(tmp_path, small):
-    with pytest.raises(AnalysisError, match="version '2' is not supported"):
-        load_responses(make_store(tmp_path / "r.sqlite", small, version="2"))
+    with pytest.raises(AnalysisError, match="version '3' is not supported"):
+        load_responses(make_store(tmp_path / "r.sqlite", small, version="3"))
 
 
 def test_mixed_kinds(tmp_path, small):
