@@ -9,21 +9,18 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import shutil
 import subprocess
 import sys
 import threading
-import time
 from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
 
+from perceptual.web.autopilot import CHROMEDRIVER, CHROMIUM
 from tests.perceptual.experiment_helpers import make_stimulus_set
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMEDRIVER = "/usr/bin/chromedriver"
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -89,67 +86,3 @@ def static_host(site: Path):
     finally:
         server.shutdown()
         server.server_close()
-
-
-@contextlib.contextmanager
-def chromium(download_dir: Path | None = None):
-    """Headless Chromium with a 1280x720 viewport and autoplay allowed."""
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--window-size=1280,900", "--autoplay-policy=no-user-gesture-required",
-                "--mute-audio", "--hide-scrollbars"):  # fmt: skip
-        opts.add_argument(arg)
-    if download_dir is not None:
-        opts.add_experimental_option(
-            "prefs",
-            {
-                "download.default_directory": str(download_dir),
-                "download.prompt_for_download": False,
-            },
-        )
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(options=opts, service=Service(CHROMEDRIVER))
-    try:
-        driver.execute_cdp_cmd(
-            "Emulation.setDeviceMetricsOverride",
-            {"width": 1280, "height": 720, "deviceScaleFactor": 1, "mobile": False},
-        )
-        if download_dir is not None:
-            driver.execute_cdp_cmd(
-                "Browser.setDownloadBehavior",
-                {"behavior": "allow", "downloadPath": str(download_dir)},
-            )
-        yield driver
-    finally:
-        driver.quit()
-
-
-def wait_for(driver, css: str, timeout: float = 20.0, *, enabled: bool = False):
-    """The first element matching ``css`` once it is displayed (and enabled)."""
-    from selenium.webdriver.common.by import By
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        for element in driver.find_elements(By.CSS_SELECTOR, css):
-            with contextlib.suppress(Exception):
-                if element.is_displayed() and (not enabled or element.is_enabled()):
-                    return element
-        time.sleep(0.03)
-    logs = "; ".join(e["message"] for e in driver.get_log("browser"))[-2000:]
-    body = driver.find_element(By.TAG_NAME, "body").text[:500]
-    raise AssertionError(f"timed out waiting for {css!r}; page: {body!r}; console: {logs}")
-
-
-def shoot(driver, folder: Path | None, name: str) -> None:
-    if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
-        driver.save_screenshot(str(folder / f"online-{name}-1280x720.png"))
-
-
-def copy_if_missing(src: Path, dst: Path) -> None:
-    if not dst.exists():
-        shutil.copytree(src, dst)
