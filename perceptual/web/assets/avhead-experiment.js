@@ -150,7 +150,9 @@
         }
         return `<label for="${id}">${esc(f.label)}${f.required ? "" : " (optional)"}</label>${input}`;
       }).join("");
-      const preset = params.get("participant") || params.get("PROLIFIC_PID") || "";
+      const jq = (window.jatos && jatos.urlQueryParameters) || {};
+      const preset = params.get("participant") || params.get("PROLIFIC_PID") || jq.participant ||
+        jq.PROLIFIC_PID || "";
       display.innerHTML = `<div class="av-page" id="av-participant"><h1>New participant</h1>
         <p>Your participant code is pseudonymous: do not enter your name or e-mail address.</p>
         <form class="av-form" id="av-form" autocomplete="off">
@@ -596,5 +598,9 @@
     await jsPsych.run(timeline);
   }
 
-  window.addEventListener("load", () => { main(); });
+  // Under JATOS, start once jatos.js is ready (its URL parameters, submitResultData).
+  window.addEventListener("load", () => {
+    if (window.jatos && typeof jatos.onLoad === "function") jatos.onLoad(() => { main(); });
+    else main();
+  });
 })();
