@@ -373,6 +373,12 @@
     }
   }
 
+  // Buttons as large as the window allows (the Qt app's fonts follow its size too).
+  function cellHeight(G) {
+    const rows = G.cells.length + (G.is_grid ? 1 : 0);
+    return Math.max(36, Math.min(90, Math.floor((window.innerHeight - 280) / rows) - 8));
+  }
+
   function responseHtml(G, prog, done, total) {
     const cols = G.is_grid ? G.columns.length + 1 : Math.max(...G.cells.map((r) => r.length));
     let cells = "";
@@ -388,7 +394,7 @@
     });
     return `<div class="av-response" id="av-response"><div class="av-prompt">${esc(G.prompt)}</div>
       <div class="av-hint">${esc(G.hint)}</div>
-      <div class="av-grid" style="grid-template-columns: repeat(${cols}, auto)">${cells}</div>
+      <div class="av-grid" style="grid-template-columns: repeat(${cols}, auto); --av-h: ${cellHeight(G)}px">${cells}</div>
       <div class="av-feedback" id="av-feedback"></div><div class="av-saving" id="av-saving"></div>
       <div class="av-progress-text">${esc(prog)}</div>
       <div class="av-bar"><div style="width:${total ? (100 * done / total).toFixed(1) : 0}%"></div></div></div>`;
