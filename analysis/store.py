@@ -19,15 +19,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.phonetics import LabelSet
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
+from perceptual.phonetics import LabelSet
+from perceptual.vocabulary import KINDS, STORE_FORMAT, STORE_READABLE_VERSIONS, STORE_VERSION
 
 __all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
 
-STORE_FORMAT = "avhead-responses"
-STORE_VERSION = "2"
-STORE_VERSIONS = ("1", "2")  # 2 added sessions.mode (lab / online) and the screening table
-KINDS = ("human", "simulated")
 
 _SQL = """
 SELECT s.participant, s.session, s.kind, t.trial, t.role, t.condition, t.snr_db,
@@ -89,10 +86,10 @@ def read_store(
             raise AnalysisError(
                 f"{path}: expected a store of format {STORE_FORMAT!r}, found {meta.get('format')!r}"
             )
-        if meta.get("version") not in STORE_VERSIONS:
+        if meta.get("version") not in {str(v) for v in STORE_READABLE_VERSIONS}:
             raise AnalysisError(
                 f"{path}: response store version {meta.get('version')!r} is not supported "
-                f"(analysis reads versions {', '.join(STORE_VERSIONS)})"
+                f"(analysis reads versions {', '.join(map(str, STORE_READABLE_VERSIONS))})"
             )
         mode = "s.mode" if meta.get("version") != "1" else "'lab'"
         try:

@@ -45,8 +45,9 @@ from typing import Any
 
 from avhead import __version__
 from avhead._atomic import atomic_path
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from perceptual.trials import Trial
+from perceptual.vocabulary import KINDS, MODES, STORE_FORMAT, STORE_VERSION
 
 __all__ = [
     "ResponseStore",
@@ -60,11 +61,8 @@ __all__ = [
     "read_responses",
 ]
 
-FORMAT = "avhead-responses"
-VERSION = 2
-MODES = ("lab", "online")
 STATUSES = ("running", "interrupted", "completed")
-KINDS = ("human", "simulated")
+FORMAT, VERSION = STORE_FORMAT, STORE_VERSION
 INPUTS = ("mouse", "key", "simulated")
 
 _log = logging.getLogger(__name__)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 
 __all__ = ["read_jspsych", "import_jspsych"]
 

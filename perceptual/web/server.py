@@ -34,7 +34,8 @@ from typing import Any
 from urllib.parse import unquote, urlsplit
 
 from avhead import __version__
-from avhead.errors import AvheadError, ConfigError, StoreError
+from avhead.errors import AvheadError, ConfigError
+from perceptual.errors import StoreError
 
 __all__ = ["SiteApp", "ApiError", "make_server", "serve"]
 

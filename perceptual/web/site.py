@@ -34,7 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from avhead import __version__
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import ConfigError
+from perceptual.errors import StimulusError
 
 __all__ = [
     "SITE_FORMAT",

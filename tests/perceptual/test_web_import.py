@@ -15,7 +15,7 @@ import sys
 
 import pytest
 
-from avhead.errors import StoreError
+from perceptual.errors import StoreError
 from tests.perceptual.web_helpers import REPO, tiny_set
 
 
