@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from avhead.errors import ConfigError, StimulusError
+from avhead.errors import ConfigError
+from perceptual.errors import StimulusError
 
 __all__ = [
     "HEADPHONE_TEST",
