@@ -7,16 +7,16 @@ experiment only moves to the next trial after that.
 
 Tables (``docs/experiment.md`` documents every column):
 
-``meta``       key/value: ``format`` (``avhead-responses``), ``version``, ``created_utc``.
-``sessions``   one row per participant: the pseudonymous id, the protocol's name and sha256, the
-               stimulus manifest's sha256, the order seed, the response labels, the participant
-               dialog's fields, the app version, the status (running / interrupted / completed).
-``trials``     the planned trial list of each session, written once when it starts.
-``responses``  one row per answered trial: response, correct, reaction time, trial onset, the
-               measured clip onset and audio-video offset, timestamps, app version, protocol hash.
-``events``     what happened around the trials: start, resume, breaks, interruption, completion.
-``screening``  online screening (headphone and sound checks) per participant, passed or
-               screened out; a screened-out participant has a row here and no session.
+- ``meta``: key/value: ``format`` (``avhead-responses``), ``version``, ``created_utc``.
+- ``sessions``: one row per participant: the pseudonymous id, the protocol's name and sha256, the
+  stimulus manifest's sha256, the order seed, the response labels, the participant dialog's
+  fields, the app version, the status (running / interrupted / completed).
+- ``trials``: the planned trial list of each session, written once when it starts.
+- ``responses``: one row per answered trial: response, correct, reaction time, trial onset, the
+  measured clip onset and audio-video offset, timestamps, app version, protocol hash.
+- ``events``: what happened around the trials: start, resume, breaks, interruption, completion.
+- ``screening``: online screening (headphone and sound checks) per participant, passed or
+  screened out; a screened-out participant has a row here and no session.
 
 Version 2 added ``sessions.mode`` (``lab`` for the Qt app and simulations, ``online`` for the
 browser) and the ``screening`` table; a version-1 file is upgraded in place when opened (one
