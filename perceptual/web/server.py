@@ -3,19 +3,18 @@
 The server (Python's :mod:`http.server`, one request at a time, so one SQLite connection in one
 thread) serves the static site and a small JSON API the page talks to:
 
-``GET  /api/ping``       ``{"server": "avhead", ...}``: the page knows it is served.
-``POST /api/start``      participant code + fields: ``new`` (screening comes next, nothing
-                         stored yet), or ``resumed`` with the stored trial list and the answered
-                         trials; refused (HTTP 403/409) for a screened-out or completed code.
-``POST /api/screening``  the raw screening answers: the pass rules are applied here; the outcome
-                         is stored (``screening`` table); passed: the session is created with the
-                         list :func:`perceptual.trials.plan_session` plans for the code.
-``POST /api/trial``      one answer: validated (types, session, participant, the trial must be
-                         the first unanswered one, its stimulus id the planned one, the response a
-                         label), then committed by :meth:`perceptual.session.Session.record`
-                         (``synchronous=FULL``) *before* the 200 reply: the page moves on only
-                         after that reply.
-``POST /api/event``      a break screen was shown (logged as a ``break`` event).
+- ``GET /api/ping``: ``{"server": "avhead", ...}``, so that the page knows it is served.
+- ``POST /api/start``: participant code + fields; ``new`` (screening comes next, nothing stored
+  yet), or ``resumed`` with the stored trial list and the answered trials; refused (HTTP 403 /
+  409) for a screened-out or completed code.
+- ``POST /api/screening``: the raw screening answers; the pass rules are applied here and the
+  outcome is stored (``screening`` table); when passed, the session is created with the list
+  :func:`perceptual.trials.plan_session` plans for the code.
+- ``POST /api/trial``: one answer, validated (types, session, participant, the trial must be the
+  first unanswered one, its stimulus id the planned one, the response a label), then committed
+  by :meth:`perceptual.session.Session.record` (``synchronous=FULL``) *before* the 200 reply:
+  the page moves on only after that reply.
+- ``POST /api/event``: a break screen was shown (logged as a ``break`` event).
 
 Anything else is refused with an HTTP error and a JSON ``{"error": ...}``; nothing is stored then.
 ``server/`` (the manifest copy, with the labels) is never served.
