@@ -32,7 +32,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv web-deps bench clean docs
+.PHONY: all demo test check-model lint format deps venv node web-deps bench clean docs
 
 all: test
 
@@ -56,6 +56,18 @@ $(WEB_MODULES): perceptual/web/package.json perceptual/web/package-lock.json | d
 
 web-deps: $(WEB_MODULES)
 
+# three.js from the npm registry (package-lock.json) for the glTF viewer test: `npm ci` when
+# node_modules is missing or older than the lock file.
+NPM_STAMP := node_modules/.avhead-npm-installed
+$(NPM_STAMP): package.json package-lock.json | deps
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --no-audit --no-fund && touch $@; \
+	else \
+	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm): the three.js test will be skipped" >&2; \
+	fi
+
+node: $(NPM_STAMP)
+
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
@@ -65,7 +77,7 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint $(WEB_MODULES)
+test: lint node $(WEB_MODULES)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model

@@ -242,6 +242,20 @@ def response_grid(response: Any) -> dict[str, Any]:
 # -- the site -----------------------------------------------------------------------------------
 
 
+#: The trial orders js/plan.js reproduces (perceptual.trials.RANDOMISATIONS of fixed designs).
+WEB_RANDOMISATIONS = ("full", "blocked_by_snr")
+
+
+def check_supported(protocol: Any) -> None:
+    """Refuse protocols the site cannot run the same way as the lab (adaptive SNR tracks)."""
+    if getattr(protocol, "is_adaptive", False) or protocol.randomisation not in WEB_RANDOMISATIONS:
+        raise ConfigError(
+            f"protocol '{protocol.name}': randomisation {protocol.randomisation!r} cannot run "
+            f"online (the site plans {' or '.join(WEB_RANDOMISATIONS)} orders; adaptive tracks "
+            "choose each SNR from the answers and run in the lab app only)"
+        )
+
+
 def site_config(exp: Any, *, fixation_ms: int, digest: str) -> dict[str, Any]:
     protocol, stimulus_set = exp.protocol, exp.stimulus_set
     clips = []
@@ -312,6 +326,7 @@ def build_site(
     if not output.parent.is_dir():
         raise ConfigError(f"cannot write {output}: folder {output.parent} does not exist")
     exp = load_experiment(stimuli, protocol)
+    check_supported(exp.protocol)
     stimulus_set = exp.stimulus_set
     if stimulus_set.reference_noise is None:
         raise StimulusError(f"{stimulus_set.root}: no reference/noise.wav for the level check")

@@ -273,6 +273,16 @@ def test_headphone_trial_sounds():
         headphone_trial(soft=1, antiphase=1)
 
 
+def test_adaptive_protocols_are_refused():
+    from types import SimpleNamespace
+
+    from perceptual.web.site import check_supported
+
+    check_supported(SimpleNamespace(name="p", randomisation="full", is_adaptive=False))
+    with pytest.raises(ConfigError, match="'adaptive' cannot run online"):
+        check_supported(SimpleNamespace(name="p", randomisation="adaptive", is_adaptive=True))
+
+
 def test_web_cli_errors(site, tmp_path):
     def run(*args):
         return subprocess.run(
