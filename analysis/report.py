@@ -624,6 +624,24 @@ def _section_confusions(report: ReportBuilder, analysis: ResponseAnalysis, _tabl
             report.add_figure(fig, f"confusions_snr{snr:g}", alt=f"confusions at {snr:g} dB")
 
 
+def _section_timing(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    """Clip-onset distribution per mode (lab / online), when the responses carry it."""
+    from analysis.timing import clip_onset_summary, plot_clip_onsets
+
+    trials = analysis.responses.trials
+    summary = clip_onset_summary(trials)
+    if summary.empty:
+        return
+    report.add_section("Presentation timing")
+    report.add_note(
+        "Delay from each trial's onset to its clip's first frame, ms: lab sessions measured by "
+        "the Qt player, online sessions by the browser (<code>requestVideoFrameCallback</code>)."
+    )
+    report.add_csvs({"timing.csv": summary})
+    report.add_table(summary.set_index("mode"), decimals=1, caption="Clip onset (ms)")
+    report.add_figure(plot_clip_onsets(trials), "timing", alt="clip onset distribution per mode")
+
+
 def _section_items(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
     report.add_section("Items")
     items = analysis.items.copy()
@@ -660,6 +678,7 @@ SECTIONS = (
     _section_thresholds,
     _section_cv,
     _section_confusions,
+    _section_timing,
     _section_items,
     _section_statistics,
     _section_notes,

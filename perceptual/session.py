@@ -183,6 +183,7 @@ def start_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
     protocol: Any = None,
     stimulus_set: Any = None,
 ) -> Session:
@@ -254,6 +255,7 @@ def start_session(
             response_labels=response_labels,
             participant_info=participant_info,
             kind=kind,
+            mode=mode,
         )
         _log.info("participant %s: new session %s", participant, record.session)
         if record.randomisation == "adaptive":
@@ -370,6 +372,7 @@ def open_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
 ) -> Session:
     """:func:`start_session` for a :class:`~perceptual.protocol.Protocol` and a stimulus set.
 
@@ -426,6 +429,7 @@ def open_session(
         participant_info=participant_info,
         kind=kind,
         resume=resume,
+        mode=mode,
         protocol=protocol,
         stimulus_set=stimulus_set,
     )
