@@ -30,6 +30,19 @@ def clip_onset_summary(trials: pd.DataFrame) -> pd.DataFrame:
     """Per mode: trials measured, participants, min, median, p90, p99, max of ``clip_onset_ms``.
 
     Empty when no trial has a measured onset (e.g. simulated participants).
+
+    Parameters
+    ----------
+    trials : pandas.DataFrame
+        Trial table with a ``clip_onset_ms`` column (ms); ``mode`` (default ``"lab"``) and
+        ``participant`` are used when present.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per mode (``lab``, ``online``, then any other), columns ``mode``, ``n_trials``,
+        ``n_participants`` (NaN without a ``participant`` column), ``min``, ``median``, ``p90``,
+        ``p99``, ``max`` (ms).
     """
     frame = _onsets(trials)
     rows = []
@@ -60,7 +73,18 @@ def clip_onset_summary(trials: pd.DataFrame) -> pd.DataFrame:
 
 
 def plot_clip_onsets(trials: pd.DataFrame):
-    """Histograms of ``clip_onset_ms``, one per mode, on a shared axis (a Figure)."""
+    """Histograms of ``clip_onset_ms``, one per mode, on a shared axis (a Figure).
+
+    Parameters
+    ----------
+    trials : pandas.DataFrame
+        Trial table with a ``clip_onset_ms`` column (ms) and optionally ``mode``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Empty axes when no trial has a measured onset.
+    """
     from analysis.figures import new_figure
 
     frame = _onsets(trials)

@@ -220,6 +220,9 @@ def start_session(
         ``"human"`` (default) or ``"simulated"``.
     resume : bool, optional
         Continue the participant's existing session instead of creating one (default False).
+    mode : str, optional
+        ``"lab"`` (default: the Qt app, simulations) or ``"online"`` (the browser); recorded
+        with a new session, ignored when resuming.
     protocol, stimulus_set : optional
         The protocol and stimulus set, for an adaptive session (read from the session's
         stimulus folder when not given).
@@ -395,6 +398,8 @@ def open_session(
         ``"human"`` (default) or ``"simulated"``.
     resume : bool, optional
         Continue the participant's existing session (default False).
+    mode : str, optional
+        ``"lab"`` (default) or ``"online"``, as :func:`start_session`.
 
     Returns
     -------

@@ -227,6 +227,8 @@ class SessionRecord:
         ``"running"``, ``"interrupted"`` or ``"completed"``.
     ended_utc : str or None
         When the session ended, None while it has not.
+    mode : str, optional
+        ``"lab"`` (default: the Qt app, simulations) or ``"online"`` (the browser).
     """
 
     session: str

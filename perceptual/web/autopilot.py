@@ -43,7 +43,27 @@ return [i, document.querySelector('#av-break') !== null,
 
 @contextlib.contextmanager
 def chromium(*, width: int = 1280, height: int = 720, download_dir: Path | None = None) -> Iterator:
-    """Headless Chromium (Selenium WebDriver) with a ``width`` x ``height`` viewport."""
+    """Headless Chromium (Selenium WebDriver) with a ``width`` x ``height`` viewport.
+
+    A context manager: the browser quits on exit.
+
+    Parameters
+    ----------
+    width, height : int
+        Viewport size in CSS pixels (default 1280 x 720).
+    download_dir : pathlib.Path, optional
+        Folder where downloads are saved without prompting (default: downloads not set up).
+
+    Yields
+    ------
+    selenium.webdriver.Chrome
+        The driver.
+
+    Raises
+    ------
+    ConfigError
+        When selenium, ``/usr/bin/chromium`` or ``/usr/bin/chromedriver`` is missing.
+    """
     try:
         from selenium import webdriver
         from selenium.webdriver.chrome.service import Service
@@ -120,7 +140,21 @@ def click_button(driver, text: str, timeout: float = 20.0) -> None:
 
 @dataclass
 class Visit:
-    """What one automated participant did: answers per trial, screens seen, screenshots."""
+    """What one automated participant did: answers per trial, screens seen, screenshots.
+
+    Parameters
+    ----------
+    answers : dict of int to (str, str)
+        Per trial index: the label given and the input (``"key"`` or ``"mouse"``).
+    seen : set of str
+        Names of the screens shown (``"participant"``, ``"calibration"``, ``"response"``, ...).
+    screenshots : list of pathlib.Path
+        The screenshots saved, one per screen name.
+    resumed_at : int or None
+        First unanswered trial after the reload, None without a reload.
+    n_trials : int
+        Trials in the participant's plan (0 when screened out).
+    """
 
     answers: dict[int, tuple[str, str]] = field(default_factory=dict)
     seen: set[str] = field(default_factory=set)
@@ -148,6 +182,39 @@ def run_participant(
     ``stimulus_id``, ``role``, ...); by default the labels in turn. Even-numbered trials are
     answered by keys, odd ones by a click. ``reload_after`` reloads the page after that many
     answers and checks that the session resumes at the first unanswered trial.
+
+    Parameters
+    ----------
+    driver : selenium.webdriver.Chrome
+        A browser, as from :func:`chromium`.
+    url : str
+        Address of the site's page.
+    participant : str
+        Participant code typed into the participant screen.
+    site_config : dict
+        The site's ``site.json`` (labels, response grid, screening answers).
+    fields : dict of str to str, optional
+        Values of the protocol's participant fields, by field name (choices by visible text).
+    answer : callable, optional
+        ``answer(trial) -> label``; default: the labels in turn.
+    reload_after : int, optional
+        Reload the page after this many answers (ignored unless fewer than the trials).
+    fail_headphone_check : bool
+        Give wrong headphone-check answers and stop at the screened-out screen.
+    screenshots : pathlib.Path, optional
+        Folder for one screenshot per screen (default: none saved).
+    timeout : float
+        Seconds to wait for a screen or for progress in the trials (default 60).
+
+    Returns
+    -------
+    Visit
+        What the participant did.
+
+    Raises
+    ------
+    AssertionError
+        When a screen, button or progress does not come in time, or the reload does not resume.
     """
     visit = Visit()
     labels = site_config["protocol"]["labels"]

@@ -35,7 +35,23 @@ INPUTS = ("mouse", "key")
 
 
 def read_jspsych(path: str | Path) -> list[dict[str, Any]]:
-    """The records of a jsPsych data file: a JSON array (or one array per line) or a CSV."""
+    """The records of a jsPsych data file: a JSON array (or one array per line) or a CSV.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A ``.json`` or ``.csv`` file.
+
+    Returns
+    -------
+    list of dict
+        One record per jsPsych trial (CSV: values as strings, empty cells as None).
+
+    Raises
+    ------
+    StoreError
+        When the file is missing, unreadable, of another suffix, or not an array of objects.
+    """
     path = Path(path)
     try:
         text = path.read_text("utf-8")
@@ -124,7 +140,28 @@ def _manifest_folder(stimuli: Path) -> Path:
 
 
 def import_jspsych(path: str | Path, *, stimuli: str | Path, store: str | Path) -> str:
-    """Import a jsPsych data file into ``store``; returns a one-line summary."""
+    """Import a jsPsych data file into ``store``; returns a one-line summary.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        jsPsych data (``.json`` or ``.csv``), as :func:`read_jspsych`.
+    stimuli : str or pathlib.Path
+        The stimulus set the data was collected with, or its built site.
+    store : str or pathlib.Path
+        The response store file (created when absent).
+
+    Returns
+    -------
+    str
+        Participants imported (completed, interrupted, screened out) and trials.
+
+    Raises
+    ------
+    StoreError
+        When anything in the file does not fit (see the module's description); nothing is
+        stored then.
+    """
     from perceptual.protocol import parse_protocol
     from perceptual.store import ResponseStore, validate_participant_id
     from perceptual.trials import ClipSpec, participant_seed, plan_session

@@ -60,9 +60,23 @@ N_CHOICES = 4
 def headphone_trial(*, soft: int, antiphase: int, sample_rate: int = SAMPLE_RATE) -> np.ndarray:
     """One antiphase-test trial: three tones, ``soft`` is 6 dB down, ``antiphase`` is inverted.
 
+    Parameters
+    ----------
+    soft : int
+        Position (0, 1 or 2) of the tone 6 dB below the reference.
+    antiphase : int
+        Position (0, 1 or 2, not ``soft``) of the tone with the right channel inverted.
+    sample_rate : int
+        Sampling rate in Hz (default 22050).
+
     Returns
     -------
     ndarray, shape (n_samples, 2), float32 in [-1, 1]
+
+    Raises
+    ------
+    ConfigError
+        When ``soft`` and ``antiphase`` are not two different positions of 0, 1, 2.
     """
     if {soft, antiphase} - {0, 1, 2} or soft == antiphase:
         raise ConfigError(f"soft and antiphase must be two different positions of 0, 1, 2, got "
@@ -89,7 +103,19 @@ def headphone_trial(*, soft: int, antiphase: int, sample_rate: int = SAMPLE_RATE
 
 
 def headphone_key(*, seed: int) -> dict[str, Any]:
-    """The headphone check's trials (soft, antiphase positions), answers and rule, from a seed."""
+    """The headphone check's trials (soft, antiphase positions), answers and rule, from a seed.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the trials' random positions.
+
+    Returns
+    -------
+    dict
+        ``test``, ``trials`` (``file``, ``answer`` = soft position, ``antiphase``), ``choices``,
+        ``min_correct``, ``tone_hz``, ``reference_dbfs``, ``soft_db``.
+    """
     rng = np.random.default_rng([int(seed), 2017])
     trials = []
     for i in range(N_HEADPHONE):
@@ -108,7 +134,20 @@ def headphone_key(*, seed: int) -> dict[str, Any]:
 
 
 def write_headphone_check(folder: Path, *, seed: int) -> dict[str, Any]:
-    """Write the six trials' WAVs into ``folder`` (``screening/``); return :func:`headphone_key`."""
+    """Write the six trials' WAVs into ``folder`` (``screening/``); return :func:`headphone_key`.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        Output folder (created if missing).
+    seed : int
+        Seed of the trials, as for :func:`headphone_key`.
+
+    Returns
+    -------
+    dict
+        The :func:`headphone_key` of ``seed``.
+    """
     import soundfile as sf
 
     key = headphone_key(seed=seed)
@@ -120,7 +159,28 @@ def write_headphone_check(folder: Path, *, seed: int) -> dict[str, Any]:
 
 
 def sound_key(*, labels: Sequence[str], display: Mapping[str, str], seed: int) -> dict[str, Any]:
-    """The sound check's words, choices and rule, from the labels and a seed."""
+    """The sound check's words, choices and rule, from the labels and a seed.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The protocol's response labels (at least four).
+    display : mapping of str to str
+        Display name of each label (the label itself when missing).
+    seed : int
+        Seed of the words' and choices' random draws.
+
+    Returns
+    -------
+    dict
+        ``trials`` (``file``, ``answer`` = the word, ``choices`` of ``label`` and ``text``),
+        ``min_correct`` and ``voice``.
+
+    Raises
+    ------
+    StimulusError
+        When there are fewer than four labels.
+    """
     labels = list(labels)
     if len(labels) < N_CHOICES:
         raise StimulusError(
@@ -146,7 +206,29 @@ def sound_key(*, labels: Sequence[str], display: Mapping[str, str], seed: int) -
 def write_sound_check(
     folder: Path, *, labels: Sequence[str], display: Mapping[str, str], seed: int
 ) -> dict[str, Any]:
-    """Speak the :func:`sound_key` words with espeak-ng into ``folder``; return the key."""
+    """Speak the :func:`sound_key` words with espeak-ng into ``folder``; return the key.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        Output folder (created if missing).
+    labels : sequence of str
+        The protocol's response labels, as for :func:`sound_key`.
+    display : mapping of str to str
+        Display name of each label.
+    seed : int
+        Seed of the words and choices.
+
+    Returns
+    -------
+    dict
+        The :func:`sound_key` of the arguments.
+
+    Raises
+    ------
+    StimulusError
+        When espeak-ng is not installed or cannot speak a word, or with fewer than four labels.
+    """
     import soundfile as sf
 
     espeak = shutil.which("espeak-ng")
@@ -176,7 +258,18 @@ def write_sound_check(
 
 
 def screening_key(protocol: Any) -> dict[str, Any]:
-    """Both checks' keys for a protocol (what the site was built with; no files needed)."""
+    """Both checks' keys for a protocol (what the site was built with; no files needed).
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The study's protocol (its ``seed`` and ``response`` labels).
+
+    Returns
+    -------
+    dict
+        ``{"headphone": headphone_key(...), "sound": sound_key(...)}``.
+    """
     display = {lab: protocol.response.text(lab) for lab in protocol.response.labels}
     return {
         "headphone": headphone_key(seed=protocol.seed),
@@ -189,6 +282,25 @@ def score_screening(config: Mapping[str, Any], answers: Mapping[str, Any]) -> di
 
     Each list holds the chosen position (headphone: 0, 1, 2) or label (sound) per trial, in
     order. Raises :class:`ConfigError` when a list has the wrong length or type.
+
+    Parameters
+    ----------
+    config : mapping
+        The screening keys, as from :func:`screening_key`.
+    answers : mapping
+        The raw answers, one list per check.
+
+    Returns
+    -------
+    dict
+        Per check (``headphone``, ``sound``): ``answers``, ``n_correct``, ``n_trials``,
+        ``min_correct``, ``passed`` (and ``test`` for the headphone check); and the overall
+        ``passed``.
+
+    Raises
+    ------
+    ConfigError
+        When a list of answers is missing, has the wrong length or the wrong value type.
     """
     result: dict[str, Any] = {}
     passed = True

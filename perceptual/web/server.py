@@ -50,7 +50,15 @@ EVENT_KINDS = ("break",)
 
 
 class ApiError(Exception):
-    """A refused request: HTTP status and a one-line reason."""
+    """A refused request: HTTP status and a one-line reason.
+
+    Parameters
+    ----------
+    status : int
+        HTTP status code of the reply (e.g. 400, 404, 409).
+    message : str
+        One-line reason, sent to the page.
+    """
 
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
@@ -101,7 +109,22 @@ def _utc(body: dict, key: str) -> str:
 
 
 class SiteApp:
-    """The API over one response store and one built site (no HTTP here: testable directly)."""
+    """The API over one response store and one built site (no HTTP here: testable directly).
+
+    Parameters
+    ----------
+    site : str or pathlib.Path
+        A site built by :func:`perceptual.web.site.build_site`.
+    store_path : str or pathlib.Path
+        The response store file (created when absent).
+
+    Raises
+    ------
+    ConfigError
+        When ``site`` is not a site, or its manifest's protocol is not the one it was built from.
+    StoreError
+        When ``store_path`` cannot be opened as a response store.
+    """
 
     def __init__(self, site: str | Path, store_path: str | Path) -> None:
         from perceptual.protocol import parse_protocol
@@ -425,7 +448,31 @@ def _refuse_constant(name: str):
 
 
 def make_server(site: str | Path, store: str | Path, *, host: str = "127.0.0.1", port: int = 8000):
-    """An :class:`http.server.HTTPServer` for ``site`` writing into ``store`` (not started)."""
+    """An :class:`http.server.HTTPServer` for ``site`` writing into ``store`` (not started).
+
+    Parameters
+    ----------
+    site : str or pathlib.Path
+        A built site folder.
+    store : str or pathlib.Path
+        The response store file (created when absent).
+    host : str
+        Address to listen on (default loopback).
+    port : int
+        TCP port (default 8000; 0 picks a free one).
+
+    Returns
+    -------
+    http.server.HTTPServer
+        The server, with its :class:`SiteApp` as ``app``.
+
+    Raises
+    ------
+    ConfigError
+        When the site cannot be loaded or the address cannot be listened on.
+    StoreError
+        When ``store`` cannot be opened as a response store.
+    """
     app = SiteApp(site, store)
     try:
         server = HTTPServer((host, int(port)), _handler(app))
@@ -439,7 +486,19 @@ def make_server(site: str | Path, store: str | Path, *, host: str = "127.0.0.1",
 def serve(
     site: str | Path, store: str | Path, *, host: str = "127.0.0.1", port: int = 8000
 ) -> None:
-    """Serve until interrupted (Ctrl-C); prints the address."""
+    """Serve until interrupted (Ctrl-C); prints the address.
+
+    Parameters
+    ----------
+    site : str or pathlib.Path
+        A built site folder.
+    store : str or pathlib.Path
+        The response store file (created when absent).
+    host : str
+        Address to listen on (default loopback; others are warned about).
+    port : int
+        TCP port (default 8000).
+    """
     server = make_server(site, store, host=host, port=port)
     address = f"http://{server.server_address[0]}:{server.server_address[1]}/"
     if host not in ("127.0.0.1", "localhost", "::1"):

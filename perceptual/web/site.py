@@ -85,6 +85,16 @@ def stimulus_digest(folder: str | Path) -> str:
 
     The one place the site, the server and the import take the set's digest from, so that a
     sealed manifest digest can replace it without touching them.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        Folder holding the set's ``manifest.json``.
+
+    Returns
+    -------
+    str
+        Hexadecimal sha256 digest.
     """
     from perceptual.session import manifest_sha256
 
@@ -100,6 +110,22 @@ def jspsych_dir(*, install: bool = True) -> Path:
     ``perceptual/web/package.json`` and ``package-lock.json`` pin the versions. The packages go
     into ``perceptual/web/node_modules`` when that folder is writable (a checkout), else into
     ``$AVHEAD_NPM_CACHE`` (default ``~/.cache/avhead/npm-<lock hash>``).
+
+    Parameters
+    ----------
+    install : bool
+        Run ``npm ci`` when the pinned packages are not installed (default); if False, raise.
+
+    Returns
+    -------
+    pathlib.Path
+        The ``node_modules`` folder.
+
+    Raises
+    ------
+    ConfigError
+        When the lock file is missing, jsPsych is not installed and ``install`` is False, npm is
+        missing or ``npm ci`` fails.
     """
     lock = PACKAGE_DIR / "package-lock.json"
     if not lock.is_file():
@@ -182,7 +208,21 @@ def _common(texts: Sequence[str], *, suffix: bool) -> str:
 
 
 def response_grid(response: Any) -> dict[str, Any]:
-    """The response screen of the Qt app (``perceptual.gui.widgets.ResponseGrid``) as data."""
+    """The response screen of the Qt app (``perceptual.gui.widgets.ResponseGrid``) as data.
+
+    Parameters
+    ----------
+    response : ResponseSet
+        The protocol's response labels (``labels``, ``rows``, ``columns``, ``grid()``,
+        ``text()``).
+
+    Returns
+    -------
+    dict
+        ``is_grid``, ``rows`` and ``columns`` headings (``id``, ``text``, ``key``; empty for a
+        flat list), ``cells`` (rows of ``label``, ``text``, ``key``, ``row``, ``column``),
+        ``prompt``, ``hint`` and ``keys_text``.
+    """
     rows, columns = tuple(response.rows), tuple(response.columns)
     is_grid = bool(rows and columns)
     layout = response.grid()
@@ -312,6 +352,32 @@ def build_site(
     Raises :class:`~avhead.errors.AvheadError` subclasses when the set does not verify, the
     protocol is not the set's, ``output`` exists (without ``force``) or jsPsych cannot be
     installed.
+
+    Parameters
+    ----------
+    stimuli : str or pathlib.Path
+        Stimulus set folder.
+    output : str or pathlib.Path
+        Site folder to write; its parent must exist.
+    protocol : str or pathlib.Path, optional
+        Protocol file (default: the set's own protocol).
+    fixation_ms : int
+        Fixation cross duration before each clip, in ms (0..5000, default 500).
+    force : bool
+        Replace an existing site at ``output``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``output``.
+
+    Raises
+    ------
+    ConfigError
+        For a bad ``fixation_ms``, an existing ``output``, a missing parent folder, a protocol
+        the site cannot run (adaptive SNR) or jsPsych that cannot be installed.
+    StimulusError
+        When the set has no reference noise or the sound check cannot be spoken.
     """
     from perceptual.experiment import load_experiment
     from perceptual.web.screening import write_headphone_check, write_sound_check
@@ -388,6 +454,24 @@ def load_site(folder: str | Path) -> tuple[dict[str, Any], Any]:
 
     Returns ``(config, manifest)`` where ``manifest`` is the parsed ``server/manifest.json``
     (clips by id, the protocol). Raises :class:`ConfigError` for a folder that is no site.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        A site built by :func:`build_site`.
+
+    Returns
+    -------
+    config : dict
+        The parsed ``site.json``.
+    manifest : dict
+        The parsed ``server/manifest.json``.
+
+    Raises
+    ------
+    ConfigError
+        When ``site.json`` is missing, unreadable or of another format or version, or
+        ``server/manifest.json`` is missing or not the one the site was built with.
     """
     folder = Path(folder)
     path = folder / "site.json"
