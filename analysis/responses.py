@@ -1,12 +1,12 @@
 """Reading and validating perceptual-test responses (a plain CSV or the GUI's SQLite store).
 
 One trial per row. Required columns: ``participant, condition, snr_db, stimulus_label, response``;
-optional: ``session, trial, rt_ms, token, stimulus_id, role, correct`` (the columns of the store's
-CSV export, see ``docs/formats.md``). Conditions are ``audio_only, natural, synthetic_audio,
-synthetic_true``. Rows whose ``role`` is ``practice`` are dropped; correctness is recomputed from
-the labels (a stored ``correct`` that disagrees is logged). Every problem raises
-:class:`~analysis.errors.AnalysisError` naming the file, the column and the row (CSV: the line
-number in the file, header = line 1).
+optional: ``session, trial, rt_ms, token, stimulus_id, role, correct, mode, clip_onset_ms`` (the
+columns of the store's CSV export, see ``docs/formats.md``). Conditions are ``audio_only,
+natural, synthetic_audio, synthetic_true``. Rows whose ``role`` is ``practice`` are dropped;
+correctness is recomputed from the labels (a stored ``correct`` that disagrees is logged). Every
+problem raises :class:`~analysis.errors.AnalysisError` naming the file, the column and the row (CSV:
+the line number in the file, header = line 1).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ _MAX_LISTED = 5
 class Responses:
     """Validated main-trial responses.
 
-    Attributes
+    Parameters
     ----------
     trials : DataFrame
         One row per main trial with the columns ``participant`` (str), ``condition`` (categorical,
@@ -123,6 +123,25 @@ def resolve_label_set(
     ``labels`` may be a LabelSet, an object with a ``labels`` attribute (a protocol's response set),
     a packaged set's name (``"cv27"``), a comma-separated string or an iterable of labels. ``None``
     picks the first packaged set that holds every stimulus label.
+
+    Parameters
+    ----------
+    labels : LabelSet, str, iterable of str or None
+        The response set, in one of the forms above.
+    stimulus_labels : iterable of str, optional
+        The stimulus labels, used to pick a packaged set when ``labels`` is None.
+
+    Returns
+    -------
+    LabelSet
+        The response set.
+
+    Raises
+    ------
+    AnalysisError
+        If ``labels`` is None and no packaged set holds every stimulus label.
+    VocabularyError
+        If a name is not a packaged set, or the labels are empty or repeated.
     """
     if isinstance(labels, LabelSet):
         return labels
@@ -192,6 +211,11 @@ def load_responses(
     AnalysisError
         on a missing file, missing columns, unknown conditions, non-numeric SNRs, empty cells or
         responses outside the response set; the message names the file, column and rows.
+
+    Returns
+    -------
+    Responses
+        The validated main trials (practice rows dropped).
     """
     path = Path(path)
     if not path.is_file():
@@ -260,6 +284,28 @@ def responses_from_frame(
     """Validate a table of responses (one trial per row) and add the derived columns.
 
     ``where`` names each row in error messages (defaults to ``row 1, row 2...``).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One trial per row, with at least the columns :data:`REQUIRED_COLUMNS`.
+    labels : LabelSet, str, iterable of str or None, optional
+        The response set (see :func:`resolve_label_set`).
+    source : str, optional
+        Where the table came from, for messages.
+    where : sequence of str or None, optional
+        A name per row, for messages.
+
+    Returns
+    -------
+    Responses
+        The validated main trials (practice rows dropped).
+
+    Raises
+    ------
+    AnalysisError
+        On missing columns, no (main) trials, unknown roles or conditions, non-numeric SNRs,
+        empty cells, or labels outside the response set.
     """
     frame = frame.reset_index(drop=True)
     if where is None:
@@ -318,10 +364,10 @@ def responses_from_frame(
                 f"{_where(source, rows, column)}"
             )
 
-    for column in ("session", "token", "stimulus_id", "stimuli_sha256"):
+    for column in ("session", "token", "stimulus_id", "mode", "stimuli_sha256"):
         if column in frame.columns:
             out[column] = frame[column].astype("string").str.strip().fillna("").astype(str)
-    for column in ("trial", "rt_ms"):
+    for column in ("trial", "rt_ms", "clip_onset_ms"):
         if column in frame.columns:
             out[column] = _to_float(frame, column, where, source, allow_empty=True)
     if "token" in out.columns and (out["token"] != "").all():

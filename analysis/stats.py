@@ -69,21 +69,28 @@ CONTRASTS: tuple[tuple[str, str], ...] = (
 class RegressionResult:
     """A fitted logistic model of correct ~ condition x SNR.
 
-    Attributes
+    Parameters
     ----------
-    method : one-line description of the model and fit
-    coefficients : DataFrame, columns ``term, estimate, se, ci_low, ci_high, z, p``
-        (log-odds; treatment coding; t reference when ``test`` is F)
-    terms : DataFrame, columns ``term, df, statistic, p, note`` (Wald chi² or F, see ``test``;
+    method : str
+        One-line description of the model and fit.
+    coefficients : pandas.DataFrame
+        Columns ``term, estimate, se, ci_low, ci_high, z, p`` (log-odds; treatment coding;
+        t reference when ``test`` is F).
+    terms : pandas.DataFrame
+        Columns ``term, df, statistic, p, note`` (Wald chi² or F, see ``test``;
         statistic and p are NaN, and ``note`` says why, when the test cannot be trusted: a
-        rank-deficient model, or a covariance of lower rank than the tested df)
-    contrasts : DataFrame
-        columns ``snr_db, contrast, log_odds, se, odds_ratio, ci_low, ci_high, p`` (interval on
-        the odds-ratio scale)
-    test : ``"chi2"`` or ``"F"``
-    n_obs, n_participants, n_items : sizes
-    converged : whether the optimiser reported success
-    notes : warnings collected during the fit
+        rank-deficient model, or more tested contrasts than the covariance supports).
+    contrasts : pandas.DataFrame
+        Columns ``snr_db, contrast, log_odds, se, odds_ratio, ci_low, ci_high, p`` (interval on
+        the odds-ratio scale).
+    test : {"chi2", "F"}
+        The reference distribution of the tests.
+    n_obs, n_participants, n_items : int
+        Numbers of trials, participants and items.
+    converged : bool
+        Whether the optimiser reported success.
+    notes : tuple of str, optional
+        Warnings collected during the fit.
     """
 
     method: str
@@ -294,8 +301,28 @@ def _tables(
 
 @single_threaded  # per-cluster solves: BLAS threads only add hand-off stalls
 def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
-    """Logistic GLM with two-way (participant, item) cluster-robust covariance; see the module
-    docstring."""
+    """Logistic GLM with two-way (participant, item) cluster-robust covariance.
+
+    See the module docstring.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    scoring : {"syllable", "consonant"}, optional
+        Whole label (default) or its consonant only.
+
+    Returns
+    -------
+    RegressionResult
+        The fitted model, its Wald tests and the condition contrasts per SNR.
+
+    Raises
+    ------
+    AnalysisError
+        If ``scoring`` is invalid for these responses, there are fewer than two conditions, or
+        fewer than 3 participants or items.
+    """
     from statsmodels.genmod import families
     from statsmodels.genmod.generalized_linear_model import GLM
 
@@ -364,7 +391,26 @@ def cluster_logit(responses: Responses, *, scoring: str = "syllable") -> Regress
 
 @single_threaded
 def gee_logit(responses: Responses, *, scoring: str = "syllable") -> RegressionResult:
-    """Population-averaged logistic GEE clustered on participants; see the module docstring."""
+    """Population-averaged logistic GEE clustered on participants; see the module docstring.
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    scoring : {"syllable", "consonant"}, optional
+        Whole label (default) or its consonant only.
+
+    Returns
+    -------
+    RegressionResult
+        The fitted model, its Wald tests and the condition contrasts per SNR.
+
+    Raises
+    ------
+    AnalysisError
+        If ``scoring`` is invalid for these responses, there are fewer than two conditions, or
+        fewer than 3 participants.
+    """
     from statsmodels.genmod import cov_struct, families
     from statsmodels.genmod.generalized_estimating_equations import GEE
 

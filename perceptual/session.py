@@ -9,10 +9,19 @@ and the crash test, so all three share one notion of "the next trial":
 - :attr:`Session.current` is the first unanswered trial: resuming continues exactly there.
 - :meth:`Session.record` stores the answer to the current trial and returns only once it is
   committed to disk; only then does :attr:`Session.current` move on.
+
+:class:`AdaptiveSession` runs an adaptive protocol (:mod:`perceptual.adaptive`): its main trials
+are planned without an SNR; :attr:`~AdaptiveSession.current` fills in the SNR the trial's track
+asks for and the clip of that token, condition and SNR; :meth:`~Session.record` stores the answer
+together with what was presented (one transaction), then updates the track; trials of a stopped
+track are passed over. Nothing of a track is stored but the trials: a session opened again (after
+a crash, Quit, or in another process) replays its stored answers through fresh tracks and
+continues with exactly the SNR the interrupted session would have presented next.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -20,17 +29,33 @@ from pathlib import Path
 from typing import Any
 
 from avhead.validation import sha256_file
+from perceptual.adaptive import ClipIndex, Tracks, plan_adaptive_session, resolve_trial
 from perceptual.errors import StoreError
 from perceptual.store import Response, ResponseStore, SessionRecord, utc_now
 from perceptual.trials import Trial, participant_seed, plan_session
 
-__all__ = ["Session", "start_session", "resume_session", "open_session", "manifest_sha256"]
+__all__ = [
+    "Session",
+    "AdaptiveSession",
+    "start_session",
+    "resume_session",
+    "open_session",
+    "manifest_sha256",
+]
 
 _log = logging.getLogger(__name__)
 
 
 class Session:
-    """One participant's progress through a stored trial list (see :func:`start_session`)."""
+    """One participant's progress through a stored trial list (see :func:`start_session`).
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The store holding the session.
+    record : SessionRecord
+        The stored session; its planned trials and answers are read from ``store``.
+    """
 
     def __init__(self, store: ResponseStore, record: SessionRecord) -> None:
         self.store = store
@@ -86,6 +111,7 @@ class Session:
         if trial is None:
             raise StoreError(f"session {self.session_id} is complete: no trial left to answer")
         start = time.perf_counter()
+        presented = self._presented(trial)
         stored = self.store.record_response(
             self.session_id,
             trial.index,
@@ -95,14 +121,33 @@ class Session:
             trial_onset_utc=trial_onset_utc or utc_now(),
             clip_onset_ms=clip_onset_ms,
             av_offset_ms=av_offset_ms,
+            presented=presented,
         )
         self.commit_ms.append((time.perf_counter() - start) * 1000.0)
         self._answered.add(trial.index)
+        self._after_record(trial, stored)
         self._next = self._first_unanswered(trial.index + 1)
         if self._next is None:
             self.store.set_status(self.session_id, "completed", detail=f"{len(self.trials)} trials")
             self.info = self.store.get_session(self.session_id) or self.info
         return stored
+
+    def upcoming(self) -> Trial | None:
+        """The trial after :attr:`current` if it is known before the current answer (to preload).
+
+        For a fixed list that is simply the next planned trial.
+        """
+        trial = self.current
+        if trial is None or trial.index + 1 >= len(self.trials):
+            return None
+        return self.trials[trial.index + 1]
+
+    def _presented(self, trial: Trial) -> tuple[str, str, float] | None:
+        """What the store records as presented for ``trial`` (adaptive sessions only)."""
+        return None
+
+    def _after_record(self, trial: Trial, stored: Response) -> None:
+        """Hook after an answer is stored (adaptive sessions update their tracks)."""
 
     def log_event(self, kind: str, detail: str = "") -> None:
         self.store.log_event(self.session_id, kind, detail)
@@ -138,6 +183,9 @@ def start_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
+    protocol: Any = None,
+    stimulus_set: Any = None,
 ) -> Session:
     """Create the session of ``participant`` or, with ``resume=True``, continue it.
 
@@ -145,6 +193,50 @@ def start_session(
     is used). Raises :class:`StoreError` when the id already has a session and ``resume`` is
     false, when there is nothing to resume, or when the existing session was made with another
     protocol or stimulus set or is already complete.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    participant : str
+        Participant id.
+    trials : sequence of Trial or None
+        The planned trial list of a new session; None when resuming.
+    protocol_name, protocol_sha256 : str
+        Name and sha256 of the protocol.
+    stimuli_sha256 : str
+        sha256 of the stimulus set's manifest (see :func:`manifest_sha256`).
+    stimuli_path : str
+        The stimulus-set folder.
+    seed : int
+        The participant's order seed.
+    randomisation : str
+        The protocol's randomisation, or ``"adaptive"`` for an adaptive session.
+    response_labels : sequence of str
+        The response alternatives.
+    participant_info : Mapping[str, Any] or None, optional
+        Answers of the participant dialog.
+    kind : str, optional
+        ``"human"`` (default) or ``"simulated"``.
+    resume : bool, optional
+        Continue the participant's existing session instead of creating one (default False).
+    mode : str, optional
+        ``"lab"`` (default: the Qt app, simulations) or ``"online"`` (the browser); recorded
+        with a new session, ignored when resuming.
+    protocol, stimulus_set : optional
+        The protocol and stimulus set, for an adaptive session (read from the session's
+        stimulus folder when not given).
+
+    Returns
+    -------
+    Session
+        The session, positioned at its first unanswered trial (an :class:`AdaptiveSession`
+        when ``randomisation`` is ``"adaptive"``).
+
+    Raises
+    ------
+    StoreError
+        In the cases above, or when a new session has no trial list.
     """
     existing = store.find_session(participant)
     if existing is None:
@@ -166,8 +258,13 @@ def start_session(
             response_labels=response_labels,
             participant_info=participant_info,
             kind=kind,
+            mode=mode,
         )
         _log.info("participant %s: new session %s", participant, record.session)
+        if record.randomisation == "adaptive":
+            return AdaptiveSession.from_record(
+                store, record, protocol=protocol, stimulus_set=stimulus_set
+            )
         return Session(store, record)
     done = store.n_answered(existing.session)
     if not resume:
@@ -195,11 +292,36 @@ def start_session(
                 f"cannot resume participant {participant}: the session was started with another "
                 f"{what} (sha256 {theirs[:12]}..., now {ours[:12]}...)"
             )
-    return resume_session(store, participant)
+    return resume_session(store, participant, protocol=protocol, stimulus_set=stimulus_set)
 
 
-def resume_session(store: ResponseStore, participant: str) -> Session:
-    """Continue the stored session of ``participant`` at its first unanswered trial."""
+def resume_session(
+    store: ResponseStore, participant: str, *, protocol: Any = None, stimulus_set: Any = None
+) -> Session:
+    """Continue the stored session of ``participant`` at its first unanswered trial.
+
+    An adaptive session recomputes its tracks from the stored trials; it needs its protocol and
+    stimulus set, which are read from the session's stimulus folder when not given.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    participant : str
+        Participant id.
+    protocol, stimulus_set : optional
+        The protocol and stimulus set of an adaptive session.
+
+    Returns
+    -------
+    Session
+        The session, marked running (an :class:`AdaptiveSession` when adaptive).
+
+    Raises
+    ------
+    StoreError
+        If the participant has no session or has completed it.
+    """
     existing = store.find_session(participant)
     if existing is None:
         raise StoreError(f"cannot resume: participant {participant} has no session in {store.path}")
@@ -214,6 +336,10 @@ def resume_session(store: ResponseStore, participant: str) -> Session:
     )
     record = store.get_session(existing.session)
     assert record is not None
+    if record.randomisation == "adaptive":
+        return AdaptiveSession.from_record(
+            store, record, protocol=protocol, stimulus_set=stimulus_set
+        )
     return Session(store, record)
 
 
@@ -221,7 +347,22 @@ def manifest_sha256(folder: str | Path) -> str:
     """The stimulus set's identity the store records: the sha256 of its manifest's canonical form.
 
     It equals the seal written at build time (``manifest.json`` field ``seal``), so ``avhead
-    report --manifest`` can tell whether responses were collected with a given set.
+    report responses --manifest`` can tell whether responses were collected with a given set.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        The stimulus-set folder.
+
+    Returns
+    -------
+    str
+        Hex sha256 of the canonical form of ``folder/manifest.json``.
+
+    Raises
+    ------
+    StoreError
+        If the manifest cannot be read.
     """
     import json
 
@@ -251,16 +392,51 @@ def open_session(
     participant_info: Mapping[str, Any] | None = None,
     kind: str = "human",
     resume: bool = False,
+    mode: str = "lab",
 ) -> Session:
     """:func:`start_session` for a :class:`~perceptual.protocol.Protocol` and a stimulus set.
 
-    A new session's list is planned by :func:`perceptual.trials.plan_session`.
+    A new session's list is planned by :func:`perceptual.trials.plan_session` (adaptive
+    protocols: :func:`perceptual.adaptive.plan_adaptive_session`).
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The response store.
+    protocol : Protocol
+        The protocol.
+    stimulus_set : StimulusSet
+        The stimulus set built from it.
+    participant : str
+        Participant id.
+    participant_info : Mapping[str, Any] or None, optional
+        Answers of the participant dialog.
+    kind : str, optional
+        ``"human"`` (default) or ``"simulated"``.
+    resume : bool, optional
+        Continue the participant's existing session (default False).
+    mode : str, optional
+        ``"lab"`` (default) or ``"online"``, as :func:`start_session`.
+
+    Returns
+    -------
+    Session
+        As :func:`start_session`.
+
+    Raises
+    ------
+    StoreError
+        As :func:`start_session`, or when the manifest cannot be read.
     """
     folder = Path(stimulus_set.root)
     existing = store.find_session(participant)
     trials = None
+    adaptive = bool(getattr(protocol, "is_adaptive", False))
     if existing is None and not resume:
-        trials = plan_session(protocol, stimulus_set.clips, participant)
+        if adaptive:
+            trials = plan_adaptive_session(protocol, stimulus_set.clips, participant)
+        else:
+            trials = plan_session(protocol, stimulus_set.clips, participant)
     return start_session(
         store,
         participant=participant,
@@ -270,9 +446,175 @@ def open_session(
         stimuli_sha256=manifest_sha256(folder),
         stimuli_path=str(folder.resolve()),
         seed=participant_seed(protocol.seed, participant),
-        randomisation=protocol.randomisation,
+        randomisation="adaptive" if adaptive else protocol.randomisation,
         response_labels=protocol.response.labels,
         participant_info=participant_info,
         kind=kind,
         resume=resume,
+        mode=mode,
+        protocol=protocol,
+        stimulus_set=stimulus_set,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Adaptive sessions
+# --------------------------------------------------------------------------------------------
+
+
+class AdaptiveSession(Session):
+    """A session whose main trials get their SNR from per-condition adaptive tracks.
+
+    Parameters
+    ----------
+    store : ResponseStore
+        The store holding the session.
+    record : SessionRecord
+        The stored session; the tracks are replayed from its answered trials.
+    protocol : Protocol
+        The adaptive protocol of the session.
+    stimulus_set : StimulusSet
+        Its stimulus set (the clips of every SNR a track can reach).
+
+    Raises
+    ------
+    StoreError
+        If ``protocol`` is not adaptive.
+    """
+
+    def __init__(
+        self, store: ResponseStore, record: SessionRecord, *, protocol: Any, stimulus_set: Any
+    ) -> None:
+        if not getattr(protocol, "is_adaptive", False) or protocol.adaptive is None:
+            raise StoreError(
+                f"session {record.session} is adaptive but protocol '{protocol.name}' is not"
+            )
+        self.protocol = protocol
+        self.stimulus_set = stimulus_set
+        self.spec = protocol.adaptive
+        self.index = ClipIndex(stimulus_set.clips, spec=self.spec)
+        self.tracks: Tracks | None = None
+        self._resolved: tuple[tuple[int, int], Trial] | None = None
+        super().__init__(store, record)
+        self.tracks = Tracks(
+            self.spec, protocol.conditions, n_labels=len(record.response_labels)
+        ).replay([(c, s, ok) for _, c, s, ok in store.answered_history(record.session)])
+        self._next = self._first_unanswered(0)
+
+    @classmethod
+    def from_record(
+        cls,
+        store: ResponseStore,
+        record: SessionRecord,
+        *,
+        protocol: Any = None,
+        stimulus_set: Any = None,
+    ) -> AdaptiveSession:
+        """Open a stored adaptive session (its stimulus set and protocol read when not given)."""
+        if stimulus_set is None:
+            from perceptual.stimulus_set import load_stimulus_set
+
+            stimulus_set = load_stimulus_set(record.stimuli_path)
+        folder = Path(stimulus_set.root)
+        if manifest_sha256(folder) != record.stimuli_sha256:
+            raise StoreError(
+                f"session {record.session} was made with another stimulus set than {folder} "
+                f"(manifest sha256 {record.stimuli_sha256[:12]}...)"
+            )
+        if protocol is None:
+            protocol = stimulus_set.protocol()
+        if protocol.sha256 != record.protocol_sha256:
+            raise StoreError(
+                f"session {record.session} was made with another protocol (sha256 "
+                f"{record.protocol_sha256[:12]}..., now {protocol.sha256[:12]}...)"
+            )
+        return cls(store, record, protocol=protocol, stimulus_set=stimulus_set)
+
+    # -- which trial comes next -----------------------------------------------------------------
+
+    def _skipped(self, trial: Trial) -> bool:
+        return (
+            trial.role == "main"
+            and self.tracks is not None
+            and self.tracks[trial.condition].finished
+        )
+
+    def _first_unanswered(self, start: int) -> int | None:
+        for i in [*range(start, len(self.trials)), *range(start)]:
+            if i not in self._answered and not self._skipped(self.trials[i]):
+                return i
+        return None
+
+    def _resolve(self, trial: Trial) -> Trial:
+        if trial.role != "main" or self.tracks is None:
+            return trial
+        track = self.tracks[trial.condition]
+        key = (trial.index, track.n_trials)
+        if self._resolved is not None and self._resolved[0] == key:
+            return self._resolved[1]
+        snr = track.next_snr()
+        resolved = resolve_trial(trial, snr, self.index.clip(trial.token, trial.condition, snr))
+        self._resolved = (key, resolved)
+        return resolved
+
+    @property
+    def current(self) -> Trial | None:
+        """The first unanswered trial of a running track, with its SNR and clip filled in."""
+        trial = super().current
+        return None if trial is None else self._resolve(trial)
+
+    def upcoming(self) -> Trial | None:
+        """The next trial, to preload its clip while the current one is answered.
+
+        Another track's next trial does not depend on the current answer; the same track's next
+        one does, and is returned for the more likely answer (correct when ``target >= 0.5``).
+        """
+        trial = self.current
+        if trial is None:
+            return None
+        for i in range(trial.index + 1, len(self.trials)):
+            nxt = self.trials[i]
+            if i in self._answered or self._skipped(nxt):
+                continue
+            if nxt.role == "main" and trial.role == "main" and nxt.condition == trial.condition:
+                # It depends on this answer: guess the more likely one (right when the target is
+                # above 50 %). A wrong guess only means the clip is opened at presentation.
+                track = copy.deepcopy(self.tracks[nxt.condition])
+                track.update(float(trial.snr_db), self.spec.target >= 0.5)
+                if track.finished:
+                    return None
+                snr = track.next_snr()
+                return resolve_trial(nxt, snr, self.index.clip(nxt.token, nxt.condition, snr))
+            if nxt.role != "main":
+                return nxt
+            track = self.tracks[nxt.condition]
+            snr = track.next_snr()
+            return resolve_trial(nxt, snr, self.index.clip(nxt.token, nxt.condition, snr))
+        return None
+
+    def progress(self, role: str = "main") -> tuple[int, int]:
+        """(answered, planned) trials of ``role``; a stopped track's unused trials are dropped."""
+        if role != "main" or self.tracks is None:
+            return super().progress(role)
+        done = sum(1 for t in self.trials if t.role == "main" and t.index in self._answered)
+        left = sum(
+            1
+            for t in self.trials
+            if t.role == "main" and t.index not in self._answered and not self._skipped(t)
+        )
+        return done, done + left
+
+    # -- recording ------------------------------------------------------------------------------
+
+    def _presented(self, trial: Trial) -> tuple[str, str, float] | None:
+        if trial.role != "main":
+            return None
+        if trial.snr_db is None or not trial.stimulus_id:
+            raise StoreError(f"adaptive trial {trial.index} has no presented clip")
+        return trial.stimulus_id, trial.stimulus_file, float(trial.snr_db)
+
+    def _after_record(self, trial: Trial, stored: Response) -> None:
+        if trial.role == "main" and self.tracks is not None:
+            self.tracks[trial.condition].update(float(trial.snr_db), bool(stored.correct))
+            self._resolved = None
+            self.trials[trial.index] = trial
