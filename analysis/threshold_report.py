@@ -38,7 +38,6 @@ import numpy as np
 import pandas as pd
 
 from analysis import tables
-from analysis._folder import atomic_folder
 from analysis.errors import AnalysisError
 from analysis.psychometric import (
     DEFAULT_TARGET,
@@ -50,6 +49,7 @@ from analysis.psychometric import (
 from analysis.responses import Responses
 from avhead import __version__
 from avhead._atomic import atomic_write_text
+from avhead.validation import atomic_folder
 
 __all__ = [
     "ThresholdAnalysis",
@@ -389,7 +389,7 @@ def write_threshold_report(
 
     out_dir = Path(out_dir)
     responses = analysis.responses
-    with atomic_folder(out_dir, marker=MARKER) as tmp:
+    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
         report = ReportBuilder(tmp, title="Speech-in-noise thresholds")
         report.add_title()
         n_p = len(responses.participants)
