@@ -25,6 +25,8 @@ __all__ = [
     "Clip",
     "probe",
     "iter_frames",
+    "decode_frames",
+    "frame_array",
     "read_video",
     "read_audio",
     "read_clip",
@@ -120,10 +122,17 @@ def probe(path: str | Path) -> VideoInfo:
         )
 
 
-def iter_frames(
-    path: str | Path, *, max_frames: int | None = None
-) -> Iterator[tuple[float, np.ndarray]]:
-    """Yield ``(time_s, rgb_frame)`` for each decoded video frame, time from the first frame."""
+def decode_frames(
+    path: str | Path, *, max_frames: int | None = None, skip_loop_filter: bool = False
+) -> Iterator[tuple[float, object]]:
+    """Yield ``(time_s, av.VideoFrame)`` for each decoded frame, time from the first frame.
+
+    The frames stay in the decoder's pixel format (e.g. yuv420p): convert them with
+    :func:`frame_array`, at full or reduced size. Decoding uses FFmpeg's threads (as many as
+    the process may use cores). ``skip_loop_filter`` skips H.264/HEVC's in-loop deblocking
+    filter (20-40 % faster decoding; slightly blockier frames, invisible once they are reduced
+    a few times).
+    """
     import av
 
     path = Path(path)
@@ -132,6 +141,8 @@ def iter_frames(
             raise VideoError(f"{path}: expected a video stream, found none")
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
+        if skip_loop_filter:
+            stream.codec_context.options = {"skip_loop_filter": "all"}
         origin = None
         count = 0
         try:
@@ -142,7 +153,7 @@ def iter_frames(
                     else count / float(stream.average_rate or 25)
                 )
                 origin = t if origin is None else origin
-                yield t - origin, frame.to_ndarray(format="rgb24")
+                yield t - origin, frame
                 count += 1
                 if max_frames is not None and count >= max_frames:
                     return
@@ -150,6 +161,27 @@ def iter_frames(
             raise VideoError(f"{path}: decoding failed after {count} frames: {exc}") from exc
         if count == 0:
             raise VideoError(f"{path}: the video stream decoded to no frames")
+
+
+def frame_array(frame, *, size: tuple[int, int] | None = None, format: str = "rgb24") -> np.ndarray:
+    """A decoded frame as a uint8 array: ``"rgb24"`` (h, w, 3) or ``"gray"`` (h, w).
+
+    With ``size = (width, height)`` libswscale scales it while converting (area averaging when
+    reducing), which costs about what the colour conversion alone does.
+    """
+    if size is None or (int(size[0]), int(size[1])) == (frame.width, frame.height):
+        return frame.to_ndarray(format=format)
+    return frame.to_ndarray(
+        width=int(size[0]), height=int(size[1]), format=format, interpolation="AREA"
+    )
+
+
+def iter_frames(
+    path: str | Path, *, max_frames: int | None = None
+) -> Iterator[tuple[float, np.ndarray]]:
+    """Yield ``(time_s, rgb_frame)`` for each decoded video frame, time from the first frame."""
+    for t, frame in decode_frames(path, max_frames=max_frames):
+        yield t, frame.to_ndarray(format="rgb24")
 
 
 def read_video(

@@ -41,6 +41,14 @@ class TrackerConfig:
         whose texture RMS error exceeds this is lost. ``max_rotation`` (radians) and
         ``scale_range`` (relative to the initial scale) bound plausible poses.
         ``reinitialise``: re-detect the face after a loss.
+    Working resolution (HD video)
+        ``working_scale``: the face size, in pixels per Candide-3 unit, at which the tracker
+        works (GRID's is about 78, where it is validated): a video whose face is larger is
+        reduced (by libswscale while decoding) until the face has this size, tracked there, and
+        the pose reported in the video's own pixels. Frames are only reduced when that makes
+        them smaller than 0.8 times; ``None`` tracks every video at its own resolution.
+        ``skip_loop_filter``: when frames are reduced at least 2 times, skip the decoder's
+        deblocking filter (faster; its effect is gone after the reduction).
     """
 
     units: tuple[str, ...] = MOUTH_UNITS
@@ -64,6 +72,8 @@ class TrackerConfig:
     max_rotation: float = 0.7
     scale_range: tuple[float, float] = (0.5, 2.0)
     reinitialise: bool = True
+    working_scale: float | None = 80.0
+    skip_loop_filter: bool = True
 
     def __post_init__(self) -> None:
         units = self.units
@@ -145,6 +155,20 @@ class TrackerConfig:
                     f"TrackerConfig.{name} must have low < high, got {value!r}"
                 )
             object.__setattr__(self, name, (lo, hi))
+        if self.working_scale is not None and (
+            isinstance(self.working_scale, bool)
+            or not isinstance(self.working_scale, int | float)
+            or not 20 <= self.working_scale <= 1000
+        ):
+            raise TrackerConfigError(
+                "TrackerConfig.working_scale must be None or a face size in [20, 1000] pixels "
+                f"per Candide-3 unit, got {self.working_scale!r}"
+            )
+        if not isinstance(self.skip_loop_filter, bool):
+            raise TrackerConfigError(
+                f"TrackerConfig.skip_loop_filter must be true or false, got "
+                f"{self.skip_loop_filter!r}"
+            )
         if self.scale_range[0] <= 0:
             raise TrackerConfigError(
                 f"TrackerConfig.scale_range must be positive, got {self.scale_range!r}"

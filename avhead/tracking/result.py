@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -52,6 +52,9 @@ class TrackResult:
     person : PersonModel
         The shape and neutral texture used (given, or made from the first tracked frame):
         pass it to :func:`track_video` for the other clips of the same person.
+    working_factor : float
+        How much the frames were reduced for tracking (1: tracked at their own resolution;
+        see :mod:`avhead.tracking.working`). ``pose`` is always in the video's own pixels.
     """
 
     times: np.ndarray
@@ -66,6 +69,7 @@ class TrackResult:
     source: str | None = None
     config: TrackerConfig | None = None
     person: PersonModel | None = None
+    working_factor: float = 1.0
 
     pose_names = POSE_NAMES
 
@@ -105,9 +109,12 @@ class TrackResult:
 
 
 def _frames_from(path_or_frames, fps: float | None):
-    """``(iterator of (time, frame), n_frames or None, fps, source)``."""
+    """``(opener, n_frames or None, fps, source)``; ``opener(skip_loop_filter, max_frames)``
+    gives an iterator of ``(time, SourceFrame)``."""
+    from avhead.tracking.working import SourceFrame
+
     if isinstance(path_or_frames, str | Path):
-        from avhead.video import iter_frames, probe
+        from avhead.video import decode_frames, probe
 
         path = Path(path_or_frames)
         try:
@@ -115,13 +122,14 @@ def _frames_from(path_or_frames, fps: float | None):
         except VideoError as exc:
             raise TrackingError(f"cannot track {path}: {exc}") from exc
 
-        def frames() -> Iterator[tuple[float, np.ndarray]]:
+        def frames(skip: bool = False, max_frames: int | None = None):
             try:
-                yield from iter_frames(path)
+                for t, frame in decode_frames(path, skip_loop_filter=skip, max_frames=max_frames):
+                    yield t, SourceFrame(frame)
             except VideoError as exc:
                 raise TrackingError(f"cannot track {path}: {exc}") from exc
 
-        return frames(), info.n_frames or None, info.fps, str(path)
+        return frames, info.n_frames or None, info.fps, str(path)
     if isinstance(path_or_frames, np.ndarray):
         arr = path_or_frames
         if arr.ndim != 4 or arr.shape[-1] != 3 or arr.dtype != np.uint8:
@@ -140,7 +148,31 @@ def _frames_from(path_or_frames, fps: float | None):
     if not np.isfinite(rate) or rate <= 0:
         raise TrackerConfigError(f"fps must be a positive number, got {fps!r}")
     n = len(path_or_frames) if hasattr(path_or_frames, "__len__") else None
-    return ((i / rate, f) for i, f in enumerate(path_or_frames)), n, rate, None
+
+    def arrays(skip: bool = False, max_frames: int | None = None):
+        for i, f in enumerate(path_or_frames):
+            frame = np.asarray(f)
+            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+                raise TrackingError(
+                    f"frame {i}: expected an RGB frame of shape (height, width, 3) and dtype "
+                    f"uint8, got shape {frame.shape} dtype {frame.dtype}"
+                )
+            yield i / rate, SourceFrame(frame)
+
+    return arrays, n, rate, None
+
+
+def _measure_face(opener, config: TrackerConfig, candide):
+    """``(face size (pixels per unit), landmarks or None, frame index)`` of a video file from
+    its first frames, or ``None`` when they show no face."""
+    from avhead.tracking.working import face_scale
+
+    for i, (_t, frame) in enumerate(opener(False, config.init_frames)):
+        try:
+            return (*face_scale(frame, min_face=config.min_face, candide=candide), i)
+        except FaceNotFoundError:
+            continue
+    return None
 
 
 def track_video(
@@ -176,12 +208,32 @@ def track_video(
     is found are marked lost and carry the first tracked values. Raises
     :class:`~avhead.errors.TrackingError` for an unreadable video, no frames or no face.
     """
+    from avhead.tracking.tracker import _default_candide
+    from avhead.tracking.working import WorkingFrame, choose_factor, face_scale
+
     config = config if config is not None else TrackerConfig()
     if not isinstance(config, TrackerConfig):
         raise TrackerConfigError(f"config must be a TrackerConfig, got {type(config).__name__}")
-    frames, total, rate, source = _frames_from(path_or_frames, fps)
+    opener, total, rate, source = _frames_from(path_or_frames, fps)
     where = source or "the frames"
     tracker = FaceTracker(config, candide=candide)
+    face_model = candide if candide is not None else _default_candide()
+    # The working resolution: from the face's size (for a file measured before decoding, so
+    # that the decoder can skip its deblocking filter when the frames are much reduced).
+    factor = None
+    skip = False
+    known: tuple[int, object] | None = None  # landmarks of a frame at its own resolution
+    if config.working_scale is None:
+        factor = 1.0
+    elif source is not None:
+        measured = _measure_face(opener, config, face_model)
+        factor = 1.0
+        if measured is not None:
+            factor = choose_factor(measured[0], config.working_scale)
+            known = (measured[2], measured[1])
+        skip = config.skip_loop_filter and factor <= 0.5
+    working: WorkingFrame | None = None
+    fmt = "gray" if config.channels == "gray" else "rgb24"
     bar = None
     if progress is True:
         from avhead._progress import progress as make_bar
@@ -189,33 +241,59 @@ def track_video(
         bar = make_bar(total=total, desc=Path(source).name if source else "tracking", unit="fr")
     times: list[float] = []
     states: list[TrackState] = []
-    pending: list[np.ndarray] = []
+    pending: list[np.ndarray | None] = []
     init_error: FaceNotFoundError | None = None
     try:
-        for t, frame in frames:
+        for index, (t, frame) in enumerate(opener(skip, None)):
             times.append(t)
             if tracker.state_ is None:
+                if factor is None:
+                    try:
+                        scale, landmarks = face_scale(
+                            frame, min_face=config.min_face, candide=face_model
+                        )
+                        factor = choose_factor(scale, config.working_scale)
+                        known = (index, landmarks)
+                    except FaceNotFoundError:
+                        pass
+                working = WorkingFrame.of(frame.width, frame.height, factor or 1.0)
+            elif working.original != (frame.width, frame.height):
+                working = WorkingFrame.of(frame.width, frame.height, working.factor)
+            full = frame.array() if on_frame is not None else None
+            if tracker.state_ is None:
+                if working.reduced:
+                    image = frame.array(working.size)
+                else:
+                    image = full if full is not None else frame.array()
+                reuse = None
+                if known is not None and known[0] == index and not working.reduced:
+                    reuse = known[1]
                 try:
-                    state = tracker.init(frame, person=person, frame_index=len(pending))
+                    state = tracker.init(
+                        image, person=person, frame_index=len(pending), landmarks=reuse
+                    )
                 except FaceNotFoundError as exc:
                     init_error = exc
-                    pending.append(frame)
+                    pending.append(full)
                     if len(pending) >= config.init_frames:
                         raise TrackingError(
                             f"{where}: no face found in the first {len(pending)} frames "
                             f"({init_error})"
                         ) from None
                     continue
+                state = working.to_original(state)
                 for i, missed in enumerate(pending):
                     states.append(replace(state, lost=True, frame_index=i))
                     if on_frame is not None:
                         on_frame(missed, states[-1])
                 pending = []
+            elif working.reduced:
+                state = working.to_original(tracker.step(frame.array(working.size, fmt)))
             else:
-                state = tracker.step(frame)
+                state = tracker.step(full if full is not None else frame.array())
             states.append(state)
             if on_frame is not None:
-                on_frame(frame, state)
+                on_frame(full, state)
             if bar is not None:
                 bar.update(len(states) - bar.n)
             elif callable(progress):
@@ -243,6 +321,7 @@ def track_video(
         source=source,
         config=config,
         person=tracker.person_,
+        working_factor=working.factor if working is not None else 1.0,
     )
     _log.info(
         "%s: tracked %d frames, %d lost, median residual %.3f",

@@ -26,7 +26,7 @@ from avhead.errors import ConfigError, TrackerConfigError, TrackingError
 from avhead.tracking.appearance import AppearanceModel, robust_cost, robust_weights
 from avhead.tracking.config import TrackerConfig
 from avhead.tracking.detect import Landmarks, detect_landmarks, fit_initial
-from avhead.tracking.geometry import N_POSE, FaceGeometry
+from avhead.tracking.geometry import N_POSE, FaceGeometry, rotation_derivatives
 from avhead.tracking.person import PersonModel
 from avhead.tracking.warp import TextureMap, build_texture_map
 
@@ -93,11 +93,14 @@ def _default_candide() -> Candide:
     return load_candide()
 
 
-def _check_frame(frame) -> np.ndarray:
+def _check_frame(frame, *, gray: bool = False) -> np.ndarray:
     frame = np.asarray(frame)
-    if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+    if gray and frame.dtype == np.uint8 and frame.ndim == 2:
+        pass
+    elif frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+        kind = "an RGB (or, with channels 'gray', a gray (height, width))" if gray else "an RGB"
         raise TrackingError(
-            f"expected an RGB frame of shape (height, width, 3) and dtype uint8, got "
+            f"expected {kind} frame of shape (height, width, 3) and dtype uint8, got "
             f"shape {frame.shape} dtype {frame.dtype}"
         )
     if min(frame.shape[:2]) < 32:
@@ -242,7 +245,8 @@ class FaceTracker:
         # A face much larger than the texture would alias: blur at least half a texture pixel.
         spacing = self.initial_scale_ * self.texture_map_.model_spacing
         sigma = max(cfg.smoothing, 0.5 * spacing) if cfg.smoothing > 0 else 0.0
-        chans = [cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0]
+        gray = crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY)
+        chans = [gray.astype(np.float32) / 255.0]
         if cfg.channels == "gray+redness":
             lab = cv2.cvtColor(crop, cv2.COLOR_RGB2LAB)
             chans.append(lab[..., 1].astype(np.float32) / 255.0)
@@ -265,6 +269,38 @@ class FaceTracker:
         mean = values.mean(axis=0)
         std = np.maximum(values.std(axis=0), 1e-6)
         return ((values - mean) / std).T.ravel(), samples
+
+    def _evaluate(self, features, b: np.ndarray):
+        """Normalised texture and projected points at ``b``, without the Jacobian: the same
+        numbers as :meth:`_linearise` gives (a trial step that is rejected, or the last one,
+        needs no derivatives)."""
+        geometry = self.geometry_
+        g = geometry.vertices(b)
+        rot = rotation_derivatives(*b[:3])[0]
+        rotated = g @ rot.T
+        points = np.empty((g.shape[0], 2))
+        points[:, 0] = b[4] + b[3] * rotated[:, 0]
+        points[:, 1] = b[5] - b[3] * rotated[:, 1]
+        image, offset = features
+        tmap = self.texture_map_
+        stacked = tmap.weights @ (points - offset)
+        samples = (
+            cv2.remap(
+                image,
+                stacked[:, 0].astype(np.float32).reshape(1, -1),
+                stacked[:, 1].astype(np.float32).reshape(1, -1),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            .reshape(tmap.n_pixels, -1)
+            .astype(np.float64)
+        )
+        textures = []
+        for c in range(samples.shape[1] // 3):
+            v = samples[:, 3 * c]
+            mean, std = v.mean(), max(v.std(), 1e-6)
+            textures.append((v - mean) / std)
+        return np.concatenate(textures), points
 
     def _linearise(self, features, b: np.ndarray):
         """Normalised texture and its Jacobian d texture / d b, shape (P*C, n)."""
@@ -340,12 +376,15 @@ class FaceTracker:
                     continue
                 trial = b + step
                 trial[N_POSE:] = np.clip(trial[N_POSE:], lo, hi)
-                t_texture, t_jac, t_points = self._linearise(features, trial)
+                t_texture, t_points = self._evaluate(features, trial)
                 t_cost, t_r = self._cost(t_texture, trial)
                 if t_cost <= cost:
                     moved = float(np.abs(t_points - points).max())
                     b, cost, r = trial, t_cost, t_r
-                    texture, jac, points = t_texture, t_jac, t_points
+                    texture, points = t_texture, t_points
+                    if moved >= cfg.tolerance and iterations < max_iterations:
+                        # the next iteration needs the derivatives here
+                        texture, jac, points = self._linearise(features, trial)
                     lam = max(lam / 10, 1e-7)
                     accepted = True
                     break
@@ -384,10 +423,15 @@ class FaceTracker:
         return None
 
     def step(self, frame: np.ndarray) -> TrackState:
-        """Track one more frame from the previous state."""
+        """Track one more frame from the previous state.
+
+        With ``channels = "gray"`` the frame may be gray, shape (height, width) (e.g. the luma
+        plane of the video): the texture is normalised, so any linear luma scale gives the same
+        fit as the RGB frame's.
+        """
         self._require_init()
         cfg = self.config
-        frame = _check_frame(frame)
+        frame = _check_frame(frame, gray=cfg.channels == "gray")
         self._frame_index += 1
         self._mean = self.appearance_.mean_
         self._std = self.appearance_.std_
