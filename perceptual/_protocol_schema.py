@@ -26,7 +26,9 @@ from perceptual.protocol import (
     RANDOMISATIONS,
     SNR_RANGE_DB,
     SNR_REFERENCES,
+    TOKEN_CHOICE,
     TOKEN_SOURCES,
+    TOKEN_TRIM,
     FieldSpec,
     HeadSpec,
     ModelSpec,
@@ -108,6 +110,11 @@ TOKEN_KEYS = (
     "extensions",
     "corpus",
     "exclude_training",
+    "trim",
+    "trim_before_s",
+    "trim_after_s",
+    "trim_length_s",
+    "choose",
 )
 MODEL_KEYS = ("path",)
 
@@ -418,6 +425,15 @@ def _tokens(value: Any, v: Validator, response: ResponseSet) -> TokenSpec | None
         extensions=tuple(e.lower() if e.startswith(".") else "." + e.lower() for e in extensions),
         corpus=v.get(t, "corpus", s, "str", ""),
         exclude_training=v.get(t, "exclude_training", s, "bool", d.exclude_training),
+        trim=v.get(t, "trim", s, "str", d.trim, choices=TOKEN_TRIM),
+        trim_before_s=v.get(
+            t, "trim_before_s", s, "float", d.trim_before_s, minimum=0.0, maximum=2.0
+        ),
+        trim_after_s=v.get(t, "trim_after_s", s, "float", d.trim_after_s, minimum=0.0, maximum=2.0),
+        trim_length_s=v.get(
+            t, "trim_length_s", s, "float", d.trim_length_s, minimum=0.0, maximum=10.0
+        ),
+        choose=v.get(t, "choose", s, "str", d.choose, choices=TOKEN_CHOICE),
     )
 
 

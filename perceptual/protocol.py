@@ -52,6 +52,8 @@ LEVEL_REFERENCES = ("noise", "speech", "mixture")
 AUDIO_ONLY_SHOWS = ("still_head", "blank")
 TOKEN_SOURCES = ("grid", "folder")
 FOLDER_LABELLING = ("filename", "csv")
+TOKEN_TRIM = ("none", "energy", "vad")
+TOKEN_CHOICE = ("random", "first", "snr")
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,6 +155,15 @@ class TokenSpec:
     extensions: tuple[str, ...] = (".mp4", ".mov", ".mkv", ".avi", ".mpg", ".webm")
     corpus: str = ""
     exclude_training: bool = True
+    trim: str = "none"
+    trim_before_s: float = 0.1
+    trim_after_s: float = 0.1
+    trim_length_s: float = 0.0
+    choose: str = "random"
+
+    @property
+    def trimmed(self) -> bool:
+        return self.trim != "none"
 
 
 @dataclass(frozen=True)

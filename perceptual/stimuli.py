@@ -303,10 +303,21 @@ def build_stimuli(
             "source": str(clip.token.video.name),
             "source_start_s": clip.token.start_s,
             "source_end_s": clip.token.end_s,
+            "take": clip.token.take,
             "lead_frames": tp.lead_frames,
             "token_frames": tp.token_frames,
             "lag_frames": tp.lag_frames,
         }
+        if clip.token.speech_start_s is not None:  # trimmed: where the speech is
+            row["speech_start_s"] = clip.token.speech_start_s
+            row["speech_end_s"] = clip.token.speech_end_s
+            row["take_snr_db"] = clip.token.snr_db
+            row["speech_onset_in_clip_s"] = round(
+                tp.lead_frames / protocol.output.fps
+                + clip.token.speech_start_s
+                - (clip.token.start_s or 0.0),
+                6,
+            )
         row.update(notes.get(clip.id, {}))
         rows.append(row)
     header = {
@@ -333,6 +344,18 @@ def build_stimuli(
             "max_peak_dbfs": plan.max_peak_dbfs,
             "training_check": plan.training_origin or "no model used",
             "dropped_training_tokens": plan.dropped_training_tokens,
+            "takes_per_label": dict(plan.takes),
+            "token_choice": protocol.tokens.choose if protocol.tokens else "random",
+            "trim": (
+                {
+                    "method": protocol.tokens.trim,
+                    "before_s": protocol.tokens.trim_before_s,
+                    "after_s": protocol.tokens.trim_after_s,
+                    "length_s": protocol.tokens.trim_length_s,
+                }
+                if protocol.tokens is not None and protocol.tokens.trimmed
+                else None
+            ),
             "noise": {
                 "type": protocol.noise.type,
                 "snr_reference": protocol.noise.snr_reference,

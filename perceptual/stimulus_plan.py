@@ -79,6 +79,7 @@ class BuildPlan:
     head_sha256: str = ""
     training_origin: str = ""
     dropped_training_tokens: int = 0
+    takes: tuple[tuple[str, int], ...] = ()  # (label, takes available) after the training check
 
     @property
     def n_main(self) -> int:
@@ -191,7 +192,12 @@ def plan_build(
         Overrides ``[head] name``.
     """
     from perceptual.noise import long_term_spectrum, noise_seed
-    from perceptual.tokens import load_token_audio, select_per_label, tokens_from_protocol
+    from perceptual.tokens import (
+        count_takes,
+        load_token_audio,
+        select_per_label,
+        tokens_from_protocol,
+    )
 
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
@@ -241,6 +247,7 @@ def plan_build(
         labels=protocol.response.labels,
         max_per_label=spec.max_per_label if spec is not None else 0,
         seed=protocol.seed,
+        choose=spec.choose if spec is not None else "random",
     )
     practice = _pick_practice(protocol, spare, main)
 
@@ -346,4 +353,5 @@ def plan_build(
         head_sha256=head_sha,
         training_origin=training.origin if training is not None else "",
         dropped_training_tokens=n_before - len(all_tokens),
+        takes=tuple(count_takes(all_tokens, protocol.response.labels).items()),
     )

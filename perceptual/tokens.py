@@ -8,6 +8,15 @@ Two sources (``[tokens] source`` of a protocol, see ``docs/protocols.md``):
 - ``grid``: GRID letter words, cut from the sentences of one speaker with the word alignments
   plus ``margin_before_s`` / ``margin_after_s`` (the cut snaps outwards to video frames).
 
+Takes recorded inside longer clips (a syllable near 3 s of a 6-s take) are cut to their speech
+with ``[tokens] trim = "energy"`` or ``"vad"`` (:func:`trim_tokens`): the onset and offset of the
+loudest run of speech in the token's clean audio (:mod:`avhead.activity`) plus ``trim_before_s`` /
+``trim_after_s``, or ``trim_length_s`` from the onset margin on; these cuts are exact to the
+audio sample (the frames shown are those covering each output frame's time), so the speech of
+every trimmed token starts ``trim_before_s`` after its first sample. Several takes of a label are
+numbered (``Token.take``), counted, and ``max_per_label`` of them chosen by ``[tokens] choose``:
+a seeded random choice, the first ones, or those of the best SNR.
+
 A :class:`Token` names its source utterance, so that :func:`check_unseen` can refuse tokens
 from utterances the AV-HMM was trained on (:class:`TrainingSet`, from the corpus manifest's
 train split or from what the model file records) and say which ones overlap.
@@ -38,6 +47,9 @@ __all__ = [
     "grid_tokens",
     "tokens_from_protocol",
     "select_per_label",
+    "trim_tokens",
+    "number_takes",
+    "count_takes",
     "check_unseen",
     "load_token_audio",
     "load_token_media",
@@ -64,6 +76,15 @@ class Token:
     end_s: float | None = None
     word_start_s: float | None = None
     word_end_s: float | None = None
+    speech_start_s: float | None = None  # trimmed tokens: detected speech, source-file seconds
+    speech_end_s: float | None = None
+    snr_db: float | None = None  # the take's own speech-to-background ratio
+    take: int = 0  # 1, 2, ... among the tokens of its label (0: not numbered)
+
+    @property
+    def exact(self) -> bool:
+        """Cut at the exact sample (trimmed tokens) rather than on source frames."""
+        return self.speech_start_s is not None
 
 
 @dataclass(frozen=True)
@@ -221,9 +242,13 @@ def _csv_tokens(folder: Path, csv_path: Path, allowed: set[str]) -> list[Token]:
         raise StimulusError(f"cannot read token label file {csv_path}: {exc}") from exc
     if not rows or not {"file", "label"} <= set(rows[0]):
         raise StimulusError(
-            f"{csv_path}: expected a header with columns file,label (optional start_s,end_s), "
-            f"found {list(rows[0]) if rows else 'no rows'}"
+            f"{csv_path}: expected a header with columns file,label (optional start_s,end_s or "
+            f"start,end), found {list(rows[0]) if rows else 'no rows'}"
         )
+    for row in rows:  # start / end are accepted for start_s / end_s
+        for short in ("start", "end"):
+            if short in row and f"{short}_s" not in row:
+                row[f"{short}_s"] = row.pop(short)
     tokens = []
     seen: set[str] = set()
     for lineno, row in enumerate(rows, start=2):
@@ -326,6 +351,74 @@ def grid_tokens(
     return tokens
 
 
+def trim_tokens(
+    tokens: Sequence[Token],
+    *,
+    method: str = "energy",
+    before_s: float = 0.1,
+    after_s: float = 0.1,
+    length_s: float = 0.0,
+) -> list[Token]:
+    """Cut every token to its speech plus margins (see the module docstring).
+
+    The speech is the loudest run of speech activity (:func:`avhead.activity.speech_span`) in
+    the token's part of its file (``start_s``/``end_s``, or all of it), on the clean track. The
+    cut starts ``before_s`` before the onset (at the file's start if that is earlier) and ends
+    ``after_s`` after the offset, or ``length_s`` after the start when ``length_s > 0``. Each
+    token also gets its take's SNR (speech level over the file's noise floor).
+    """
+    from dataclasses import replace
+
+    from avhead.activity import frame_levels, speech_span
+    from avhead.errors import AvheadError
+    from avhead.video import read_audio
+
+    cache: dict[Path, tuple[np.ndarray, int]] = {}
+    out = []
+    for tok in tokens:
+        if tok.video not in cache:
+            try:
+                audio, rate = read_audio(tok.video)
+            except AvheadError as exc:
+                raise StimulusError(f"token {tok.id}: {exc}") from exc
+            cache.clear()  # one file at a time (tokens of one file are adjacent)
+            cache[tok.video] = (audio.mean(axis=1).astype(np.float64), int(rate))
+        mono, rate = cache[tok.video]
+        seg_start = tok.start_s or 0.0
+        seg_end = tok.end_s if tok.end_s is not None else mono.size / rate
+        part = mono[round(seg_start * rate) : round(seg_end * rate)]
+        if part.size < rate // 50:
+            raise StimulusError(f"token {tok.id}: its segment of {tok.video} holds no audio")
+        try:
+            span = speech_span(part, sample_rate=rate, method=method)
+        except AvheadError as exc:
+            raise StimulusError(f"token {tok.id}: {exc}") from exc
+        if span is None:
+            raise StimulusError(
+                f"token {tok.id}: no speech found in {tok.video} "
+                f"[{seg_start:.3f}, {seg_end:.3f}] s (trim = {method!r}); check the recording "
+                'or set [tokens] trim = "none"'
+            )
+        onset, offset = seg_start + span[0], seg_start + span[1]
+        start = max(0.0, onset - before_s)
+        end = start + length_s if length_s > 0 else offset + after_s
+        levels = frame_levels(part, sample_rate=rate)
+        out.append(
+            replace(
+                tok,
+                start_s=round(start, 6),
+                end_s=round(end, 6),
+                speech_start_s=round(onset, 6),
+                speech_end_s=round(offset, 6),
+                snr_db=round(levels.snr_db, 3),
+            )
+        )
+        _log.debug(
+            "token %s: speech %.3f-%.3f s, cut %.3f-%.3f s", tok.id, onset, offset, start, end
+        )
+    return out
+
+
 def tokens_from_protocol(protocol, *, training: TrainingSet | None = None) -> list[Token]:
     """The tokens a protocol asks for, with training utterances dropped or refused.
 
@@ -356,6 +449,14 @@ def tokens_from_protocol(protocol, *, training: TrainingSet | None = None) -> li
             csv_path=protocol.resolve_path(spec.csv) if spec.csv else None,
             extensions=spec.extensions,
         )
+    if spec.trimmed:
+        tokens = trim_tokens(
+            tokens,
+            method=spec.trim,
+            before_s=spec.trim_before_s,
+            after_s=spec.trim_after_s,
+            length_s=spec.trim_length_s,
+        )
     if training is not None:
         if spec.exclude_training:
             tokens, dropped = exclude_training(tokens, training)
@@ -366,7 +467,7 @@ def tokens_from_protocol(protocol, *, training: TrainingSet | None = None) -> li
                     training.origin,
                 )
         check_unseen(tokens, training)
-    tokens.sort(key=lambda t: t.id)
+    tokens = number_takes(tokens)
     missing = [lab for lab in labels if not any(t.label == lab for t in tokens)]
     if missing:
         raise StimulusError(
@@ -377,20 +478,59 @@ def tokens_from_protocol(protocol, *, training: TrainingSet | None = None) -> li
     return tokens
 
 
-def select_per_label(
-    tokens: Sequence[Token], *, labels: Sequence[str], max_per_label: int, seed: int
-) -> tuple[list[Token], list[Token]]:
-    """Keep at most ``max_per_label`` tokens per label (seeded choice): (kept, spare).
+def number_takes(tokens: Sequence[Token]) -> list[Token]:
+    """The tokens with ``take`` = 1, 2, ... per label, in id order (the takes of a label)."""
+    from dataclasses import replace
 
-    ``max_per_label = 0`` keeps every token. Both lists are sorted by token id.
+    counts: dict[str, int] = {}
+    out = []
+    for t in sorted(tokens, key=lambda t: t.id):
+        counts[t.label] = counts.get(t.label, 0) + 1
+        out.append(replace(t, take=counts[t.label]))
+    return out
+
+
+def count_takes(tokens: Sequence[Token], labels: Sequence[str]) -> dict[str, int]:
+    """How many takes each label has."""
+    return {lab: sum(t.label == lab for t in tokens) for lab in labels}
+
+
+def select_per_label(
+    tokens: Sequence[Token],
+    *,
+    labels: Sequence[str],
+    max_per_label: int,
+    seed: int,
+    choose: str = "random",
+) -> tuple[list[Token], list[Token]]:
+    """Keep at most ``max_per_label`` tokens per label: (kept, spare).
+
+    ``choose``: ``"random"`` (seeded), ``"first"`` (the first takes in id order) or ``"snr"``
+    (the takes of the highest own SNR, ``Token.snr_db``; ties by id). ``max_per_label = 0``
+    keeps every token. Both lists are sorted by token id.
     """
+    if choose not in ("random", "first", "snr"):
+        raise StimulusError(f"choose must be 'random', 'first' or 'snr', got {choose!r}")
     if max_per_label <= 0:
         return sorted(tokens, key=lambda t: t.id), []
     rng = np.random.default_rng([seed, 7])
     kept, spare = [], []
     for lab in labels:
         mine = sorted((t for t in tokens if t.label == lab), key=lambda t: t.id)
-        chosen = set(rng.permutation(len(mine))[:max_per_label].tolist())
+        order = rng.permutation(len(mine))  # drawn for every choice: the seed stream is stable
+        if choose == "first":
+            order = np.arange(len(mine))
+        elif choose == "snr":
+            missing = [t.id for t in mine if t.snr_db is None]
+            if missing:
+                raise StimulusError(
+                    f"choose = 'snr' needs each take's SNR: tokens {missing[:3]} have none "
+                    "(it is measured when [tokens] trim is 'energy' or 'vad')"
+                )
+            order = np.array(
+                sorted(range(len(mine)), key=lambda i: (-mine[i].snr_db, mine[i].id)), dtype=int
+            )
+        chosen = set(order[:max_per_label].tolist())
         kept += [t for i, t in enumerate(mine) if i in chosen]
         spare += [t for i, t in enumerate(mine) if i not in chosen]
     return sorted(kept, key=lambda t: t.id), sorted(spare, key=lambda t: t.id)
@@ -401,8 +541,22 @@ def select_per_label(
 # --------------------------------------------------------------------------------------------
 
 
-def _segment(token: Token, n_src: int, src_fps: float, fps: float) -> tuple[int, int, int]:
-    """(first source frame, stop source frame, number of output frames) of a token."""
+def _segment(token: Token, n_src: int, src_fps: float, fps: float) -> tuple[float, float, int]:
+    """(start s, stop s, number of output frames) of a token in its source.
+
+    Untrimmed tokens are cut on source frames (``[start_s, end_s)`` rounded to frames);
+    trimmed ones (:attr:`Token.exact`) at their exact times, and may run past the end of the
+    video (the audio is padded with silence, the last frame held).
+    """
+    if token.exact:
+        start = max(0.0, token.start_s or 0.0)
+        stop = token.end_s if token.end_s is not None else n_src / src_fps
+        if stop - start < 1.0 / fps or start >= n_src / src_fps:
+            raise StimulusError(
+                f"token {token.id}: the segment [{token.start_s}, {token.end_s}) s holds no "
+                f"frame of {token.video} ({n_src} frames at {src_fps:g} fps)"
+            )
+        return start, stop, max(1, round((stop - start) * fps))
     first = 0 if token.start_s is None else max(0, round(token.start_s * src_fps))
     stop = n_src if token.end_s is None else min(n_src, round(token.end_s * src_fps))
     if stop - first < 1:
@@ -411,22 +565,21 @@ def _segment(token: Token, n_src: int, src_fps: float, fps: float) -> tuple[int,
             f"of {token.video} ({n_src} frames at {src_fps:g} fps)"
         )
     n_out = max(1, round((stop - first) / src_fps * fps))
-    return first, stop, n_out
+    return first / src_fps, stop / src_fps, n_out
 
 
 def _cut_audio(
     mono: np.ndarray,
     src_rate: int,
-    first: int,
-    stop: int,
-    src_fps: float,
+    start_s: float,
+    stop_s: float,
     n_out: int,
     fps: float,
     sample_rate: int,
 ) -> np.ndarray:
     from scipy.signal import resample_poly
 
-    a0, a1 = round(first / src_fps * src_rate), round(stop / src_fps * src_rate)
+    a0, a1 = round(start_s * src_rate), round(stop_s * src_rate)
     seg = mono[a0:a1]
     if seg.size < a1 - a0:  # audio shorter than the video: pad with silence
         seg = np.pad(seg, (0, a1 - a0 - seg.size))
@@ -456,16 +609,9 @@ def load_token_audio(token: Token, *, fps: float, sample_rate: int) -> np.ndarra
         audio, src_rate = read_audio(token.video)
     except VideoError as exc:
         raise StimulusError(f"token {token.id}: {exc}") from exc
-    first, stop, n_out = _segment(token, info.n_frames, info.fps, fps)
+    start, stop, n_out = _segment(token, info.n_frames, info.fps, fps)
     return _cut_audio(
-        audio.mean(axis=1).astype(np.float64),
-        src_rate,
-        first,
-        stop,
-        info.fps,
-        n_out,
-        fps,
-        sample_rate,
+        audio.mean(axis=1).astype(np.float64), src_rate, start, stop, n_out, fps, sample_rate
     )
 
 
@@ -485,19 +631,17 @@ def load_token_media(token: Token, *, fps: float, sample_rate: int) -> TokenMedi
         audio, src_rate = read_audio(token.video)
     except VideoError as exc:
         raise StimulusError(f"token {token.id}: {exc}") from exc
-    first, stop, n_out = _segment(token, frames.shape[0], src_fps, fps)
-    idx = first + np.minimum(
-        np.floor(np.arange(n_out) * src_fps / fps + 1e-6).astype(int), stop - first - 1
-    )
+    start, stop, n_out = _segment(token, frames.shape[0], src_fps, fps)
+    if token.exact:  # the source frame covering each output frame's start
+        idx = np.floor((start + np.arange(n_out) / fps) * src_fps + 1e-6).astype(int)
+        idx = np.clip(idx, 0, frames.shape[0] - 1)
+    else:
+        first, last = round(start * src_fps), round(stop * src_fps) - 1
+        idx = first + np.minimum(
+            np.floor(np.arange(n_out) * src_fps / fps + 1e-6).astype(int), last - first
+        )
     seg = _cut_audio(
-        audio.mean(axis=1).astype(np.float64),
-        src_rate,
-        first,
-        stop,
-        src_fps,
-        n_out,
-        fps,
-        sample_rate,
+        audio.mean(axis=1).astype(np.float64), src_rate, start, stop, n_out, fps, sample_rate
     )
     return TokenMedia(
         frames=frames[idx],

@@ -29,6 +29,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("data", "avhead.cli.data"),
     ("features", "avhead.cli.features"),
     ("track", "avhead.cli.track"),
+    ("recordings", "avhead.cli.recordings"),
     ("corpus", "avhead.cli.corpus"),
     ("train", "avhead.cli.train"),
     ("invert", "avhead.cli.invert"),

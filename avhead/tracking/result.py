@@ -151,6 +151,8 @@ def _frames_from(path_or_frames, fps: float | None):
 
     def arrays(skip: bool = False, max_frames: int | None = None):
         for i, f in enumerate(path_or_frames):
+            if max_frames is not None and i >= max_frames:
+                return
             frame = np.asarray(f)
             if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
                 raise TrackingError(
@@ -184,6 +186,7 @@ def track_video(
     candide: Candide | None = None,
     person: PersonModel | None = None,
     on_frame: Callable[[np.ndarray, TrackState], None] | None = None,
+    max_frames: int | None = None,
 ) -> TrackResult:
     """Track Candide-3 through a video file or a sequence of RGB uint8 frames.
 
@@ -203,6 +206,8 @@ def track_video(
         of all clips tracked with it share one zero.
     on_frame : callable, optional
         Called as ``on_frame(frame, state)`` for every frame (e.g. to write an overlay).
+    max_frames : int, optional
+        Track only the first ``max_frames`` frames of a file.
 
     The face is searched for in the first ``config.init_frames`` frames; frames before it
     is found are marked lost and carry the first tracked values. Raises
@@ -244,7 +249,7 @@ def track_video(
     pending: list[np.ndarray | None] = []
     init_error: FaceNotFoundError | None = None
     try:
-        for index, (t, frame) in enumerate(opener(skip, None)):
+        for index, (t, frame) in enumerate(opener(skip, max_frames)):
             times.append(t)
             if tracker.state_ is None:
                 if factor is None:
