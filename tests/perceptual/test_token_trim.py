@@ -106,7 +106,8 @@ def test_several_tokens_per_file_from_a_csv(tmp_path):
     trimmed = number_takes(trim_tokens(tokens, before_s=0.05, after_s=0.05))
     assert [round(t.speech_start_s, 2) for t in trimmed] == [0.7, 2.3, 3.9]
     assert [(t.label, t.take) for t in trimmed] == [("ba", 1), ("da", 1), ("ba", 2)]
-    assert trimmed[1].id == "session1:1.8-3.2" and trimmed[1].start_s == pytest.approx(2.25, abs=0.006)
+    assert trimmed[1].id == "session1:1.8-3.2"
+    assert trimmed[1].start_s == pytest.approx(2.25, abs=0.006)
     assert count_takes(trimmed, ["ba", "da"]) == {"ba": 2, "da": 1}
     first, spare = select_per_label(trimmed, labels=["ba", "da"], max_per_label=1, seed=0,
                                     choose="first")  # fmt: skip
