@@ -165,13 +165,14 @@ def _frames_from(path_or_frames, fps: float | None):
 
 
 def _measure_face(opener, config: TrackerConfig, candide):
-    """``(face size (pixels per unit), landmarks or None, frame index)`` of a video file from
-    its first frames, or ``None`` when they show no face."""
+    """``(face size (pixels per unit), landmarks or None, frame index, frame)`` of a video
+    file from its first frames (decoded with the deblocking filter), or ``None`` when they show
+    no face."""
     from avhead.tracking.working import face_scale
 
     for i, (_t, frame) in enumerate(opener(False, config.init_frames)):
         try:
-            return (*face_scale(frame, min_face=config.min_face, candide=candide), i)
+            return (*face_scale(frame, min_face=config.min_face, candide=candide), i, frame)
         except FaceNotFoundError:
             continue
     return None
@@ -228,6 +229,7 @@ def track_video(
     factor = None
     skip = False
     known: tuple[int, object] | None = None  # landmarks of a frame at its own resolution
+    clean_frame: tuple[int, np.ndarray] | None = None  # a working frame decoded with deblocking
     if config.working_scale is None:
         factor = 1.0
     elif source is not None:
@@ -236,7 +238,11 @@ def track_video(
         if measured is not None:
             factor = choose_factor(measured[0], config.working_scale)
             known = (measured[2], measured[1])
-        skip = config.skip_loop_filter and factor <= 0.5
+            skip = config.skip_loop_filter and factor <= 0.5
+            if skip:  # initialise on that frame as decoded in full (the detector is sensitive)
+                clean = measured[3]
+                clean_work = WorkingFrame.of(clean.width, clean.height, factor)
+                clean_frame = (measured[2], clean.array(clean_work.size))
     working: WorkingFrame | None = None
     fmt = "gray" if config.channels == "gray" else "rgb24"
     bar = None
@@ -266,7 +272,9 @@ def track_video(
                 working = WorkingFrame.of(frame.width, frame.height, working.factor)
             full = frame.array() if on_frame is not None else None
             if tracker.state_ is None:
-                if working.reduced:
+                if clean_frame is not None and clean_frame[0] == index:
+                    image = clean_frame[1]
+                elif working.reduced:
                     image = frame.array(working.size)
                 else:
                     image = full if full is not None else frame.array()

@@ -354,7 +354,7 @@ class FaceTracker:
         cost, r = self._cost(texture, b)
         lam = 1e-3
         iterations = 0
-        for iterations in range(1, max_iterations + 1):  # noqa: B007
+        for iterations in range(1, max_iterations + 1):
             w = robust_weights(r, loss=cfg.loss, c=cfg.loss_scale)
             jw = jac / self._std[:, None]
             h = jw.T @ (w[:, None] * jw)
