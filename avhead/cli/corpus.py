@@ -80,6 +80,13 @@ def _build_options(parser: argparse.ArgumentParser) -> None:
         "id that tracks)",
     )
     parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="track on an existing Dask scheduler (tcp://HOST:PORT; one task per clip; the "
+        "workers must see the clips at the same paths) instead of local worker processes",
+    )
+    parser.add_argument(
         "--strict",
         action="store_true",
         help="exit with code 1 when any clip failed (the others are still built)",
@@ -205,6 +212,15 @@ def run_build(args) -> int:
     from avhead.corpus.sources import VIDEO_SUFFIXES, grid_sources, video_sources
     from avhead.corpus.split import SplitSpec, read_id_list
 
+    if args.scheduler is not None and args.jobs is not None:
+        from avhead.errors import ConfigError
+
+        raise ConfigError("--jobs sizes the local worker pool; it cannot be used with --scheduler")
+    if args.scheduler is not None:
+        import distributed  # noqa: F401  (configures its loggers on import: quieten them after)
+
+        level = logging.DEBUG if getattr(args, "verbose", 0) >= 2 else logging.WARNING
+        logging.getLogger("distributed").setLevel(level)
     if args.test_list is not None:
         split = SplitSpec(
             seed=args.seed, test_ids=read_id_list(args.test_list), test_list=str(args.test_list)
@@ -251,6 +267,7 @@ def run_build(args) -> int:
         max_lost=DEFAULT_MAX_LOST if args.max_lost is None else args.max_lost,
         sample_rate=args.sample_rate,
         description=description,
+        scheduler=args.scheduler,
     )
     logging.getLogger(__name__).info("corpus build: %s", report)
     print(report.summary())

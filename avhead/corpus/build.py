@@ -308,6 +308,8 @@ def build_corpus(
     description: dict[str, Any] | None = None,
     person: Any = "auto",
     person_clip: str | None = None,
+    scheduler: str | None = None,
+    connect_timeout: float = 10.0,
 ) -> BuildReport:
     """Track ``sources`` and write (or continue) the corpus in ``root``.
 
@@ -339,6 +341,13 @@ def build_corpus(
         from ``person_clip`` (default: the first clip id).
     person_clip : str, optional
         The reference clip of ``person="auto"`` (its first frame should be neutral).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://HOST:PORT``): the clips are tracked
+        on its workers, one task per clip, instead of in local worker processes (``jobs`` is
+        then not used). The workers must see the clips at the same paths and import the
+        tracker; results are written here as they arrive.
+    connect_timeout : float
+        Seconds to wait for the scheduler.
 
     Raises
     ------
@@ -425,6 +434,8 @@ def build_corpus(
             + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed.items())[:3])
         )
     runnable = [s for s in todo if s.id in rates]
+    # connect first: an unreachable cluster leaves nothing behind
+    client = _connect(scheduler, connect_timeout) if scheduler is not None and runnable else None
     person_model = None if isinstance(person, str) else person
     if person == "auto" and runnable:
         # a continued build re-makes the person model of the clip it was first made from
@@ -462,6 +473,8 @@ def build_corpus(
     if person_model is not None and hasattr(person_model, "save"):
         person_model.save(root / PERSON_FILE)
     n_workers = min(jobs, max(1, len(runnable)))
+    if scheduler is not None:
+        _log.info("tracking on the Dask cluster at %s", scheduler)
     _log.info(
         "%s: %d clips to track (%d already done, %d unreadable) with %d job(s)",
         root,
@@ -505,7 +518,9 @@ def build_corpus(
         bar.set_postfix(failed=len(failed_record), refresh=False)
 
     try:
-        if n_workers == 1:
+        if client is not None:
+            n_workers = _run_cluster(runnable, kwargs, client, handle, str(root.resolve()))
+        elif n_workers == 1:
             for source in runnable:
                 handle(process_clip(source, **kwargs))
         else:
@@ -564,3 +579,75 @@ def _run_pool(
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+def _cluster_clip(source: ClipSource, **kwargs: Any) -> dict[str, Any]:
+    """One clip on a Dask worker: one thread for OpenCV and the BLAS, as in the local pool."""
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - a dependency
+        pass
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return process_clip(source, **kwargs)
+
+
+def _connect(scheduler: str, timeout: float):
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise CorpusError(
+            f"cannot connect to the Dask scheduler at {scheduler} within {timeout:g} s: {exc}"
+        ) from exc
+
+
+def _run_cluster(
+    runnable: Sequence[ClipSource],
+    kwargs: dict[str, Any],
+    client,
+    handle: Callable[[dict[str, Any]], None],
+    root: str,
+) -> int:
+    """Track every clip as one task on the Dask cluster of ``client`` (closed at the end);
+    returns the number of worker threads."""
+    import hashlib
+
+    from distributed import as_completed
+
+    try:
+        workers = client.scheduler_info().get("workers", {})
+        n_threads = sum(w.get("nthreads", 1) for w in workers.values()) or 1
+        token = hashlib.sha256(root.encode()).hexdigest()[:8]
+        futures = {
+            client.submit(
+                _cluster_clip, source, key=f"avhead-corpus-{token}-{source.id}", pure=False,
+                **kwargs,
+            ): source
+            for source in runnable
+        }  # fmt: skip
+        try:
+            for future in as_completed(list(futures)):
+                source = futures[future]
+                error = future.exception()
+                if error is not None:
+                    handle(
+                        {
+                            "id": source.id,
+                            "ok": False,
+                            "error": f"failed on the cluster: {type(error).__name__}: {error}",
+                        }
+                    )
+                else:
+                    handle(future.result())
+                future.release()
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+    finally:
+        client.close()
+    return n_threads
