@@ -165,17 +165,21 @@ def _frames_from(path_or_frames, fps: float | None):
 
 
 def _measure_face(opener, config: TrackerConfig, candide):
-    """``(face size (pixels per unit), landmarks or None, frame index, frame)`` of a video
-    file from its first frames (decoded with the deblocking filter), or ``None`` when they show
-    no face."""
+    """``(face size (pixels per unit), landmarks, own pixels?, frame index, frame)`` of a video
+    file from its first frames (decoded with the deblocking filter): the first frame whose face
+    has both eyes found (else the first with a face), or ``None`` when they show no face."""
     from avhead.tracking.working import face_scale
 
+    fallback = None
     for i, (_t, frame) in enumerate(opener(False, config.init_frames)):
         try:
-            return (*face_scale(frame, min_face=config.min_face, candide=candide), i, frame)
+            found = face_scale(frame, min_face=config.min_face, candide=candide)
         except FaceNotFoundError:
             continue
-    return None
+        if found[1].eyes_detected:
+            return (*found, i, frame)
+        fallback = fallback or (*found, i, frame)
+    return fallback
 
 
 def track_video(
@@ -236,13 +240,13 @@ def track_video(
         measured = _measure_face(opener, config, face_model)
         factor = 1.0
         if measured is not None:
-            factor = choose_factor(measured[0], config.working_scale)
-            known = (measured[2], measured[1])
+            scale, landmarks, own, first_face, clean = measured
+            factor = choose_factor(scale, config.working_scale)
+            known = (first_face, landmarks if own else None)
             skip = config.skip_loop_filter and factor <= 0.5
             if skip:  # initialise on that frame as decoded in full (the detector is sensitive)
-                clean = measured[3]
                 clean_work = WorkingFrame.of(clean.width, clean.height, factor)
-                clean_frame = (measured[2], clean.array(clean_work.size))
+                clean_frame = (first_face, clean.array(clean_work.size))
     working: WorkingFrame | None = None
     fmt = "gray" if config.channels == "gray" else "rgb24"
     bar = None
@@ -260,11 +264,11 @@ def track_video(
             if tracker.state_ is None:
                 if factor is None:
                     try:
-                        scale, landmarks = face_scale(
+                        scale, landmarks, own = face_scale(
                             frame, min_face=config.min_face, candide=face_model
                         )
                         factor = choose_factor(scale, config.working_scale)
-                        known = (index, landmarks)
+                        known = (index, landmarks if own else None)
                     except FaceNotFoundError:
                         pass
                 working = WorkingFrame.of(frame.width, frame.height, factor or 1.0)
@@ -281,6 +285,9 @@ def track_video(
                 reuse = None
                 if known is not None and known[0] == index and not working.reduced:
                     reuse = known[1]
+                if known is not None and index < known[0]:  # before the face the file showed
+                    pending.append(full)
+                    continue
                 try:
                     state = tracker.init(
                         image, person=person, frame_index=len(pending), landmarks=reuse

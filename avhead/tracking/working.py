@@ -117,11 +117,11 @@ class WorkingFrame:
         return replace(state, pose=pose, points=points)
 
 
-def face_scale(frame: SourceFrame, *, min_face: float, candide) -> tuple[float, object | None]:
+def face_scale(frame: SourceFrame, *, min_face: float, candide) -> tuple[float, object, bool]:
     """The face's size in ``frame``'s own pixels per Candide-3 unit (from the eyes), measured
-    on the frame reduced to :data:`DETECTION_SIDE` pixels on its shorter side; and the
-    :class:`~avhead.tracking.Landmarks` found, when they are in the frame's own pixels (the
-    frame needed no reduction), else ``None``.
+    on the frame reduced to :data:`DETECTION_SIDE` pixels on its shorter side; the
+    :class:`~avhead.tracking.Landmarks` found; and whether they are in the frame's own pixels
+    (the frame needed no reduction).
 
     Raises :class:`~avhead.tracking.FaceNotFoundError` when there is no face.
     """
@@ -131,7 +131,7 @@ def face_scale(frame: SourceFrame, *, min_face: float, candide) -> tuple[float, 
     small = WorkingFrame.of(frame.width, frame.height, det)
     landmarks = detect_landmarks(frame.array(small.size), min_face=min_face)
     pose, _ = fit_initial(candide, landmarks, fit_shape=False)
-    return float(pose[3]) / small.factor, (None if small.reduced else landmarks)
+    return float(pose[3]) / small.factor, landmarks, not small.reduced
 
 
 def choose_factor(scale: float, working_scale: float | None) -> float:
