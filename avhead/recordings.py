@@ -139,9 +139,10 @@ def _audio_items(y: np.ndarray, rate: int, channels: int) -> tuple[list[CheckIte
     mono = y.mean(axis=1) if y.ndim == 2 else y
     peak = float(np.abs(y).max()) if y.size else 0.0
     peak_db = 20 * math.log10(peak) if peak > 0 else -math.inf
-    clipped = np.abs(y) >= 0.999
-    fraction = float(clipped.mean()) if y.size else 0.0
-    status = "ok" if fraction == 0 else ("warn" if fraction < 1e-4 else "fail")
+    # Clipping: peaks at full scale, and many samples at that ceiling (flat tops; after lossy
+    # coding they are no longer exactly at 1.0, so "near the peak" counts)
+    fraction = float((np.abs(y) >= 0.98 * peak).mean()) if y.size and peak_db > -1 else 0.0
+    status = "ok" if peak_db <= -1 else ("warn" if fraction < 1e-3 else "fail")
     items.append(
         _item(
             "clipping",
