@@ -498,9 +498,10 @@ def build_corpus(
     def handle(out: dict[str, Any]) -> None:
         nonlocal n_new, n_new_frames
         source = by_id[out["id"]]
+        changed = True
         if out["ok"]:
             _store(writer, source, out, assigned[source.id], max_lost)
-            failed_record.pop(source.id, None)
+            changed = failed_record.pop(source.id, None) is not None
             n_new += 1
             n_new_frames += out["n_frames"]
             _log.debug(
@@ -513,12 +514,15 @@ def build_corpus(
         else:
             failed_record[source.id] = {"source": str(source.path), "error": out["error"]}
             _log.warning("skipping %s: %s", source.path, out["error"])
-        record_failures()
+        if changed or writer.flush_interval_s <= 0:
+            record_failures()
         bar.update(1)
         bar.set_postfix(failed=len(failed_record), refresh=False)
 
     try:
         if client is not None:
+            # tens of thousands of clips: the manifest is rewritten at most every 10 s
+            writer.flush_interval_s = 10.0
             n_workers = _run_cluster(runnable, kwargs, client, handle, str(root.resolve()))
         elif n_workers == 1:
             for source in runnable:
@@ -527,6 +531,8 @@ def build_corpus(
             _run_pool(runnable, kwargs, n_workers, handle)
     finally:
         bar.close()
+        if writer.pending:  # what arrived since the last manifest rewrite (also after ^C)
+            writer.flush()
     if not writer.ids:
         if not resuming:  # leave no empty corpus behind
             (root / MANIFEST_NAME).unlink(missing_ok=True)

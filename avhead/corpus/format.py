@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -307,6 +308,11 @@ class CorpusWriter:
         self.visual_names = tuple(visual_names)
         self._entries: dict[str, dict[str, Any]] = {}
         self._meta: dict[str, Any] = {"source": source or {}, "split": split or {}}
+        #: add() rewrites the manifest at most this often (seconds; 0: after every utterance).
+        #: A large corpus (tens of thousands of entries) built on a cluster sets it, so that the
+        #: manifest rewrite does not become the bottleneck; flush() writes what is pending.
+        self.flush_interval_s = 0.0
+        self._last_flush = -math.inf
         if (self.root / MANIFEST_NAME).is_file():
             existing = Corpus.open(self.root)
             if abs(existing.fps - self.fps) > 1e-9 or existing.visual_names != self.visual_names:
@@ -442,7 +448,10 @@ class CorpusWriter:
         }
         if info_json:
             self._entries[utt_id]["info"] = info_json
-        self.flush()
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+        else:
+            self._pending = True
 
     def set_splits(self, splits: dict[str, str]) -> None:
         """Reassign splits (``{utt_id: split}``) and rewrite the manifest."""
@@ -463,3 +472,10 @@ class CorpusWriter:
             "utterances": [self._entries[k] for k in sorted(self._entries)],
         }
         atomic_write_text(self.root / MANIFEST_NAME, json.dumps(manifest, indent=1) + "\n")
+        self._last_flush = time.monotonic()
+        self._pending = False
+
+    @property
+    def pending(self) -> bool:
+        """Utterances added since the manifest was last written (see ``flush_interval_s``)."""
+        return getattr(self, "_pending", False)
