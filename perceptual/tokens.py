@@ -615,6 +615,15 @@ def load_token_audio(token: Token, *, fps: float, sample_rate: int) -> np.ndarra
     )
 
 
+def _count_frames(path: Path) -> int:
+    """The number of video frames of a file, by demuxing (no decoding)."""
+    from avhead.video import _open
+
+    with _open(path) as container:
+        stream = container.streams.video[0]
+        return sum(1 for packet in container.demux(stream) if packet.size)
+
+
 def load_token_media(token: Token, *, fps: float, sample_rate: int) -> TokenMedia:
     """Decode a token: its frames at ``fps`` and its mono audio at ``sample_rate``.
 
@@ -624,27 +633,42 @@ def load_token_media(token: Token, *, fps: float, sample_rate: int) -> TokenMedi
     with 5 ms raised-cosine fades at both ends.
     """
     from avhead.errors import VideoError
-    from avhead.video import read_audio, read_video
+    from avhead.video import iter_frames, probe, read_audio
 
     try:
-        frames, _times, src_fps = read_video(token.video)
+        # only the frames of the token are kept (a 6-s 4K take is 3.7 GB of RGB frames)
+        info = probe(token.video)
+        src_fps = info.fps
+        n_src = _count_frames(token.video)
         audio, src_rate = read_audio(token.video)
     except VideoError as exc:
         raise StimulusError(f"token {token.id}: {exc}") from exc
-    start, stop, n_out = _segment(token, frames.shape[0], src_fps, fps)
+    start, stop, n_out = _segment(token, n_src, src_fps, fps)
     if token.exact:  # the source frame covering each output frame's start
         idx = np.floor((start + np.arange(n_out) / fps) * src_fps + 1e-6).astype(int)
-        idx = np.clip(idx, 0, frames.shape[0] - 1)
+        idx = np.clip(idx, 0, n_src - 1)
     else:
         first, last = round(start * src_fps), round(stop * src_fps) - 1
         idx = first + np.minimum(
             np.floor(np.arange(n_out) * src_fps / fps + 1e-6).astype(int), last - first
         )
+    wanted = set(idx.tolist())
+    decoded: dict[int, np.ndarray] = {}
+    try:
+        for k, (_t, frame) in enumerate(iter_frames(token.video, max_frames=int(idx.max()) + 1)):
+            if k in wanted:
+                decoded[k] = frame
+    except VideoError as exc:
+        raise StimulusError(f"token {token.id}: {exc}") from exc
+    if not decoded:
+        raise StimulusError(f"token {token.id}: {token.video} decoded to no frame")
+    last_decoded = max(decoded)
+    idx = np.minimum(idx, last_decoded)  # the container announced more frames than it holds
     seg = _cut_audio(
         audio.mean(axis=1).astype(np.float64), src_rate, start, stop, n_out, fps, sample_rate
     )
     return TokenMedia(
-        frames=frames[idx],
+        frames=np.stack([decoded[k] if k in decoded else decoded[last_decoded] for k in idx]),
         audio=seg,
         fps=float(fps),
         sample_rate=int(sample_rate),
