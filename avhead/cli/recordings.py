@@ -6,6 +6,9 @@ import argparse
 
 from avhead.cli import common_options
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli): between track and corpus.
+HELP_ORDER = 35
+
 __all__ = ["add_parser", "run_check"]
 
 

@@ -17,7 +17,7 @@ import pytest
 from avhead.corpus.build import build_corpus
 from avhead.corpus.sources import video_sources
 from avhead.synthetic import make_synthetic_corpus, speech_from_visual, visual_trajectory
-from avhead.training import train_model
+from avhead.training import TrainingSettings, train_model
 from avhead.video import probe, write_video
 from tests.avhead.corpus_doubles import FakeConfig, fake_track
 
@@ -65,7 +65,8 @@ def test_rate_end_to_end(fps, tmp_path, data_dir, monkeypatch):
     corpus = make_synthetic_corpus(
         tmp_path / "synthetic", n_utterances=6, duration_s=(1.0, 1.5), fps=fps, random_state=1
     )
-    model = train_model(corpus, n_states=3, n_mixtures=1, n_iter=3, covariance="diag")
+    settings = TrainingSettings(n_states=3, n_mixtures=1, n_iter=3, covariance="diag")
+    model = train_model(corpus, settings=settings)
     assert model.fps == pytest.approx(fps)
     utt = corpus.split("test")[0]
     y, sr = utt.load_audio()
@@ -76,10 +77,10 @@ def test_rate_end_to_end(fps, tmp_path, data_dir, monkeypatch):
     # 4. rendering at the model's rate (the audio track covers exactly the frames)
     import soundfile as sf
 
-    from avhead.calibration import save_calibration
     from avhead.candide import load_candide
     from avhead.cli import main
-    from avhead.head import load_head
+    from avhead.face.calibration import save_calibration
+    from avhead.face.head import load_head
     from tests.avhead._synthetic_heads import synthetic_head, true_calibration
 
     (tmp_path / "head").mkdir()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from avhead.activity import speech_span
-from avhead.errors import ProtocolError, StimulusError
 from avhead.video import read_audio, write_video
+from perceptual.errors import ProtocolError, StimulusError
 from perceptual.protocol import parse_protocol
 from perceptual.stimuli import build_stimuli, load_stimulus_set
 from perceptual.tokens import (
