@@ -64,11 +64,13 @@ def bench_hd(clips, material: Path, n_clips: int, repeat: int, config: TrackerCo
             if not path.is_file():
                 make_hd_clip(clip.video, path, height=height)
             best = {"new": np.inf, "today": np.inf, "decode": np.inf}
+            cpu = {"new": np.inf, "today": np.inf}
             result = None
             for _ in range(repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 result = track_video(path, config=config)
                 best["new"] = min(best["new"], time.perf_counter() - t0)
+                cpu["new"] = min(cpu["new"], time.process_time() - c0)
                 size = (
                     round(result.working_factor * 1920 * height / 1080),
                     round(result.working_factor * height),
@@ -81,9 +83,10 @@ def bench_hd(clips, material: Path, n_clips: int, repeat: int, config: TrackerCo
                     frame_array(frame, size=size, format="gray")
                     n_dec += 1
                 best["decode"] = min(best["decode"], time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             old = track_video(path, config=today)  # today's way, once (slow at 4K)
             best["today"] = time.perf_counter() - t0
+            cpu["today"] = time.process_time() - c0
             n = result.n_frames
             rows.append(
                 {
@@ -95,6 +98,9 @@ def bench_hd(clips, material: Path, n_clips: int, repeat: int, config: TrackerCo
                     "decode_reduce_fps": n_dec / best["decode"],
                     "today_fps": old.n_frames / best["today"],
                     "speedup": best["today"] / best["new"],
+                    "track_video_fps_cpu": n / cpu["new"],
+                    "today_fps_cpu": old.n_frames / cpu["today"],
+                    "speedup_cpu": cpu["today"] / cpu["new"],
                     "file": str(path.name),
                 }
             )
@@ -103,6 +109,8 @@ def bench_hd(clips, material: Path, n_clips: int, repeat: int, config: TrackerCo
             "track_video_fps": float(np.median([r["track_video_fps"] for r in rows])),
             "today_fps": float(np.median([r["today_fps"] for r in rows])),
             "decode_reduce_fps": float(np.median([r["decode_reduce_fps"] for r in rows])),
+            "track_video_fps_cpu": float(np.median([r["track_video_fps_cpu"] for r in rows])),
+            "today_fps_cpu": float(np.median([r["today_fps_cpu"] for r in rows])),
         }
     return out
 
@@ -148,9 +156,12 @@ def main(argv=None) -> int:
             best["init"] = min(best["init"], t1 - t0)
             best["track"] = min(best["track"], t2 - t0)
             iterations = [s.iterations for s in states]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             track_video(clip.video, config=config)
             best["track_video"] = min(best["track_video"], time.perf_counter() - t0)
+            best["track_video_cpu"] = min(
+                best.get("track_video_cpu", np.inf), time.process_time() - c0
+            )
         n = len(frames)
         rows.append(
             {
@@ -161,6 +172,7 @@ def main(argv=None) -> int:
                 "step_fps": (n - 1) / (best["track"] - best["init"]),
                 "init_ms": 1000 * best["init"],
                 "track_video_fps": n / best["track_video"],
+                "track_video_fps_cpu": n / best["track_video_cpu"],
                 "clip_seconds": best["track_video"],
                 "mean_iterations": float(np.mean(iterations)),
             }
@@ -182,7 +194,14 @@ def main(argv=None) -> int:
         )
     summary = {
         key: float(np.median([r[key] for r in rows]))
-        for key in ("decode_fps", "track_fps", "step_fps", "init_ms", "track_video_fps")
+        for key in (
+            "decode_fps",
+            "track_fps",
+            "step_fps",
+            "init_ms",
+            "track_video_fps",
+            "track_video_fps_cpu",
+        )
     }
     summary["clip_seconds_mean"] = float(np.mean([r["clip_seconds"] for r in rows]))
     summary["grid_250_clips_minutes_on_2_cores"] = 250 * summary["clip_seconds_mean"] / 2 / 60
@@ -190,14 +209,16 @@ def main(argv=None) -> int:
     if hd:
         print(
             f"\n{'HD clip':>14} {'factor':>7} {'decode':>8} {'file':>8} {'today':>8} {'speedup':>8}"
-            "   (track_video frames/s incl. decode, one core)"
+            f" {'file/cpu':>9} {'today/cpu':>9}   (track_video frames/s incl. decode, one core;"
+            " /cpu: per second of the process's CPU time)"
         )
         for name, block in hd.items():
             for r in block["clips"]:
                 print(
                     f"{name + ' ' + r['clip']:>14} {r['working_factor']:7.3f} "
                     f"{r['decode_reduce_fps']:8.1f} {r['track_video_fps']:8.1f} "
-                    f"{r['today_fps']:8.1f} {r['speedup']:8.1f}"
+                    f"{r['today_fps']:8.1f} {r['speedup']:8.1f} {r['track_video_fps_cpu']:9.1f} "
+                    f"{r['today_fps_cpu']:9.1f}"
                 )
     print(f"load average before {load_before}, after {load_after} (2 cores shared)")
     payload = {
@@ -215,7 +236,8 @@ def main(argv=None) -> int:
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "opencv": cv2.__version__, "numpy": np.__version__},
         "note": "best of --repeat runs per clip; the machine is shared, figures under load "
-        "are pessimistic",
+        "are pessimistic; *_cpu figures are per second of the process's own CPU time (it is "
+        "pinned to one core), which time-slicing with other processes does not inflate",
     }  # fmt: skip
     atomic_write_text(args.output, json.dumps(payload, indent=1) + "\n")
     print("wrote", args.output)
