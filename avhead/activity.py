@@ -6,8 +6,8 @@ margins).
 
 Levels are the RMS of short frames (``frame_s`` 10 ms, every ``hop_s`` 2.5 ms) in dB re full
 scale (a full-scale sine is −3 dBFS). The *noise floor* is their 10th percentile (the quietest
-tenth of a take is its background), the *speech level* their 98th percentile, the SNR the
-difference. Speech is where the level exceeds ``max(floor + rise_db, peak − range_db)``:
+tenth of a take is its background; digital silence, exact zeros, is left out), the *speech level*
+their 98th percentile, the SNR the difference. Speech is where the level exceeds ``max(floor + rise_db, peak − range_db)``:
 
 - ``method="energy"``: those frames;
 - ``method="vad"``: the frames Google's WebRTC voice activity detector (``webrtcvad``, 10 ms
@@ -51,8 +51,10 @@ class Levels:
 
     @property
     def floor_db(self) -> float:
-        """The noise floor: the 10th percentile of the frame levels."""
-        return float(np.percentile(self.db, 10))
+        """The noise floor: the 10th percentile of the frame levels, digital silence (exact
+        zeros, e.g. padding added by an editor) left out when anything else is there."""
+        live = self.db[self.db > _SILENCE_DB + 1.0]
+        return float(np.percentile(live if live.size else self.db, 10))
 
     @property
     def speech_db(self) -> float:
