@@ -7,7 +7,8 @@ margins).
 Levels are the RMS of short frames (``frame_s`` 10 ms, every ``hop_s`` 2.5 ms) in dB re full
 scale (a full-scale sine is −3 dBFS). The *noise floor* is their 10th percentile (the quietest
 tenth of a take is its background; digital silence, exact zeros, is left out), the *speech level*
-their 98th percentile, the SNR the difference. Speech is where the level exceeds ``max(floor + rise_db, peak − range_db)``:
+their 98th percentile, the SNR the difference. Speech is where the level exceeds
+``max(floor + rise_db, peak − range_db)``:
 
 - ``method="energy"``: those frames;
 - ``method="vad"``: the frames Google's WebRTC voice activity detector (``webrtcvad``, 10 ms
