@@ -43,7 +43,17 @@ _SILENCE_DB = -120.0
 
 @dataclass(frozen=True)
 class Levels:
-    """Frame levels of a waveform: ``times`` (frame centres, s) and ``db`` (dBFS)."""
+    """Frame levels of a waveform (:func:`frame_levels`).
+
+    Parameters
+    ----------
+    times : ndarray, shape (n_frames,)
+        Frame centres, seconds.
+    db : ndarray, shape (n_frames,)
+        RMS level of each frame, dBFS.
+    hop_s, frame_s : float
+        Frame step and length, seconds.
+    """
 
     times: np.ndarray
     db: np.ndarray
@@ -90,7 +100,16 @@ def frame_levels(
     Parameters
     ----------
     y : ndarray, shape (n_samples,) or (n_samples, channels)
+        The waveform (channels are averaged).
     sample_rate : int
+        Its rate, Hz.
+    frame_s, hop_s : float
+        Frame length and step, seconds.
+
+    Returns
+    -------
+    Levels
+        The frame times and levels.
     """
     y = _check(y, sample_rate)
     frame = max(1, round(frame_s * sample_rate))
@@ -147,6 +166,26 @@ def speech_segments(
     """Runs of speech ``(onset_s, offset_s, energy)`` in a clean recording, in time order.
 
     ``energy`` is the run's summed power (to pick the loudest). See the module docstring.
+
+    Parameters
+    ----------
+    y : ndarray, shape (n_samples,) or (n_samples, channels)
+        The waveform.
+    sample_rate : int
+        Its rate, Hz.
+    method : {"energy", "vad"}
+        Frame levels alone, or the WebRTC detector refined by them.
+    rise_db, range_db : float
+        Speech is above ``max(floor + rise_db, peak - range_db)``.
+    min_gap_s, min_speech_s : float
+        Runs closer than ``min_gap_s`` are joined; shorter than ``min_speech_s`` dropped.
+    aggressiveness : int
+        Of the WebRTC detector, 0-3.
+
+    Returns
+    -------
+    list of tuple
+        ``(onset_s, offset_s, energy)`` per run.
     """
     if method not in ACTIVITY_METHODS:
         raise ConfigError(
@@ -188,7 +227,24 @@ def speech_segments(
 
 
 def speech_span(y: np.ndarray, *, sample_rate: int, method: str = "energy", **kwargs):
-    """``(onset_s, offset_s)`` of the loudest run of speech, or ``None`` when there is none."""
+    """``(onset_s, offset_s)`` of the loudest run of speech, or ``None`` when there is none.
+
+    Parameters
+    ----------
+    y : ndarray, shape (n_samples,) or (n_samples, channels)
+        The waveform.
+    sample_rate : int
+        Its rate, Hz.
+    method : {"energy", "vad"}
+        See :func:`speech_segments`.
+    **kwargs
+        Passed to :func:`speech_segments`.
+
+    Returns
+    -------
+    tuple of float or None
+        Onset and offset in seconds.
+    """
     segments = speech_segments(y, sample_rate=sample_rate, method=method, **kwargs)
     if not segments:
         return None

@@ -68,8 +68,21 @@ STATUSES = ("ok", "warn", "fail")
 
 @dataclass(frozen=True)
 class CheckItem:
-    """One check of one clip: ``status`` ok / warn / fail, the measured ``value`` (text),
-    ``detail`` numbers (JSON) and the ``advice`` when it is not ok."""
+    """One check of one clip.
+
+    Parameters
+    ----------
+    name : str
+        The item (a key of :data:`ADVICE`).
+    status : {"ok", "warn", "fail"}
+        The verdict.
+    value : str
+        What was measured, as text.
+    detail : dict, optional
+        The numbers (JSON values).
+    advice : str, optional
+        The README's recording advice when it is not ok.
+    """
 
     name: str
     status: str
@@ -92,7 +105,17 @@ def _item(name: str, status: str, value: str, **detail) -> CheckItem:
 
 @dataclass(frozen=True)
 class ClipCheck:
-    """All checks of one clip."""
+    """All checks of one clip.
+
+    Parameters
+    ----------
+    path : Path
+        The clip.
+    items : tuple of CheckItem
+        Its checks.
+    info : dict
+        What was read about it (container, codecs, size, rate, ...).
+    """
 
     path: Path
     items: tuple[CheckItem, ...]
@@ -351,8 +374,24 @@ def _container(path: Path) -> dict[str, Any]:
 def check_clip(
     path: str | Path, *, max_seconds: float = 10.0, tracker_config=None, track: bool = True
 ) -> ClipCheck:
-    """Check one recording (see the module docstring). Never raises for a bad clip: what
-    cannot be read is a ``fail`` item."""
+    """Check one recording (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The clip.
+    max_seconds : float
+        Track at most this many seconds for the pose range.
+    tracker_config : TrackerConfig, optional
+        The tracker's settings.
+    track : bool
+        Check the face, pose, lighting and start (else format and sound only).
+
+    Returns
+    -------
+    ClipCheck
+        Never raises for a bad clip: what cannot be read is a ``fail`` item.
+    """
     from avhead.video import probe, read_audio
 
     path = Path(path)
@@ -412,7 +451,27 @@ def check_recordings(
     track: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[ClipCheck]:
-    """Check every clip, then whether they share one frame rate (an ``fps`` item each)."""
+    """Check every clip, then whether they share one frame rate (an ``fps`` item each).
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The clips.
+    max_seconds, tracker_config, track
+        See :func:`check_clip`.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each clip.
+
+    Returns
+    -------
+    list of ClipCheck
+        One per clip, in order.
+
+    Raises
+    ------
+    ConfigError
+        No clips, or a bad ``max_seconds``.
+    """
     if not paths:
         raise ConfigError("no recordings to check")
     if not (isinstance(max_seconds, int | float) and max_seconds > 0):
@@ -498,7 +557,18 @@ def _cell(check: ClipCheck, header: str, name: str | None) -> str:
 
 
 def format_table(checks: Sequence[ClipCheck]) -> str:
-    """The summary table (``?`` warn, ``!`` fail), then the advice for every problem."""
+    """The summary table (``?`` warn, ``!`` fail), then the advice for every problem.
+
+    Parameters
+    ----------
+    checks : sequence of ClipCheck
+        From :func:`check_recordings`.
+
+    Returns
+    -------
+    str
+        The text.
+    """
     rows = [[h for h, _ in _COLUMNS]]
     rows += [[_cell(c, h, n) for h, n in _COLUMNS] for c in checks]
     widths = [max(len(r[i]) for r in rows) for i in range(len(_COLUMNS))]

@@ -44,8 +44,14 @@ REDUCE_BELOW = 0.8
 
 
 class SourceFrame:
-    """One frame of the video, converted on demand at any size: a decoded ``av.VideoFrame``
-    (scaled by libswscale) or an RGB array (scaled by OpenCV's area averaging)."""
+    """One frame of the video, converted on demand at any size.
+
+    Parameters
+    ----------
+    frame : av.VideoFrame or ndarray
+        A decoded frame (scaled by libswscale) or an RGB uint8 array (scaled by OpenCV's area
+        averaging).
+    """
 
     def __init__(self, frame):
         self._frame = frame
@@ -55,7 +61,20 @@ class SourceFrame:
             self.width, self.height = frame.width, frame.height
 
     def array(self, size: tuple[int, int] | None = None, fmt: str = "rgb24") -> np.ndarray:
-        """The frame as ``rgb24`` (h, w, 3) or ``gray`` (h, w) uint8, at ``size = (w, h)``."""
+        """The frame as ``rgb24`` (h, w, 3) or ``gray`` (h, w) uint8.
+
+        Parameters
+        ----------
+        size : tuple of int, optional
+            ``(width, height)``; default the frame's own.
+        fmt : {"rgb24", "gray"}
+            RGB or the luma.
+
+        Returns
+        -------
+        ndarray of uint8
+            The frame.
+        """
         frame = self._frame
         if not isinstance(frame, np.ndarray):
             from avhead.video import frame_array
@@ -70,8 +89,16 @@ class SourceFrame:
 
 @dataclass(frozen=True)
 class WorkingFrame:
-    """The working resolution of a video: ``size = (width, height)`` and the factors
-    ``fx = width / original width``, ``fy`` likewise (equal up to rounding)."""
+    """The working resolution of a video.
+
+    Parameters
+    ----------
+    width, height : int
+        The working frame's size; ``fx = width / original width``, ``fy`` likewise (equal up
+        to rounding).
+    original : tuple of int
+        ``(width, height)`` of the video's own frames.
+    """
 
     width: int
     height: int
@@ -79,6 +106,20 @@ class WorkingFrame:
 
     @classmethod
     def of(cls, width: int, height: int, factor: float) -> WorkingFrame:
+        """The working frame of a ``width`` x ``height`` video reduced by ``factor``.
+
+        Parameters
+        ----------
+        width, height : int
+            The video's frame size.
+        factor : float
+            The reduction (1 or more: none).
+
+        Returns
+        -------
+        WorkingFrame
+            Its size (at least 32 pixels a side).
+        """
         if factor >= 1.0:
             return cls(int(width), int(height), (int(width), int(height)))
         h = max(32, round(height * factor))
@@ -106,7 +147,18 @@ class WorkingFrame:
         return float(np.sqrt(self.fx * self.fy))
 
     def to_original(self, state: TrackState) -> TrackState:
-        """``state`` (tracked on the working frame) in the original frame's pixels."""
+        """``state`` (tracked on the working frame) in the original frame's pixels.
+
+        Parameters
+        ----------
+        state : TrackState
+            Tracked on the working frame.
+
+        Returns
+        -------
+        TrackState
+            Pose and mesh points in the original frame's pixels.
+        """
         if not self.reduced:
             return state
         pose = np.array(state.pose, dtype=float)
@@ -123,7 +175,28 @@ def face_scale(frame: SourceFrame, *, min_face: float, candide) -> tuple[float, 
     :class:`~avhead.tracking.Landmarks` found; and whether they are in the frame's own pixels
     (the frame needed no reduction).
 
-    Raises :class:`~avhead.tracking.FaceNotFoundError` when there is no face.
+    Parameters
+    ----------
+    frame : SourceFrame
+        The frame.
+    min_face : float
+        Smallest face, a fraction of the shorter side.
+    candide : Candide
+        The face model.
+
+    Returns
+    -------
+    scale : float
+        Pixels per Candide-3 unit in the frame's own pixels.
+    landmarks : Landmarks
+        What was detected (in the reduced frame's pixels unless ``own``).
+    own : bool
+        Whether ``landmarks`` are in the frame's own pixels.
+
+    Raises
+    ------
+    FaceNotFoundError
+        When there is no face.
     """
     from avhead.tracking.detect import detect_landmarks, fit_initial
 
@@ -135,7 +208,20 @@ def face_scale(frame: SourceFrame, *, min_face: float, candide) -> tuple[float, 
 
 
 def choose_factor(scale: float, working_scale: float | None) -> float:
-    """The working factor for a face of ``scale`` pixels per unit (1: keep the frame)."""
+    """The working factor for a face of ``scale`` pixels per unit.
+
+    Parameters
+    ----------
+    scale : float
+        The face's size, pixels per Candide-3 unit.
+    working_scale : float or None
+        ``TrackerConfig.working_scale``.
+
+    Returns
+    -------
+    float
+        The reduction (1: keep the frame).
+    """
     if working_scale is None or scale <= 0:
         return 1.0
     factor = working_scale / scale
