@@ -15,6 +15,9 @@ Tables (``docs/experiment.md`` documents every column):
 ``responses``  one row per answered trial: response, correct, reaction time, trial onset, the
                measured clip onset and audio-video offset, timestamps, app version, protocol hash.
 ``events``     what happened around the trials: start, resume, breaks, interruption, completion.
+``presentation`` how each sitting was presented: the audio device (or that it was silent), the
+               measured presentation level, the lab's own sync check (added to older files
+               when they are opened for writing; one row per key and sitting).
 
 The file is created readable and writable by its owner only (mode 0600; SQLite gives its ``-wal``
 and ``-shm`` files the same mode). Participants are identified by pseudonymous ids only
@@ -130,6 +133,22 @@ CREATE TABLE events (
     detail  TEXT NOT NULL DEFAULT ''
 );
 """
+
+_PRESENTATION_SCHEMA = """
+CREATE TABLE IF NOT EXISTS presentation (
+    id      INTEGER PRIMARY KEY,
+    session TEXT NOT NULL REFERENCES sessions (session),
+    t_utc   TEXT NOT NULL,
+    key     TEXT NOT NULL,
+    value   TEXT NOT NULL
+);
+"""
+
+#: Keys of the ``presentation`` table (values are JSON): ``audio`` (the output device, its
+#: rate, channels, latency and the backend, or ``{"silent": true}``), ``level`` (the measured
+#: presentation level), ``sync_check`` (``experiment sync-analyse`` of a lab recording),
+#: ``monitor_sync`` (a summary of ``--record-monitor``).
+PRESENTATION_KEYS = ("audio", "level", "sync_check", "monitor_sync")
 
 #: Columns of :meth:`ResponseStore.to_dataframe` and the CSV export, in order (PsychoPy-like:
 #: ``participant``, ``session``, ``date``, ``expName``, ``trials.thisN``, ``resp.keys``,
@@ -272,6 +291,8 @@ class ResponseStore:
                 self._create_schema()
             else:
                 self._check_format()
+            if create or not empty:
+                self._con.executescript(_PRESENTATION_SCHEMA)
         except sqlite3.DatabaseError as exc:
             self.close()
             raise StoreError(
@@ -532,6 +553,30 @@ class ResponseStore:
             "SELECT t_utc, kind, detail FROM events WHERE session = ? ORDER BY id", (session,)
         )
         return [tuple(r) for r in rows]
+
+    def set_presentation(self, session: str, key: str, value: Mapping[str, Any]) -> None:
+        """Store how ``session`` is presented (``key`` in :data:`PRESENTATION_KEYS`); a later
+        value of the same key (a resumed sitting) is added, :meth:`presentation` returns the
+        latest."""
+        if key not in PRESENTATION_KEYS:
+            raise StoreError(
+                f"presentation key must be one of {', '.join(PRESENTATION_KEYS)}, got {key!r}"
+            )
+        if self.get_session(session) is None:
+            raise StoreError(f"no session {session} in {self.path}")
+        text = json.dumps(dict(value), sort_keys=True, ensure_ascii=False)
+        with self._transaction() as con:
+            con.execute(
+                "INSERT INTO presentation (session, t_utc, key, value) VALUES (?, ?, ?, ?)",
+                (session, utc_now(), key, text),
+            )
+
+    def presentation(self, session: str) -> dict[str, dict]:
+        """The latest value of every presentation key of ``session``."""
+        rows = self._con.execute(
+            "SELECT key, value FROM presentation WHERE session = ? ORDER BY id", (session,)
+        )
+        return {k: json.loads(v) for k, v in rows}
 
     # -- responses ------------------------------------------------------------------------------
 

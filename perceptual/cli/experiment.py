@@ -1,4 +1,8 @@
-"""``avhead experiment run|simulate|export``: run a session, simulate participants, export CSV."""
+"""``avhead experiment run|simulate|export|devices|synctest|sync-analyse``.
+
+Run a session, simulate participants, export CSV; list the audio outputs; present
+flash-and-click clips for a photodiode + microphone check and analyse that recording.
+"""
 
 from __future__ import annotations
 
@@ -57,7 +61,60 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="skip the set-up and level-check screen",
     )
+    _audio_options(p_run)
+    p_run.add_argument(
+        "--allow-silent",
+        action="store_true",
+        help="run even when there is no audio output device (the session is marked silent)",
+    )
     p_run.set_defaults(func=run)
+
+    p_dev = sub.add_parser(
+        "devices",
+        help="list the audio output devices Qt finds (name, rate, channels, latency)",
+        parents=[common_options()],
+    )
+    p_dev.set_defaults(func=run)
+
+    p_sync = sub.add_parser(
+        "synctest",
+        help="present flash-and-click clips through the trials' player (photodiode + mic check)",
+        description=(
+            "Play sync-test clips (a white frame and a click at the same instant) through the "
+            "same player as the trials. Record a photodiode on the screen and a microphone at "
+            "the listener's ear on two channels, then run 'avhead experiment sync-analyse'."
+        ),
+        parents=[common_options()],
+    )
+    p_sync.add_argument("--clips", type=int, default=20, metavar="N", help="%(default)s clips")
+    p_sync.add_argument("--fps", type=int, default=25, help="clip frame rate (%(default)s)")
+    p_sync.add_argument(
+        "--gap-ms", type=int, default=700, metavar="MS", help="dark pause between clips"
+    )
+    p_sync.add_argument("--fullscreen", action="store_true", help="full screen")
+    p_sync.add_argument(
+        "-o", "--output", metavar="JSON", help="write the per-clip timing (and monitor offsets)"
+    )
+    _audio_options(p_sync)
+    p_sync.set_defaults(func=run)
+
+    p_ana = sub.add_parser(
+        "sync-analyse",
+        help="flash-to-click offsets in a two-channel recording (photodiode, microphone)",
+        parents=[common_options()],
+    )
+    p_ana.add_argument("recording", metavar="REC.wav", help="two-channel recording")
+    p_ana.add_argument(
+        "--photodiode", type=int, default=0, metavar="CH", help="photodiode channel (0)"
+    )
+    p_ana.add_argument(
+        "--microphone", type=int, default=1, metavar="CH", help="microphone channel (1)"
+    )
+    p_ana.add_argument("--store", metavar="FILE", help="response store to record the check in")
+    p_ana.add_argument(
+        "--participant", metavar="ID", help="the session (participant code) the check belongs to"
+    )
+    p_ana.set_defaults(func=run)
 
     p_sim = sub.add_parser(
         "simulate",
@@ -97,9 +154,55 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
+def _audio_options(parser) -> None:
+    parser.add_argument(
+        "--audio-device",
+        metavar="NAME",
+        help="audio output (a name, id or unique part of a name; see 'experiment devices'; "
+        "default: the system's default output)",
+    )
+    parser.add_argument(
+        "--record-monitor",
+        nargs="?",
+        const="@DEFAULT_MONITOR@",
+        metavar="SOURCE",
+        help="record the output's PulseAudio monitor (parec) and measure every clip's onset "
+        "and audio-video offset from it (default source: %(const)s)",
+    )
+
+
 def run(args: argparse.Namespace) -> int | None:
-    action = {"run": _run, "simulate": _simulate, "export": _export}[args.experiment_command]
+    action = {
+        "run": _run,
+        "simulate": _simulate,
+        "export": _export,
+        "devices": _devices,
+        "synctest": _synctest,
+        "sync-analyse": _sync_analyse,
+    }[args.experiment_command]
     return action(args)
+
+
+def _prepare_gui():
+    """Check the display and Qt's platform plugin, then create the QApplication."""
+    from perceptual.gui.app import check_display
+    from perceptual.qt_platform import check_platform_plugin
+
+    check_display()
+    check_platform_plugin()
+    from perceptual.gui.app import ensure_application
+
+    return ensure_application()
+
+
+def _monitor_meter(source):
+    if not source:
+        return None, None
+    from perceptual.presentation import MonitorSyncMeter
+    from perceptual.pulse import MonitorRecorder
+
+    recorder = MonitorRecorder(source).start()
+    return recorder, MonitorSyncMeter(recorder)
 
 
 def _open_store_for_participant(path, participant, resume):
@@ -147,21 +250,40 @@ def _open_store_for_participant(path, participant, resume):
 
 
 def _run(args: argparse.Namespace) -> int:
+    import shlex
+
+    from perceptual.audio_devices import choose_output
     from perceptual.experiment import load_experiment
-    from perceptual.gui.app import check_display
+
+    from pathlib import Path
 
     exp = load_experiment(args.stimuli, args.protocol)
-    check_display()
+    _prepare_gui()
+    existed = Path(args.store).exists()
     store = _open_store_for_participant(args.store, args.participant, args.resume)
+    try:
+        device = choose_output(args.audio_device, allow_silent=args.allow_silent)
+    except BaseException:
+        store.close()
+        if not existed:  # refused before anything was stored: leave no empty store behind
+            for suffix in ("", "-wal", "-shm"):
+                Path(str(args.store) + suffix).unlink(missing_ok=True)
+        raise
+    recorder = None
     try:
         from perceptual.gui import run_experiment
         from perceptual.gui.window import Timing
 
-        protocol_arg = f" --protocol {args.protocol}" if args.protocol else ""
+        recorder, meter = _monitor_meter(args.record_monitor if device is not None else None)
+        extra = [f"--protocol {shlex.quote(args.protocol)}"] if args.protocol else []
+        if args.audio_device:
+            extra.append(f"--audio-device {shlex.quote(args.audio_device)}")
+        if device is None:
+            extra.append("--allow-silent")
         hint = (
-            f"avhead experiment run {args.stimuli}{protocol_arg} -o {args.store} "
-            "--participant <code> --resume"
-        )
+            f"avhead experiment run {shlex.quote(args.stimuli)} {' '.join(extra)} "
+            f"-o {shlex.quote(args.store)} --participant {{participant}} --resume"
+        ).replace("  ", " ")
         return run_experiment(
             protocol=exp.protocol,
             stimulus_set=exp.stimulus_set,
@@ -172,9 +294,144 @@ def _run(args: argparse.Namespace) -> int:
             timing=Timing(fixation_ms=args.fixation_ms),
             experimenter_screen=not args.no_experimenter_screen,
             resume_hint=hint,
+            audio_device=device,
+            silent=device is None,
+            meter=meter,
         )
     finally:
+        if recorder is not None:
+            recorder.stop()
         store.close()
+
+
+def _devices(args: argparse.Namespace) -> None:
+    from perceptual.audio_devices import format_devices, list_outputs
+
+    print(format_devices(list_outputs(measure_latency=True)))
+
+
+def _synctest(args: argparse.Namespace) -> int:
+    import json
+    import logging
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from avhead._atomic import atomic_write_text
+    from avhead.errors import ConfigError
+    from perceptual.audio_devices import choose_output
+    from perceptual.synctest import write_sync_clip
+
+    if args.clips < 1:
+        raise ConfigError(f"--clips must be >= 1, got {args.clips}")
+    if not 10 <= args.fps <= 120:
+        raise ConfigError(f"--fps must be between 10 and 120, got {args.fps}")
+    app = _prepare_gui()
+    device = choose_output(args.audio_device)
+    log = logging.getLogger("avhead.experiment")
+    with tempfile.TemporaryDirectory(prefix="avhead-synctest-") as tmp:
+        clips = []
+        # Three flash positions (0.2, 0.24, 0.28 s at 25 fps) so that a fixed delay in the
+        # recording chain cannot pass for synchrony by coincidence with the clip start.
+        for k in range(min(args.clips, 3)):
+            path = Path(tmp) / f"sync{k}.mp4"
+            write_sync_clip(path, fps=args.fps, flash_s=0.2 + k / args.fps)
+            clips.append(path)
+        order = [clips[i % len(clips)] for i in range(args.clips)]
+        recorder, meter = _monitor_meter(args.record_monitor)
+        try:
+            from perceptual.gui.synctest_window import SyncTestWindow
+
+            window = SyncTestWindow(order, audio_device=device, meter=meter, gap_ms=args.gap_ms)
+            window.resize(1280, 720)
+            window.showFullScreen() if args.fullscreen else window.show()
+            log.info("playing %d flash-and-click clips through %s", len(order), device.summary())
+            window.start()
+            while not window.done and window.error is None:
+                app.processEvents()
+                time.sleep(0.001)
+        finally:
+            if recorder is not None:
+                recorder.stop()
+    reports = window.reports
+    rows = [
+        {
+            "clip": Path(r.path).name,
+            "clip_onset_ms": r.onset_ms,
+            "av_offset_ms": r.av_offset_ms,
+            "measured_by": r.measured_by,
+            "load_wait_ms": r.load_wait_ms,
+        }
+        for r in reports
+    ]
+    result = {
+        "device": device.to_dict(),
+        "clips": rows,
+        "monitor": meter.summary() if meter is not None else None,
+        "complete": window.error is None,
+    }
+    if args.output:
+        atomic_write_text(Path(args.output), json.dumps(result, indent=1) + "\n")
+    measured = [r for r in reports if r.av_offset_ms is not None]
+    print(f"{len(reports)} of {len(order)} sync-test clips played through {device.summary()}")
+    if measured:
+        import numpy as np
+
+        av = np.array([r.av_offset_ms for r in measured])
+        onset = np.array([r.onset_ms for r in measured if r.onset_ms is not None])
+        how = "monitor" if meter is not None else "Qt clock"
+        print(
+            f"audio-video offset ({how}; picture − sound): median {np.median(av):.1f} ms, "
+            f"max |offset| {np.abs(av).max():.1f} ms; clip onset median {np.median(onset):.1f}"
+            f" ms, max {onset.max():.1f} ms"
+        )
+    if window.error is not None:
+        raise ConfigError(f"synctest stopped: {window.error}")
+    return 0
+
+
+def _sync_analyse(args: argparse.Namespace) -> None:
+    from perceptual.synctest import analyse_recording, read_recording
+
+    if (args.store is None) != (args.participant is None):
+        from avhead.errors import ConfigError
+
+        raise ConfigError("--store and --participant go together (the session to store it in)")
+    data, rate = read_recording(args.recording)
+    result = analyse_recording(
+        data,
+        rate,
+        photodiode=args.photodiode,
+        microphone=args.microphone,
+        source=args.recording,
+    )
+    print(f"{'#':>3} {'flash s':>9} {'offset ms':>10}")
+    for i, (flash, off) in enumerate(zip(result.flashes_s, result.offsets_ms, strict=False)):
+        print(f"{i + 1:>3} {flash:>9.3f} {off:>10.1f}")
+    print(
+        f"{len(result.offsets_ms)} flashes matched ({result.unmatched} without a click); "
+        f"offset (picture − sound; positive = sound first): median {result.median_ms:.1f} ms, "
+        f"sd {result.spread_ms:.1f} ms, range {min(result.offsets_ms):.1f} to "
+        f"{max(result.offsets_ms):.1f} ms"
+        if result.offsets_ms
+        else f"no flash had a click within 200 ms ({result.unmatched} flashes)"
+    )
+    if args.store:
+        from pathlib import Path
+
+        from avhead.errors import StoreError
+        from perceptual.store import ResponseStore
+
+        with ResponseStore(args.store, create=False) as store:
+            session = store.find_session(args.participant)
+            if session is None:
+                raise StoreError(f"participant {args.participant} has no session in {args.store}")
+            store.set_presentation(
+                session.session,
+                "sync_check",
+                {**result.summary(), "recording": Path(args.recording).name, "rate": rate},
+            )
+        print(f"stored in {args.store} (session of {args.participant})")
 
 
 def _simulate(args: argparse.Namespace) -> None:

@@ -27,12 +27,37 @@ def check_display() -> None:
     )
 
 
+def route_qt_messages() -> None:
+    """Send Qt's own messages to :mod:`logging` (logger ``qt``) instead of the terminal, so that
+    a refusal stays one ``avhead: error:`` line; warnings stay visible with ``-v``."""
+    from PySide6.QtCore import QtMsgType, qInstallMessageHandler
+
+    levels = {
+        QtMsgType.QtDebugMsg: logging.DEBUG,
+        QtMsgType.QtInfoMsg: logging.DEBUG,
+        QtMsgType.QtWarningMsg: logging.INFO,
+        QtMsgType.QtCriticalMsg: logging.WARNING,
+        QtMsgType.QtFatalMsg: logging.ERROR,
+    }
+    qt_log = logging.getLogger("qt")
+
+    def handler(kind, context, message):
+        qt_log.log(levels.get(kind, logging.INFO), "%s", message)
+
+    _HANDLER[:] = [handler]
+    qInstallMessageHandler(handler)
+
+
+_HANDLER: list = []
+
+
 def ensure_application():
     """The running QApplication, created if needed."""
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance()
     if app is None:
+        route_qt_messages()
         app = QApplication([sys.argv[0] if sys.argv else "avhead"])
         app.setApplicationName("avhead experiment")
     return app
@@ -50,8 +75,15 @@ def run(
     experimenter_screen: bool = True,
     size: tuple[int, int] = (1280, 720),
     resume_hint: str = "",
+    audio_device: Any = None,
+    silent: bool = False,
+    meter: Any = None,
 ) -> int:
-    """Show the window and run until it is closed; returns Qt's exit code."""
+    """Show the window and run until it is closed.
+
+    Returns 0 when the session was completed (or never started), 3 when it was interrupted
+    (Quit, or the window closed): then the exact resume command is printed on stderr.
+    """
     app = ensure_application()
     from perceptual.gui.window import ExperimentWindow
 
@@ -64,6 +96,9 @@ def run(
         timing=timing,
         experimenter_screen=experimenter_screen,
         resume_hint=resume_hint,
+        audio_device=audio_device,
+        silent=silent,
+        meter=meter,
     )
     window.resize(*size)
     if fullscreen:
@@ -71,9 +106,19 @@ def run(
     else:
         window.show()
     code = app.exec()
-    if window.session is not None:
-        done, total = window.session.progress()
-        _log.info(
-            "participant %s: %d of %d trials answered", window.session.participant, done, total
-        )
+    session = window.session
+    if session is not None:
+        done, total = session.progress()
+        _log.info("participant %s: %d of %d trials answered", session.participant, done, total)
+        if meter is not None:
+            summary = meter.summary()
+            store.set_presentation(session.session_id, "monitor_sync", summary)
+            _log.info("measured through the monitor: %s", summary)
+        if not session.finished:
+            print(
+                f"avhead: session of {session.participant} interrupted after {done} of {total} "
+                f"trials; resume it with:\n  {window.resume_command()}",
+                file=sys.stderr,
+            )
+            return 3
     return int(code)

@@ -48,6 +48,12 @@ class PlaybackReport:
     load_wait_ms: float
     n_frames: int
     duration_ms: float
+    #: ``perf_counter`` (s) of the trial onset, and of the video's origin (paint time − pts)
+    t_play_s: float | None = None
+    video_origin_s: float | None = None
+    #: how ``onset_ms`` and ``av_offset_ms`` were measured: "qt clock" (the player's own
+    #: estimate) or "monitor" (a recording of the sound device, :mod:`perceptual.presentation`)
+    measured_by: str = "qt clock"
 
 
 class VideoView(QWidget):
@@ -160,7 +166,14 @@ class ClipPlayer(QObject):
             slot.player.positionChanged.connect(lambda pos, s=slot: self._on_position(s, pos))
             slot.sink.videoFrameChanged.connect(lambda frame, s=slot: self._on_frame(s, frame))
         self._active: _Slot | None = None
+        self._warming: _Slot | None = None
+        self._warm_frames = 0
         self._reset_measurement()
+
+    def set_audio_device(self, device) -> None:
+        """Play through ``device`` (a ``QAudioDevice``) instead of the default output."""
+        for slot in self._slots:
+            slot.audio.setDevice(device)
 
     # -- loading ------------------------------------------------------------------------------
 
@@ -171,6 +184,30 @@ class ClipPlayer(QObject):
             return
         slot = next(s for s in self._slots if s is not self._active)
         self._load(slot, path)
+
+    def warm_up(self, path: str | Path) -> None:
+        """Play ``path`` once, muted and unpainted, then rewind it: the first trial then does
+        not pay for starting the decoders and the video pipeline (measured: the first clip's
+        picture came ~0.8 s late under X11 without this)."""
+        path = str(Path(path).resolve())
+        slot = next(s for s in self._slots if s is not self._active)
+        if slot.path != path or slot.failed is not None:
+            self._load(slot, path)
+        self._warming, self._warm_frames = slot, 0
+        slot.audio.setMuted(True)
+        if slot.loaded:
+            slot.player.play()
+
+    @property
+    def warming(self) -> bool:
+        return self._warming is not None
+
+    def _end_warm_up(self) -> None:
+        slot, self._warming = self._warming, None
+        if slot is not None:
+            slot.player.pause()
+            slot.player.setPosition(0)
+            slot.audio.setMuted(False)
 
     def is_ready(self, path: str | Path) -> bool:
         path = str(Path(path).resolve())
@@ -186,6 +223,8 @@ class ClipPlayer(QObject):
     def play(self, path: str | Path) -> None:
         """Start ``path`` now (the trial onset is this call); waits for loading if needed."""
         path = str(Path(path).resolve())
+        if self._warming is not None:
+            self._end_warm_up()
         self._reset_measurement()
         self._t_play = time.perf_counter()
         slot = next((s for s in self._slots if s.path == path and s.failed is None), None)
@@ -244,8 +283,12 @@ class ClipPlayer(QObject):
         if status == S.LoadedMedia and not slot.loaded:
             slot.loaded = True
             slot.player.pause()  # opens the decoders; keeps position at 0
-            if slot is self._active and self._t_start is None:
+            if slot is self._warming:
+                slot.player.play()
+            elif slot is self._active and self._t_start is None:
                 self._start(slot)
+        elif status == S.EndOfMedia and slot is self._warming:
+            self._end_warm_up()
         elif status == S.EndOfMedia and slot is self._active and self._t_start is not None:
             self._finish(slot)
         elif status == S.InvalidMedia:
@@ -259,6 +302,11 @@ class ClipPlayer(QObject):
             self.failed.emit(f"cannot play {slot.path}: {slot.failed}")
 
     def _on_frame(self, slot: _Slot, frame: QVideoFrame) -> None:
+        if slot is self._warming:
+            self._warm_frames += 1
+            if self._warm_frames >= 3:
+                self._end_warm_up()
+            return
         if slot is not self._active or self._t_start is None or not frame.isValid():
             return
         self._has_video = True
@@ -295,6 +343,8 @@ class ClipPlayer(QObject):
             load_wait_ms=load_wait,
             n_frames=len(self._frame_origins),
             duration_ms=(t_end - t_play) * 1000.0,
+            t_play_s=t_play,
+            video_origin_s=video0,
         )
         self._active = None
         self._reset_measurement()

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QFont, QIntValidator, QRegularExpressionValidator
+from PySide6.QtGui import QDoubleValidator, QFont, QIntValidator
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -94,6 +94,7 @@ class ResponseGrid(QWidget):
         self.buttons: dict[str, QPushButton] = {}
         self.headers: list[QLabel] = []
         self._pending_row: str | None = None
+        self._correct: str | None = None
         self.cell: dict[tuple[str, str], str] = {}
         self.label_row: dict[str, str] = {}
         if self.is_grid:
@@ -127,7 +128,7 @@ class ResponseGrid(QWidget):
                     text = f"{text}  [{key.upper()}]"
                 button = QPushButton(text, self)
                 button.setObjectName(f"response-{label}")
-                button.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+                button.setFocusPolicy(Qt.FocusPolicy.TabFocus)
                 button.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
                 button.setProperty("label", label)
                 button.clicked.connect(lambda _=False, lab=label: self._answer(lab, "mouse"))
@@ -155,6 +156,11 @@ class ResponseGrid(QWidget):
         self._pending_row = None
         self._apply_style()
         self.answered.emit(label, how)
+
+    def mark_correct(self, label: str | None) -> None:
+        """Outline the correct answer's button in green (practice feedback); ``None`` clears."""
+        self._correct = label
+        self._apply_style()
 
     def handle_key(self, text: str, *, backspace: bool = False) -> bool:
         """Interpret one key press; returns True when it was used."""
@@ -193,6 +199,7 @@ class ResponseGrid(QWidget):
 
     def reset(self) -> None:
         self._pending_row = None
+        self._correct = None
         self._apply_style()
 
     # -- looks --------------------------------------------------------------------------------
@@ -215,11 +222,13 @@ class ResponseGrid(QWidget):
             selected = (
                 self._pending_row is not None and self.label_row.get(label) == self._pending_row
             )
-            button.setStyleSheet(
-                "QPushButton { background: #fff3b0; border: 3px solid #c89b00; }"
-                if selected
-                else ""
-            )
+            if label == self._correct:
+                style = "QPushButton { background: #c8f0cf; border: 4px solid #1b7f2a; }"
+            elif selected:
+                style = "QPushButton { background: #fff3b0; border: 3px solid #c89b00; }"
+            else:
+                style = ""
+            button.setStyleSheet(style)
         for head in self.headers:
             head.setFont(head_font)
             key = head.property("key")
@@ -275,7 +284,7 @@ class ResponsePage(QWidget):
         self.prompt.setFont(_font(self, h * 0.035, bold=True))
         self.feedback.setFont(_font(self, h * 0.035, bold=True))
         for w in (self.help, self.progress_label):
-            w.setFont(_font(self, max(12, h * 0.02)))
+            w.setFont(_font(self, max(16, h * 0.024)))
 
 
 class MessagePage(QWidget):
@@ -303,6 +312,7 @@ class MessagePage(QWidget):
         layout.addStretch(1)
         self.buttons: list[QPushButton] = []
         self.default_action = None
+        self.default_button: QPushButton | None = None
 
     def show_message(
         self, title: str, body: str, buttons: Sequence[tuple[str, Any]], *, default: int = 0
@@ -319,7 +329,7 @@ class MessagePage(QWidget):
         self._buttons.addStretch(1)
         for text, callback in buttons:
             button = QPushButton(text, self)
-            button.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+            button.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
             button.clicked.connect(lambda _=False, cb=callback: cb())
             button.setMinimumHeight(48)
             button.setMinimumWidth(180)
@@ -327,6 +337,9 @@ class MessagePage(QWidget):
             self.buttons.append(button)
         self._buttons.addStretch(1)
         self.default_action = buttons[default][1] if buttons else None
+        self.default_button = self.buttons[default] if buttons else None
+        if self.default_button is not None:
+            self.default_button.setDefault(True)
         self._restyle()
 
     def button(self, text: str) -> QPushButton:
@@ -363,13 +376,10 @@ class ParticipantPage(QWidget):
         self.title.setAlignment(Qt.AlignmentFlag.AlignCenter)
         form = QFormLayout()
         form.setLabelAlignment(Qt.AlignmentFlag.AlignRight)
+        # No input mask: a name typed here must be refused with a message, not silently turned
+        # into a code ("John Smith" -> "JohnSmith"). The code is checked on Start.
         self.participant = QLineEdit(participant, self)
         self.participant.setObjectName("participant")
-        from PySide6.QtCore import QRegularExpression
-
-        self.participant.setValidator(
-            QRegularExpressionValidator(QRegularExpression(r"[A-Za-z0-9][A-Za-z0-9._-]{0,31}"))
-        )
         self.participant.setToolTip("A pseudonymous code, never a name")
         form.addRow("Participant code", self.participant)
         self.inputs: dict[str, QWidget] = {}
@@ -386,8 +396,16 @@ class ParticipantPage(QWidget):
             widget.setObjectName(f"field-{spec.name}")
             form.addRow(spec.label + ("" if spec.required else " (optional)"), widget)
             self.inputs[spec.name] = widget
+            if isinstance(widget, QLineEdit):
+                widget.returnPressed.connect(self._submit)
+                widget.textChanged.connect(self._clear_error)
+            else:
+                widget.currentIndexChanged.connect(self._clear_error)
+        self.participant.returnPressed.connect(self._submit)
+        self.participant.textChanged.connect(self._clear_error)
         self.resume = QCheckBox("Continue this participant's interrupted session", self)
         self.resume.setChecked(resume)
+        self.resume.toggled.connect(self._clear_error)
         self.error = QLabel("", self)
         self.error.setObjectName("error")
         self.error.setStyleSheet("color: #b00020")
@@ -404,6 +422,7 @@ class ParticipantPage(QWidget):
         inner.addWidget(self.error)
         inner.addWidget(self.start)
         box.setMaximumWidth(720)
+        self._box = box
         outer = QVBoxLayout(self)
         outer.addStretch(1)
         row = QHBoxLayout()
@@ -423,12 +442,45 @@ class ParticipantPage(QWidget):
             out[spec.name] = int(text) if spec.kind == "int" else text
         return out
 
+    def _clear_error(self, *_args) -> None:
+        self.error.setText("")
+
+    def set_resume(self, participant: str, text: str, info: Mapping[str, Any]) -> None:
+        """Show the page as "Continue P07 — trial 10 of 324" with the stored fields, read-only."""
+        self.title.setText(text)
+        self.participant.setText(participant)
+        self.participant.setReadOnly(True)
+        self.resume.setChecked(True)
+        for spec in self.fields:
+            widget = self.inputs[spec.name]
+            value = info.get(spec.name)
+            if isinstance(widget, QComboBox):
+                if value is not None:
+                    widget.setCurrentText(str(value))
+                widget.setEnabled(False)
+            else:
+                widget.setText("" if value is None else str(value))
+                widget.setReadOnly(True)
+        self.start.setText(f"Continue {participant}")
+
     def _submit(self) -> None:
-        participant = self.participant.text().strip()
+        from avhead.errors import AvheadError
+        from perceptual.store import validate_participant_id
+
+        raw = self.participant.text()
+        participant = raw.strip()
         values = self.values()
         resume = self.resume.isChecked()
         if not participant:
             self.show_error("Enter a participant code.")
+            return
+        try:
+            validate_participant_id(participant)
+        except AvheadError:
+            self.show_error(
+                f"“{participant}” is not a pseudonymous code: use 1-32 letters, digits, '.', '_' "
+                "or '-' (e.g. P07), never a name."
+            )
             return
         if not resume:
             missing = [s.label for s in self.fields if s.required and s.name not in values]
@@ -447,13 +499,16 @@ class ParticipantPage(QWidget):
         self.title.setFont(_font(self, h * 0.045, bold=True))
         for w in self.findChildren(QWidget):
             if w is not self.title:
-                w.setFont(_font(self, h * 0.024))
+                w.setFont(_font(self, max(16, h * 0.026)))
+        self._box.setMaximumWidth(max(720, int(self.width() * 0.55)))
 
 
 class ExperimenterPage(QWidget):
-    """Before the participant sits down: what will run, and the reference-noise level check."""
+    """Before the participant sits down: what will run, the audio output, the level check."""
 
-    def __init__(self, info: Mapping[str, str], parent: QWidget | None = None) -> None:
+    def __init__(
+        self, info: Mapping[str, str], parent: QWidget | None = None, *, warning: str = ""
+    ) -> None:
         super().__init__(parent)
         self.title = QLabel("Experimenter: set-up and level check", self)
         self.title.setAlignment(Qt.AlignmentFlag.AlignCenter)
@@ -466,16 +521,33 @@ class ExperimenterPage(QWidget):
             self,
         )
         self.info.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        #: red line when the session will be silent (no audio device, ``--allow-silent``)
+        self.warning = QLabel(warning, self)
+        self.warning.setObjectName("warning")
+        self.warning.setStyleSheet("color: #b00020; font-weight: bold")
+        self.warning.setWordWrap(True)
+        self.warning.setVisible(bool(warning))
         self.hint = QLabel(
-            "Play the reference noise and set the system volume so that it reaches the "
-            "presentation level at the listener's ear (measure it with a sound level meter). "
+            "Play the calibration noise (the stimulus set's reference noise, at the level the "
+            "clips use) and set the system volume so that it reaches the presentation level at "
+            "the listener's ear; measure it with a sound level meter and enter the reading. "
             "Do not change the volume afterwards.",
             self,
         )
         self.hint.setWordWrap(True)
-        self.play = QPushButton("Play reference noise", self)
+        self.play = QPushButton("Play calibration noise", self)
         self.play.setCheckable(True)
         self.status = QLabel("", self)
+        self.level = QLineEdit(self)
+        self.level.setObjectName("level")
+        self.level.setPlaceholderText("e.g. 65.0 (empty: not calibrated)")
+        validator = QDoubleValidator(0.0, 140.0, 1, self.level)
+        validator.setNotation(QDoubleValidator.Notation.StandardNotation)
+        self.level.setValidator(validator)
+        self.weighting = QComboBox(self)
+        self.weighting.setObjectName("weighting")
+        self.weighting.addItems(["A", "Z"])
+        self.weighting.setToolTip("the sound level meter's frequency weighting: A or Z (flat)")
         self.proceed = QPushButton("Continue to the participant screen", self)
         for b in (self.play, self.proceed):
             b.setMinimumHeight(44)
@@ -485,19 +557,41 @@ class ExperimenterPage(QWidget):
         layout.addWidget(self.title)
         layout.addSpacing(16)
         layout.addWidget(self.info, alignment=Qt.AlignmentFlag.AlignHCenter)
+        layout.addWidget(self.warning)
         layout.addSpacing(16)
         layout.addWidget(self.hint)
         row = QHBoxLayout()
         row.addWidget(self.play)
         row.addWidget(self.status, stretch=1)
         layout.addLayout(row)
+        level_row = QHBoxLayout()
+        self.level_label = QLabel("Measured level (dB SPL)", self)
+        self.level_label.setBuddy(self.level)
+        level_row.addWidget(self.level_label)
+        level_row.addWidget(self.level, stretch=1)
+        self.weighting_label = QLabel("weighting", self)
+        self.weighting_label.setBuddy(self.weighting)
+        level_row.addWidget(self.weighting_label)
+        level_row.addWidget(self.weighting)
+        layout.addLayout(level_row)
         layout.addSpacing(16)
         layout.addWidget(self.proceed)
         layout.addStretch(1)
+        self.level.returnPressed.connect(self.proceed.click)
+
+    def level_entry(self) -> tuple[float, str] | None:
+        """(dB SPL, "A" or "Z") as entered, or ``None`` when the field is empty."""
+        text = self.level.text().strip().replace(",", ".")
+        if not text:
+            return None
+        return float(text), self.weighting.currentText()
 
     def resizeEvent(self, event) -> None:
         super().resizeEvent(event)
         h = max(400, self.height())
         self.title.setFont(_font(self, h * 0.045, bold=True))
-        for w in (self.info, self.hint, self.play, self.status, self.proceed):
-            w.setFont(_font(self, h * 0.024))
+        for w in (
+            self.info, self.warning, self.hint, self.play, self.status, self.proceed, self.level,
+            self.weighting, self.level_label, self.weighting_label,
+        ):  # fmt: skip
+            w.setFont(_font(self, max(16, h * 0.024)))

@@ -12,9 +12,17 @@ committed by :meth:`Session.record` before anything else happens; practice trial
 feedback when the protocol asks for it; a short blank (``iti_ms``) leads to the next trial.
 
 Esc asks for confirmation (in the window, no modal dialog); "Quit" marks the session
-interrupted (every answer is already stored) and shows how to resume; "Continue" goes back to
-the response grid, or replays the interrupted clip from its fixation cross (logged as an event).
-Closing the window does the same as "Quit". F11 toggles full screen.
+interrupted (every answer is already stored) and shows the exact command that resumes it;
+"Continue" goes back to the response grid, or replays the interrupted clip from its fixation
+cross (logged as an event). Closing the window during a session asks the same question first.
+F11 toggles full screen. Every button takes the keyboard focus (Tab; a visible focus ring) and
+Space or Return press the focused one.
+
+The audio output the session plays through (:class:`perceptual.audio_devices.AudioDevice`), or
+the fact that it is silent, and the presentation level the experimenter entered are stored in
+the session record (``presentation`` table) when the session starts or resumes. With a
+``meter`` (:class:`perceptual.presentation.MonitorSyncMeter`), each trial's clip onset and
+audio-video offset are measured from a recording of what the sound device played.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from typing import Any
 from PySide6.QtCore import Qt, QTimer, QUrl
 from PySide6.QtGui import QKeyEvent
 from PySide6.QtMultimedia import QAudioOutput, QMediaPlayer
-from PySide6.QtWidgets import QMainWindow, QStackedWidget, QWidget
+from PySide6.QtWidgets import QApplication, QMainWindow, QPushButton, QStackedWidget, QWidget
 
 from avhead.errors import AvheadError
 from perceptual.gui.player import ClipPlayer, PlaybackReport, VideoView
@@ -66,8 +74,16 @@ class ExperimentWindow(QMainWindow):
         timing: Timing | None = None,
         experimenter_screen: bool = True,
         resume_hint: str = "",
+        audio_device: Any = None,
+        silent: bool = False,
+        meter: Any = None,
     ) -> None:
         super().__init__()
+        self.audio_device = audio_device
+        self.silent = bool(silent)
+        self.meter = meter
+        #: what ``run`` exits with: 0 when the session completed, 3 when it was interrupted
+        self.exit_code = 0
         self.protocol = protocol
         self.stimulus_set = stimulus_set
         self.store = store
@@ -81,6 +97,8 @@ class ExperimentWindow(QMainWindow):
         self.setStyleSheet(
             "QMainWindow, QStackedWidget > QWidget { background: #d8d8d8; }"
             "QPushButton { padding: 6px 28px; }"
+            "QPushButton:focus { border: 4px solid #1565c0; border-radius: 4px; }"
+            "QLineEdit:focus, QComboBox:focus, QCheckBox:focus { border: 3px solid #1565c0; }"
         )
 
         self.stack = QStackedWidget(self)
@@ -92,11 +110,24 @@ class ExperimentWindow(QMainWindow):
             "Clips": f"{len(stimulus_set.clips)}",
             "Response store": str(store.path),
             "Sessions": _session_summary(store, protocol),
-            "Reference noise": (
+            "Calibration noise": (
                 f"{noise.file}, {noise.level_dbfs:.1f} dBFS" if noise is not None else "none"
             ),
+            "Audio output": (
+                audio_device.summary()
+                if audio_device is not None
+                else ("none" if silent else "Qt's default output (not checked)")
+            ),
         }
-        self.experimenter = ExperimenterPage(info, self)
+        if audio_device is not None and audio_device.backend:
+            info["Audio backend"] = audio_device.backend
+        warning = (
+            "No audio output device: this session is SILENT (--allow-silent). Participants "
+            "will see the clips without hearing them."
+            if silent
+            else ""
+        )
+        self.experimenter = ExperimenterPage(info, self, warning=warning)
         self.participant_page = ParticipantPage(
             protocol.participant_fields,
             participant=participant or new_participant_id(),
@@ -116,13 +147,19 @@ class ExperimentWindow(QMainWindow):
             self.stack.addWidget(page)
 
         self.player = ClipPlayer(self.view, self)
+        self._qt_device = None
+        if audio_device is not None:
+            from perceptual.audio_devices import qt_device
+
+            self._qt_device = qt_device(audio_device)
+            self.player.set_audio_device(self._qt_device)
         self.player.finished.connect(self._on_clip_finished)
         self.player.failed.connect(self._on_clip_failed)
         self.response_page.grid.answered.connect(self._on_answer)
         self.participant_page.submitted.connect(self._on_participant)
         self.experimenter.play.toggled.connect(self._toggle_noise)
         self.experimenter.proceed.clicked.connect(self._show_participant)
-        self.experimenter.play.setEnabled(noise is not None)
+        self.experimenter.play.setEnabled(noise is not None and not silent)
 
         self._noise_player: QMediaPlayer | None = None
         self._noise_started: float | None = None
@@ -167,6 +204,8 @@ class ExperimentWindow(QMainWindow):
             self._last_message = (phase, title, body, buttons, default)
         self.message.show_message(title, body, buttons, default=default)
         self._go(phase, self.message)
+        if self.message.default_button is not None:
+            self.message.default_button.setFocus()
 
     # -- experimenter and participant ---------------------------------------------------------
 
@@ -176,13 +215,15 @@ class ExperimentWindow(QMainWindow):
             if self._noise_player is None:
                 self._noise_player = QMediaPlayer(self)
                 self._noise_audio = QAudioOutput(self)
+                if self._qt_device is not None:
+                    self._noise_audio.setDevice(self._qt_device)
                 self._noise_audio.setVolume(1.0)
                 self._noise_player.setAudioOutput(self._noise_audio)
                 self._noise_player.setLoops(QMediaPlayer.Loops.Infinite)
                 self._noise_player.setSource(QUrl.fromLocalFile(str(Path(noise.path).resolve())))
             self._noise_player.play()
             self._noise_started = time.perf_counter()
-            self.experimenter.play.setText("Stop reference noise")
+            self.experimenter.play.setText("Stop calibration noise")
             self.experimenter.status.setText(f"playing {noise.file} in a loop")
         else:
             self._stop_noise()
@@ -196,14 +237,27 @@ class ExperimentWindow(QMainWindow):
         self.experimenter.play.blockSignals(True)
         self.experimenter.play.setChecked(False)
         self.experimenter.play.blockSignals(False)
-        self.experimenter.play.setText("Play reference noise")
+        self.experimenter.play.setText("Play calibration noise")
         if self._noise_seconds:
             self.experimenter.status.setText(f"played for {self._noise_seconds:.0f} s")
 
     def _show_participant(self) -> None:
         self._stop_noise()
-        self._go("participant", self.participant_page)
-        self.participant_page.participant.setFocus()
+        page = self.participant_page
+        code = page.participant.text().strip()
+        existing = self.store.find_session(code) if code else None
+        if page.resume.isChecked() and existing is not None and existing.status != "completed":
+            answered = set(self.store.answered_trials(existing.session))
+            trials = self.store.planned_trials(existing.session)
+            main = [t for t in trials if t.role == "main"]
+            done = sum(t.index in answered for t in main)
+            page.set_resume(
+                code,
+                f"Continue {code} — trial {min(done + 1, len(main))} of {len(main)}",
+                existing.participant_info,
+            )
+        self._go("participant", page)
+        (page.start if page.participant.isReadOnly() else page.participant).setFocus()
 
     def _on_participant(self, participant: str, values: dict, resume: bool) -> None:
         try:
@@ -221,12 +275,46 @@ class ExperimentWindow(QMainWindow):
             return
         if self._noise_seconds:
             self.session.log_event(
-                "level_check", f"reference noise played {self._noise_seconds:.1f} s"
+                "level_check", f"calibration noise played {self._noise_seconds:.1f} s"
             )
+        self._store_presentation()
         first = self.session.current
         if first is not None:
-            self.player.preload(self._clip_path(first))
+            self.player.warm_up(self._clip_path(first))
         self._show_instructions(resumed=resume)
+
+    def presentation_record(self) -> dict[str, dict]:
+        """What :meth:`_store_presentation` stores: the audio output and the level entry."""
+        if self.audio_device is not None:
+            audio = {**self.audio_device.to_dict(), "silent": False}
+        elif self.silent:
+            audio = {"silent": True, "reason": "no audio output device; --allow-silent"}
+        else:
+            audio = {"silent": False, "name": "Qt default output (not checked)"}
+        noise = getattr(self.stimulus_set, "reference_noise", None)
+        entry = self.experimenter.level_entry() if not self.silent else None
+        if entry is None:
+            level = {"calibrated": False}
+        else:
+            level = {
+                "calibrated": True,
+                "db_spl": entry[0],
+                "weighting": entry[1],
+                "noise_file": noise.file if noise is not None else None,
+                "noise_level_dbfs": noise.level_dbfs if noise is not None else None,
+                "noise_played_s": round(self._noise_seconds, 1),
+            }
+        return {"audio": audio, "level": level}
+
+    def _store_presentation(self) -> None:
+        session = self.session
+        assert session is not None
+        stored = self.store.presentation(session.session_id)
+        record = self.presentation_record()
+        if stored.get("level", {}).get("calibrated") and not record["level"]["calibrated"]:
+            record.pop("level")  # a resumed sitting without a new entry keeps the first one
+        for key, value in record.items():
+            self.store.set_presentation(session.session_id, key, value)
 
     def _show_instructions(self, *, resumed: bool) -> None:
         session = self.session
@@ -355,6 +443,11 @@ class ExperimentWindow(QMainWindow):
         rt = (time.perf_counter() - self._response_shown) * 1000.0 - self._paused_ms
         self.phase = "saving"  # no second answer; the store comes before any screen update
         report = self.last_report
+        if self.meter is not None and report is not None:
+            report = self.meter.measure(report)
+            self.last_report = report
+            if self.reports and self.reports[-1].path == report.path:
+                self.reports[-1] = report
         try:
             session.record(
                 label,
@@ -371,7 +464,13 @@ class ExperimentWindow(QMainWindow):
         if trial.role == "practice" and self.protocol.practice_feedback:
             right = label == trial.label
             text = self.protocol.response.text(trial.label)
-            self.response_page.feedback.setText("Correct!" if right else f"It was “{text}”.")
+            chosen = self.protocol.response.text(label)
+            self.response_page.grid.mark_correct(trial.label)
+            self.response_page.feedback.setText(
+                f"Correct! It was “{text}”."
+                if right
+                else f"Not quite: it was “{text}” (you chose “{chosen}”)."
+            )
             self.response_page.feedback.setStyleSheet(
                 "color: #1b7f2a" if right else "color: #b00020"
             )
@@ -387,9 +486,13 @@ class ExperimentWindow(QMainWindow):
 
     def _finish(self) -> None:
         self.player.stop()
-        n = len(self.session.trials) if self.session else 0
+        done, total = self.session.progress() if self.session else (0, 0)
+        practice = self.session.progress("practice")[1] if self.session else 0
+        extra = f", after {practice} practice trials" if practice else ""
         self._message(
-            "end", "Thank you!", f"The session is complete ({n} trials). You may leave now.",
+            "end", "Thank you!",
+            f"The session is complete: {done} of {total} trials answered{extra}. "
+            "You may leave now.",
             [("Close", self.close)],
         )  # fmt: skip
 
@@ -448,14 +551,22 @@ class ExperimentWindow(QMainWindow):
         assert session is not None
         session.interrupt("quit by Esc")
         done, total = session.progress()
-        hint = self.resume_hint or "resume it with the same participant code and 'resume'"
+        self.exit_code = 3
         self._message(
             "interrupted",
             "Session saved",
             f"Participant {session.participant}: {done} of {total} trials answered and saved.\n"
-            f"To continue later: {hint}.",
+            f"To continue later:\n{self.resume_command()}",
             [("Close", self.close)],
         )
+
+    def resume_command(self) -> str:
+        """The exact command that resumes this session (the real participant code)."""
+        code = self.session.participant if self.session is not None else "<code>"
+        hint = (
+            self.resume_hint or "avhead experiment run STIMULI --participant {participant} --resume"
+        )
+        return hint.replace("{participant}", code).replace("<code>", code)
 
     def keyPressEvent(self, event: QKeyEvent) -> None:
         key = event.key()
@@ -467,6 +578,12 @@ class ExperimentWindow(QMainWindow):
             grid = self.response_page.grid
             if not grid.handle_key(event.text(), backspace=key == Qt.Key.Key_Backspace):
                 super().keyPressEvent(event)
+        elif key in (Qt.Key.Key_Space, Qt.Key.Key_Return, Qt.Key.Key_Enter) and isinstance(
+            QApplication.focusWidget(), QPushButton
+        ):
+            button = QApplication.focusWidget()
+            if button.isVisible() and button.isEnabled() and self.isAncestorOf(button):
+                button.click()  # the focused button, not the default one
         elif self.stack.currentWidget() is self.message and key in (
             Qt.Key.Key_Space,
             Qt.Key.Key_Return,
@@ -478,6 +595,18 @@ class ExperimentWindow(QMainWindow):
             super().keyPressEvent(event)
 
     def closeEvent(self, event) -> None:
+        session = self.session
+        if (
+            session is not None
+            and not session.finished
+            and session.info.status == "running"
+            and self.phase not in ("interrupted", "end", "error")
+            and not getattr(self, "_force_close", False)
+        ):
+            event.ignore()  # ask first (the window's own confirmation screen)
+            if self.phase != "confirm":
+                self.request_quit()
+            return
         self._timer.stop()
         self.player.stop()
         self._stop_noise()
@@ -487,7 +616,14 @@ class ExperimentWindow(QMainWindow):
                 session.interrupt("window closed")
             except (AvheadError, sqlite3.Error, OSError):
                 _log.exception("could not mark the session interrupted")
+        if session is not None and not session.finished:
+            self.exit_code = 3
         event.accept()
+
+    def force_close(self) -> None:
+        """Close without asking (the session is marked interrupted)."""
+        self._force_close = True
+        self.close()
 
 
 def _session_summary(store: ResponseStore, protocol: Any) -> str:

@@ -234,7 +234,8 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
 
     QTimer.singleShot(300, close_windows)
     code = main(["-q", "experiment", "run", str(folder), "--protocol", str(protocol), "-o",
-                 str(tmp_path / "r.sqlite"), "--participant", "P05", "--fullscreen"])  # fmt: skip
+                 str(tmp_path / "r.sqlite"), "--participant", "P05", "--fullscreen",
+                 "--allow-silent"])  # fmt: skip
     assert code == 0
     assert seen == [("avhead experiment: tiny", "experimenter", True)]
     assert fullscreen == [1]

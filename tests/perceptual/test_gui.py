@@ -86,7 +86,7 @@ def test_whole_session_practice_break_quit_and_resume(qtbot, tiny, tmp_path):
     d = Driver(qtbot, win, tiny.protocol)
     assert win.phase == "experimenter"
     qtbot.mouseClick(win.experimenter.play, Qt.MouseButton.LeftButton)
-    assert win.experimenter.play.text() == "Stop reference noise"
+    assert win.experimenter.play.text() == "Stop calibration noise"
     qtbot.wait(150)
     qtbot.mouseClick(win.experimenter.proceed, Qt.MouseButton.LeftButton)
     assert win.phase == "participant"
@@ -106,7 +106,8 @@ def test_whole_session_practice_break_quit_and_resume(qtbot, tiny, tmp_path):
     assert trial.role == "practice"
     d.wait("feedback")
     feedback = win.response_page.feedback.text()
-    assert feedback == "Correct!" if label == trial.label else feedback.startswith("It was")
+    text = tiny.protocol.response.text(trial.label)
+    assert f"It was “{text}”" in feedback or f"it was “{text}”" in feedback
     d.answer(by_key=True)
     d.wait("practice_done")
     d.click("Start the experiment")
@@ -179,8 +180,11 @@ def test_participant_dialog_refuses_an_existing_id_unless_resuming(qtbot, tiny, 
     qtbot.keyClicks(page.inputs["age"], "40")
     qtbot.mouseClick(page.start, Qt.MouseButton.LeftButton)
     assert win.phase == "instructions"
-    win.close()  # closing before any answer: the session is kept, interrupted
+    win.close()  # closing before any answer asks first; Quit keeps the session, interrupted
+    assert win.phase == "confirm" and win.isVisible()
+    qtbot.mouseClick(win.message.button("Quit and save"), Qt.MouseButton.LeftButton)
     assert store.find_session("P02").status == "interrupted"
+    win.close()
     win2 = _window(qtbot, tiny, store, participant="P02", experimenter_screen=False)
     page = win2.participant_page
     qtbot.keyClicks(page.inputs["age"], "40")
