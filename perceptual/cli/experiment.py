@@ -251,11 +251,10 @@ def _open_store_for_participant(path, participant, resume):
 
 def _run(args: argparse.Namespace) -> int:
     import shlex
+    from pathlib import Path
 
     from perceptual.audio_devices import choose_output
     from perceptual.experiment import load_experiment
-
-    from pathlib import Path
 
     exp = load_experiment(args.stimuli, args.protocol)
     _prepare_gui()

@@ -108,6 +108,8 @@ def test_whole_session_practice_break_quit_and_resume(qtbot, tiny, tmp_path):
     feedback = win.response_page.feedback.text()
     text = tiny.protocol.response.text(trial.label)
     assert f"It was “{text}”" in feedback or f"it was “{text}”" in feedback
+    assert feedback.startswith("Correct!") == (label == trial.label)
+    assert win.response_page.grid._correct == trial.label  # the right button outlined
     d.answer(by_key=True)
     d.wait("practice_done")
     d.click("Start the experiment")
