@@ -105,6 +105,8 @@ def run(
         window.showFullScreen()
     else:
         window.show()
+    window.raise_()
+    window.activateWindow()  # keyboard focus from the start (also without a window manager)
     code = app.exec()
     session = window.session
     if session is not None:

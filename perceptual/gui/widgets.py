@@ -397,11 +397,9 @@ class ParticipantPage(QWidget):
             form.addRow(spec.label + ("" if spec.required else " (optional)"), widget)
             self.inputs[spec.name] = widget
             if isinstance(widget, QLineEdit):
-                widget.returnPressed.connect(self._submit)
                 widget.textChanged.connect(self._clear_error)
             else:
                 widget.currentIndexChanged.connect(self._clear_error)
-        self.participant.returnPressed.connect(self._submit)
         self.participant.textChanged.connect(self._clear_error)
         self.resume = QCheckBox("Continue this participant's interrupted session", self)
         self.resume.setChecked(resume)
@@ -441,6 +439,15 @@ class ParticipantPage(QWidget):
                 continue
             out[spec.name] = int(text) if spec.kind == "int" else text
         return out
+
+    def keyPressEvent(self, event) -> None:
+        # Return in any field submits the form, and stops there: the same key must not also
+        # press the next screen's default button.
+        if event.key() in (Qt.Key.Key_Return, Qt.Key.Key_Enter):
+            event.accept()
+            self._submit()
+            return
+        super().keyPressEvent(event)
 
     def _clear_error(self, *_args) -> None:
         self.error.setText("")
@@ -577,7 +584,13 @@ class ExperimenterPage(QWidget):
         layout.addSpacing(16)
         layout.addWidget(self.proceed)
         layout.addStretch(1)
-        self.level.returnPressed.connect(self.proceed.click)
+
+    def keyPressEvent(self, event) -> None:
+        if event.key() in (Qt.Key.Key_Return, Qt.Key.Key_Enter) and self.level.hasFocus():
+            event.accept()  # Return in the level field goes on, once
+            self.proceed.click()
+            return
+        super().keyPressEvent(event)
 
     def level_entry(self) -> tuple[float, str] | None:
         """(dB SPL, "A" or "Z") as entered, or ``None`` when the field is empty."""
