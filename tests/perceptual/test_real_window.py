@@ -16,7 +16,6 @@ from pathlib import Path
 import pytest
 
 from tests.perceptual.experiment_helpers import make_stimulus_set
-from tests.perceptual.servers import private_pulse, real_env, xvfb_display  # noqa: F401
 
 pytestmark = [pytest.mark.gui, pytest.mark.slow]
 
@@ -46,15 +45,13 @@ def sync_set(tmp_path_factory):
     return folder
 
 
-def test_a_whole_session_in_a_real_window_with_measured_sound(
-    sync_set, tmp_path, private_pulse, xvfb_display
-):
+def test_a_whole_session_in_a_real_window_with_measured_sound(sync_set, tmp_path, real_env):
     from perceptual.store import ResponseStore
 
     store_path, out = tmp_path / "r.sqlite", tmp_path / "run.json"
     done = subprocess.run(
         [sys.executable, str(DRIVER), str(sync_set), str(store_path), str(out)],
-        env=real_env(xvfb_display, private_pulse), cwd=ROOT, capture_output=True, text=True,
+        env=real_env, cwd=ROOT, capture_output=True, text=True,
         timeout=240,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]

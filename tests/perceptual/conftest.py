@@ -1,6 +1,6 @@
-"""Pytest fixtures that start real servers for the GUI: a private PulseAudio daemon with a null
-sink, and an Xvfb X server. Both are started by the test itself (CI needs no service) in their own
-temporary folders and stopped, by their PID, at the end."""
+"""Fixtures of the perceptual tests: real servers for the GUI, a private PulseAudio daemon with
+a null sink and an Xvfb X server. Both are started by the test itself (CI needs no service), in
+their own temporary folders, and stopped by their PID at the end."""
 
 from __future__ import annotations
 
@@ -58,9 +58,10 @@ def xvfb_display():
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def real_env(display: str, pulse) -> dict[str, str]:
+@pytest.fixture(scope="module")
+def real_env(xvfb_display, private_pulse) -> dict[str, str]:
     """The environment of a child process that uses the X server and the PulseAudio server."""
-    env = {**os.environ, **pulse.env, "DISPLAY": display, "QT_QPA_PLATFORM": "xcb"}
+    env = {**os.environ, **private_pulse.env, "DISPLAY": xvfb_display, "QT_QPA_PLATFORM": "xcb"}
     env.pop("WAYLAND_DISPLAY", None)
     env.setdefault("QT_LOGGING_RULES", "qt.multimedia.*=false")
     return env
