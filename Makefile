@@ -10,9 +10,16 @@ PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
+# Qt's xcb platform plugin (real windows): every library `ldd` lists for
+# PySide6/Qt/plugins/platforms/libqxcb.so and libQt6XcbQpa.so. The real-window tests start their
+# own Xvfb server and a private PulseAudio daemon (recorded with parec).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
-	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	libxkbcommon-x11-0 libxcb1 libx11-6 libx11-xcb1 libxcb-icccm4 libxcb-util1 libxcb-image0 \
+	libxcb-keysyms1 libxcb-randr0 libxcb-render0 libxcb-render-util0 libxcb-shm0 libxcb-sync1 \
+	libxcb-xfixes0 libxcb-shape0 libxcb-xkb1 libglx0 libfreetype6 \
+	xvfb pulseaudio pulseaudio-utils
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).

@@ -344,6 +344,25 @@ def _records(frame: pd.DataFrame) -> list[dict]:
     return json.loads(frame.to_json(orient="records", double_precision=15))
 
 
+def _presentation_html(source: str) -> list[str]:
+    """The methods table of how the sessions were presented (GUI stores only)."""
+    from analysis.store import presentation_rows, read_presentation
+
+    path = Path(source)
+    if path.suffix.lower() not in (".sqlite", ".db") or not path.is_file():
+        return []
+    frame = presentation_rows(read_presentation(path))
+    if frame.empty:
+        return ['<p class="note">Presentation: not recorded (level not calibrated).</p>']
+    out = ["<h2>Methods: presentation</h2>"]
+    if frame["audio output"].str.startswith("SILENT").any():
+        out.append('<p class="note"><b>Some sessions were silent</b> (no audio device).</p>')
+    out.append(
+        tables.to_html(frame, caption="Audio output, presentation level and A/V offset per session")
+    )
+    return out
+
+
 def write_response_report(
     analysis: ResponseAnalysis,
     out_dir: str | os.PathLike[str],
@@ -465,6 +484,7 @@ def write_response_report(
             f"{' (' + html.escape(responses.labels.name) + ')' if responses.labels.name else ''}."
             f"{proto}</p>"
         )
+        body += _presentation_html(responses.source)
         body.append(
             '<p class="note">Scores are proportions correct per participant, averaged over '
             "participants (sd over participants, ddof = 1). C<sub>V</sub> = 1 − (C<sub>N</sub> − "

@@ -20,7 +20,14 @@ import pandas as pd
 from analysis.phonetics import LabelSet
 from avhead.errors import AnalysisError
 
-__all__ = ["read_store", "STORE_FORMAT", "STORE_VERSION", "KINDS"]
+__all__ = [
+    "read_store",
+    "read_presentation",
+    "presentation_rows",
+    "STORE_FORMAT",
+    "STORE_VERSION",
+    "KINDS",
+]
 
 STORE_FORMAT = "avhead-responses"
 STORE_VERSION = "1"
@@ -136,3 +143,58 @@ def read_store(
     ]
     frame = frame.drop(columns=["kind"]).reset_index(drop=True)
     return frame, where, labels
+
+
+def read_presentation(path: str | Path) -> dict[str, dict[str, dict]]:
+    """``{participant: {key: value}}`` of the store's ``presentation`` table (the latest value
+    of each key: audio output or silent, presentation level, sync checks); empty for a store
+    made before the table existed."""
+    path = Path(path)
+    con = _connect(path)
+    try:
+        try:
+            rows = con.execute(
+                "SELECT s.participant, p.key, p.value FROM presentation p "
+                "JOIN sessions s ON s.session = p.session ORDER BY p.id"
+            ).fetchall()
+        except sqlite3.OperationalError:
+            return {}
+    finally:
+        con.close()
+    out: dict[str, dict[str, dict]] = {}
+    for participant, key, value in rows:
+        out.setdefault(participant, {})[key] = json.loads(value)
+    return out
+
+
+def presentation_rows(presentation: dict[str, dict[str, dict]]) -> pd.DataFrame:
+    """One methods-table row per participant: audio output, level, measured sync."""
+    rows = []
+    for participant, keys in presentation.items():
+        audio = keys.get("audio", {})
+        level = keys.get("level", {})
+        if audio.get("silent"):
+            output = "SILENT: no audio device (--allow-silent)"
+        else:
+            output = audio.get("name", "not recorded")
+            if audio.get("sample_rate"):
+                output += f" ({audio['sample_rate']} Hz, {audio.get('channels')} ch"
+                if audio.get("latency_ms") is not None:
+                    output += f", latency {audio['latency_ms']:.0f} ms"
+                output += ")"
+        if level.get("calibrated"):
+            lvl = f"{level['db_spl']:.1f} dB SPL ({level.get('weighting', '?')}-weighted)"
+        else:
+            lvl = "level not calibrated"
+        sync = keys.get("sync_check") or keys.get("monitor_sync")
+        if sync and sync.get("n"):
+            median = sync.get("median_ms", sync.get("av_offset_median_ms"))
+            how = "photodiode + microphone" if "sync_check" in keys else "sink monitor"
+            sync_text = f"median {median:.1f} ms over {sync['n']} ({how})"
+        else:
+            sync_text = "not measured"
+        rows.append(
+            {"participant": participant, "audio output": output, "presentation level": lvl,
+             "audio-video offset": sync_text}
+        )  # fmt: skip
+    return pd.DataFrame(rows)
