@@ -164,14 +164,11 @@ def choose_output(name: str | None = None, *, allow_silent: bool = False) -> Aud
         device = matches[0]
     else:
         device = devices[0]
-    from PySide6.QtMultimedia import QMediaDevices
+    return AudioDevice(**{**device.to_dict(), "latency_ms": _latency_of(device)})
 
-    qdev = next(
-        d
-        for d in QMediaDevices.audioOutputs()
-        if bytes(d.id().data()).decode("utf-8", "replace") == device.id
-    )
-    return AudioDevice(**{**device.to_dict(), "latency_ms": _latency_ms(qdev)})
+
+def _latency_of(device: AudioDevice) -> float | None:
+    return _latency_ms(qt_device(device))
 
 
 def format_devices(devices: list[AudioDevice]) -> str:

@@ -196,7 +196,7 @@ def analyse_recording(
             )
     if photodiode == microphone:
         raise ConfigError(f"{source}: the photodiode and microphone channels must differ")
-    flashes = onsets(data[:, photodiode], rate, threshold=0.5)
+    flashes = onsets(data[:, photodiode], rate, threshold=0.2)
     clicks = onsets(data[:, microphone], rate, threshold=0.3, floor_quantile=0.9)
     if flashes.size == 0:
         raise ConfigError(f"{source}: no flash found on the photodiode channel {photodiode}")

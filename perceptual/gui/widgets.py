@@ -586,7 +586,9 @@ class ExperimenterPage(QWidget):
         layout.addStretch(1)
 
     def keyPressEvent(self, event) -> None:
-        if event.key() in (Qt.Key.Key_Return, Qt.Key.Key_Enter) and self.level.hasFocus():
+        if event.key() in (Qt.Key.Key_Return, Qt.Key.Key_Enter) and (
+            self.focusWidget() is self.level
+        ):
             event.accept()  # Return in the level field goes on, once
             self.proceed.click()
             return
