@@ -116,9 +116,11 @@ def test_run_exits_non_zero_and_prints_the_resume_command(qtbot, tiny, store, ca
         win.message.button("Close").click()
 
     QTimer.singleShot(200, drive)
-    code = run(protocol=tiny.protocol, stimulus_set=tiny.stimulus_set, store=store,
-               participant="P10", experimenter_screen=False, timing=FAST,
-               resume_hint="avhead experiment run SET --participant {participant} --resume")  # fmt: skip
+    hint = "avhead experiment run SET --participant {participant} --resume"
+    code = run(
+        protocol=tiny.protocol, stimulus_set=tiny.stimulus_set, store=store, participant="P10",
+        experimenter_screen=False, timing=FAST, resume_hint=hint,
+    )  # fmt: skip
     assert steps == ["confirm", "interrupted"]
     assert code == 3
     err = capsys.readouterr().err
