@@ -367,10 +367,12 @@ def _synctest(args: argparse.Namespace) -> int:
         "device": device.to_dict(),
         "clips": rows,
         "monitor": meter.summary() if meter is not None else None,
+        "monitor_log": meter.log if meter is not None else [],
         "complete": window.error is None,
     }
     if args.output:
-        atomic_write_text(Path(args.output), json.dumps(result, indent=1) + "\n")
+        text = json.dumps(result, indent=1, default=float)
+        atomic_write_text(Path(args.output), text + "\n")
     measured = [r for r in reports if r.av_offset_ms is not None]
     print(f"{len(reports)} of {len(order)} sync-test clips played through {device.summary()}")
     if measured:
