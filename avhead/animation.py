@@ -150,7 +150,7 @@ def _check_size(size) -> tuple[int, int]:
     return width, height
 
 
-def get_rig(head, *, calibration=None, candide=None):
+def get_rig(head, *, calibration=None, candide=None, texture=None):
     """A :class:`avhead.retarget.Rig` for ``head``.
 
     Parameters
@@ -160,9 +160,24 @@ def get_rig(head, *, calibration=None, candide=None):
     calibration : Calibration, str or Path, optional
         A calibration (object or JSON file) or a rig file; default: an automatic calibration.
 
+    texture : str or Path, optional
+        Colour image for the head's parts that have texture coordinates but no image (e.g. a
+        head file whose texture is a separate JPEG).
+
     Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
     head file's and the calibration's hashes, and in memory for the process.
     """
+    rig = _get_rig(head, calibration=calibration, candide=candide)
+    if texture is not None:
+        from dataclasses import replace
+
+        from avhead.head import with_texture
+
+        rig = replace(rig, head=with_texture(rig.head, texture))
+    return rig
+
+
+def _get_rig(head, *, calibration=None, candide=None):
     from avhead.calibration import Calibration, auto_calibrate, load_calibration
     from avhead.head import load_head
     from avhead.retarget import Rig, build_rig, load_rig

@@ -8,9 +8,11 @@ the pose the window was opened or loaded with, scale (x 0.5 to x 2 of it) and th
 (-2 to 2). Every change redraws the overlay at once; the head image is re-rendered only when the
 view (front / side angle) changes.
 
-Save writes the calibration JSON; Load reads one back (the calibration's own numbers, not the
-sliders' rounded positions, so saving again gives the same file). "Auto fit" runs
-:func:`avhead.calibration.auto_calibrate`.
+Each slider shows its value beside it. Save writes the calibration JSON; Load reads one back
+(the calibration's own numbers, not the sliders' rounded positions, so saving again gives the
+same file). "Auto fit" runs :func:`avhead.calibration.auto_calibrate` in a worker thread (the
+window keeps redrawing; the buttons wait until it is done). Closing the window with changes not
+saved asks whether to save them.
 """
 
 from __future__ import annotations
@@ -125,7 +127,7 @@ def run_fit_tool(
 
 
 def _build_window_class():
-    from PySide6.QtCore import Qt
+    from PySide6.QtCore import QObject, Qt, Signal
     from PySide6.QtGui import QImage, QPixmap
     from PySide6.QtWidgets import (
         QFileDialog,
@@ -140,6 +142,11 @@ def _build_window_class():
         QVBoxLayout,
         QWidget,
     )
+
+    class _AutoFitDone(QObject):
+        """Carries the worker thread's result to the GUI thread (a queued signal)."""
+
+        done = Signal(object)
 
     class FitWindow(QMainWindow):
         """The calibration window; ``sliders`` maps slider names to ``QSlider`` widgets."""
@@ -167,15 +174,20 @@ def _build_window_class():
             self.image.setFixedSize(*size)
             self.status = QLabel()
             self.sliders: dict[str, QSlider] = {}
+            self.values: dict[str, QLabel] = {}  # each slider's value, shown beside it
             form = QFormLayout()
-            for name, label, rng in _POSE_SLIDERS:
+            rows = [(name, label, rng) for name, label, rng in _POSE_SLIDERS]
+            rows += [(unit, unit, _SHAPE_RANGE) for unit in candide.shape_names]
+            rows.append(("view", "view angle (deg)", (-90.0, 90.0)))
+            for name, label, rng in rows:
                 self.sliders[name] = self._slider(name, rng)
-                form.addRow(label, self.sliders[name])
-            for unit in candide.shape_names:
-                self.sliders[unit] = self._slider(unit, _SHAPE_RANGE)
-                form.addRow(unit, self.sliders[unit])
-            self.sliders["view"] = self._slider("view", (-90.0, 90.0))
-            form.addRow("view angle (deg)", self.sliders["view"])
+                self.values[name] = QLabel()
+                self.values[name].setMinimumWidth(56)
+                self.values[name].setAlignment(Qt.AlignRight | Qt.AlignVCenter)
+                row = QHBoxLayout()
+                row.addWidget(self.sliders[name], stretch=1)
+                row.addWidget(self.values[name])
+                form.addRow(label, row)
             panel = QWidget()
             panel.setLayout(form)
             scroll = QScrollArea()
@@ -183,6 +195,7 @@ def _build_window_class():
             scroll.setWidgetResizable(True)
             scroll.setMinimumWidth(380)
             buttons = QHBoxLayout()
+            self.buttons: dict[str, QPushButton] = {}
             for text, slot in (
                 ("Auto fit", self.auto_fit),
                 ("Reset", self.reset),
@@ -192,6 +205,10 @@ def _build_window_class():
                 b = QPushButton(text)
                 b.clicked.connect(slot)
                 buttons.addWidget(b)
+                self.buttons[text] = b
+            self._auto = _AutoFitDone()
+            self._auto.done.connect(self._auto_fit_done)
+            self._worker = None
             left = QVBoxLayout()
             left.addWidget(self.image)
             left.addWidget(self.status)
@@ -204,6 +221,7 @@ def _build_window_class():
             self.setCentralWidget(central)
             self._sync_sliders()
             self.redraw()
+            self._saved_json = self.model.current().to_json()
 
         # ---------------------------------------------------------------- sliders
         def _slider(self, name, rng):
@@ -233,9 +251,15 @@ def _build_window_class():
                 slider.blockSignals(True)
                 slider.setValue(self._to_position(slider, values[name]))
                 slider.blockSignals(False)
+                self._show_value(name)
+
+        def _show_value(self, name: str) -> None:
+            value = self._to_value(self.sliders[name])
+            self.values[name].setText(f"{value:+.2f}" if abs(value) < 10 else f"{value:+.1f}")
 
         def _changed(self, name: str) -> None:
             value = self._to_value(self.sliders[name])
+            self._show_value(name)
             if name == "view":
                 self.set_view(value)
                 return
@@ -305,13 +329,20 @@ def _build_window_class():
         def save(self, path: Path | None = None) -> Path:
             path = Path(path or self.output)
             save_calibration(self.model.current(), path)
+            self._saved_json = self.model.current().to_json()
             self.status.setText(f"saved {path}")
             return path
+
+        @property
+        def unsaved(self) -> bool:
+            """Whether the calibration differs from the last one saved or loaded."""
+            return self.model.current().to_json() != self._saved_json
 
         def load(self, path: Path) -> None:
             self.model.set_calibration(load_calibration(path))
             self._sync_sliders()
             self.redraw()
+            self._saved_json = self.model.current().to_json()
             self.status.setText(f"loaded {path}")
 
         def reset(self) -> None:
@@ -319,21 +350,48 @@ def _build_window_class():
             self._sync_sliders()
             self.redraw()
 
+        @property
+        def auto_fit_running(self) -> bool:
+            return self._worker is not None
+
         def auto_fit(self) -> None:
-            from PySide6.QtWidgets import QApplication
+            """Start :func:`auto_calibrate` in a worker thread; the result replaces the
+            calibration when it is done (the window stays responsive meanwhile)."""
+            import threading
 
-            from avhead.calibration import auto_calibrate
+            from avhead import calibration as calibration_module
 
-            QApplication.setOverrideCursor(Qt.WaitCursor)
-            try:
-                cal = auto_calibrate(
-                    self.head, candide=self.model.candide, options=self.model.calibration.options
-                )
-            finally:
-                QApplication.restoreOverrideCursor()
-            self.model.set_calibration(cal)
+            if self._worker is not None:
+                return
+            head, candide = self.head, self.model.candide
+            options = self.model.calibration.options
+
+            def work():
+                try:
+                    result = calibration_module.auto_calibrate(
+                        head, candide=candide, options=options
+                    )
+                except Exception as exc:  # reported in the window, not lost in the thread
+                    result = exc
+                self._auto.done.emit(result)
+
+            for b in self.buttons.values():
+                b.setEnabled(False)
+            self.status.setText("Auto fit running…")
+            self._worker = threading.Thread(target=work, name="avhead-auto-fit", daemon=True)
+            self._worker.start()
+
+        def _auto_fit_done(self, result) -> None:
+            self._worker = None
+            for b in self.buttons.values():
+                b.setEnabled(True)
+            if isinstance(result, Exception):
+                self.status.setText(f"Auto fit failed: {result}")
+                return
+            self.model.set_calibration(result)
             self._sync_sliders()
             self.redraw()
+            self.status.setText("Auto fit done (not saved yet)")
 
         def _save_clicked(self) -> None:
             self.save()
@@ -350,7 +408,28 @@ def _build_window_class():
                 except AvheadError as exc:
                     QMessageBox.warning(self, "avhead fit", str(exc))
 
+        def ask_unsaved(self) -> str:
+            """ "save", "discard" or "cancel" (a question box; tests replace it)."""
+            B = QMessageBox.StandardButton
+            answer = QMessageBox.question(
+                self,
+                "avhead fit",
+                f"The calibration has changes that are not saved to {self.output}. Save them?",
+                B.Save | B.Discard | B.Cancel,
+                B.Save,
+            )
+            return {B.Save: "save", B.Discard: "discard"}.get(answer, "cancel")
+
         def closeEvent(self, event) -> None:
+            if self.unsaved:
+                answer = self.ask_unsaved()
+                if answer == "cancel":
+                    event.ignore()
+                    return
+                if answer == "save":
+                    self.save()
+            if self._worker is not None:
+                self._worker.join(30)
             self._renderer.close()
             super().closeEvent(event)
 

@@ -449,6 +449,40 @@ def load_head(
     return head_obj
 
 
+_WARNED_UNTEXTURED: set[str] = set()
+
+
+def with_texture(
+    head: Head, texture: str | Path | np.ndarray, *, flip_texture_v: bool = False
+) -> Head:
+    """``head`` with ``texture`` on every part that has UVs but no image (a loaded head or a
+    rig's prepared head)."""
+    image = _load_image(texture, flip_texture_v)
+    parts = tuple(
+        replace(p, texture=image) if p.uv is not None and p.texture is None else p
+        for p in head.parts
+    )
+    return replace(head, parts=parts)
+
+
+def warn_if_untextured(head: Head) -> bool:
+    """Log a warning, once per head source, when no skin part has a texture image (the head
+    then renders in a flat grey-beige). Returns whether the head is untextured."""
+    skin = [p for p in head.parts if p.role == "skin"]
+    if not skin or any(p.texture is not None for p in skin):
+        return False
+    if head.source not in _WARNED_UNTEXTURED:
+        _WARNED_UNTEXTURED.add(head.source)
+        with_uv = any(p.uv is not None for p in skin)
+        _log.warning(
+            "head %s has no texture image%s: it renders untextured (flat grey); give the "
+            'image with --texture IMAGE (in a protocol: [head] texture = "IMAGE")',
+            head.source,
+            "" if with_uv else " and no texture coordinates",
+        )
+    return True
+
+
 def _check_roles(roles: Mapping[str, str], names: Sequence[str], source: str) -> None:
     for name, role in roles.items():
         if role not in ROLES:

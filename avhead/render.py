@@ -278,6 +278,9 @@ class HeadRenderer:
             raise RenderError(f"antialias must be 0, 2, 4 or 8 samples, got {antialias!r}")
         self.antialias = int(antialias)
         pyrender = _import_pyrender()
+        from avhead.head import warn_if_untextured
+
+        warn_if_untextured(head)  # once per head: an untextured head renders in a flat colour
         self.head = head
         self.size = (width, height)
         self.camera = camera or head_camera(head, aspect=width / height)

@@ -93,7 +93,7 @@ OUTPUT_KEYS = (
     "background",
     "face_margin",
 )
-HEAD_KEYS = ("name", "calibration", "fill")
+HEAD_KEYS = ("name", "calibration", "fill", "texture")
 TOKEN_KEYS = (
     "source",
     "path",
@@ -162,6 +162,7 @@ def build_protocol(
     head = HeadSpec(
         name=v.get(head_t, "name", "head", "str", ""),
         calibration=v.get(head_t, "calibration", "head", "str", ""),
+        texture=v.get(head_t, "texture", "head", "str", ""),
         fill=v.get(head_t, "fill", "head", "float", HeadSpec().fill, minimum=0.1, maximum=3.0),
     )
     model_t = v.table(raw, "model", "")

@@ -241,6 +241,11 @@ def head_fingerprint(protocol, head_name: str) -> str:
     parts = [sha256_file(path), f"fill={protocol.head.fill}"]
     if options.get("texture"):
         parts.append(sha256_file(options["texture"]))
+    if protocol.head.texture:
+        texture = protocol.resolve_path(protocol.head.texture)
+        if not texture.is_file():
+            raise StimulusError(f"head texture {texture} does not exist ([head] texture)")
+        parts.append("texture=" + sha256_file(texture))
     if protocol.head.calibration:
         cal = protocol.resolve_path(protocol.head.calibration)
         if not cal.is_file():
@@ -257,10 +262,15 @@ def talking_head(ctx):
 
     cal = ctx.protocol.head.calibration
     fill = ctx.protocol.head.fill
-    key = (ctx.head, cal, ctx.size, fill)
+    tex = ctx.protocol.head.texture
+    key = (ctx.head, cal, ctx.size, fill, tex)
     if key not in _HEADS:
         try:
-            rig = get_rig(ctx.head, calibration=ctx.protocol.resolve_path(cal) if cal else None)
+            rig = get_rig(
+                ctx.head,
+                calibration=ctx.protocol.resolve_path(cal) if cal else None,
+                texture=ctx.protocol.resolve_path(tex) if tex else None,
+            )
             w, h = ctx.size
             camera = face_camera(rig.calibration, rig.candide, aspect=w / h, fill=fill)
             _HEADS[key] = TalkingHead(rig, size=ctx.size, camera=camera)

@@ -130,6 +130,7 @@ class HeadSpec:
     name: str = ""
     calibration: str = ""
     fill: float = 0.9  # fraction of the image height the Candide-3 face spans
+    texture: str = ""  # colour image for a head file whose texture is a separate file
 
     @property
     def given(self) -> bool:

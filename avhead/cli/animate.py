@@ -58,6 +58,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="C",
         help="calibration JSON or rig file (default: an automatic calibration, cached)",
     )
+    parser.add_argument(
+        "--texture",
+        metavar="IMAGE",
+        help="colour texture for a head file whose texture is a separate image",
+    )
     parser.add_argument("-o", "--output", required=True, metavar="MP4", help="output video")
     parser.add_argument("--size", default="640x480", help="frame size WIDTHxHEIGHT (640x480)")
     parser.add_argument(
@@ -124,7 +129,7 @@ def run(args) -> int:
         fps = float(args.fps) if args.fps is not None else float(model.fps)
         params = model.visual_from_audio(audio, sample_rate=rate, fps=fps)
         names = tuple(model.visual_names)
-    rig = get_rig(args.head, calibration=args.calibration)
+    rig = get_rig(args.head, calibration=args.calibration, texture=args.texture)
     write_talking_head(
         out,
         params,

@@ -27,6 +27,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--calibration", metavar="C", help="calibration JSON to start from")
     parser.add_argument(
+        "--texture",
+        metavar="IMAGE",
+        help="colour texture for a head file whose texture is a separate image",
+    )
+    parser.add_argument(
         "-o",
         "--output",
         metavar="JSON",
@@ -55,7 +60,7 @@ def run(args) -> int:
     from avhead.errors import ConfigError
     from avhead.head import load_head
 
-    head = load_head(args.head)
+    head = load_head(args.head, texture=args.texture)
     stem = Path(head.source).stem if Path(head.source).suffix else head.source
     out = Path(args.output) if args.output else Path(f"{stem}.calibration.json")
     if out.is_dir():

@@ -231,3 +231,60 @@ def test_animate_from_speech_with_a_model(files, tiny_model, tmp_path, capsys):
         == 2
     )
     assert not (tmp_path / "b.mp4").exists()
+
+
+def _checker(path, size=64):
+    from PIL import Image
+
+    yy, xx = np.mgrid[:size, :size]
+    img = np.zeros((size, size, 3), np.uint8)
+    img[((yy // 8 + xx // 8) % 2) == 0] = (200, 40, 40)
+    Image.fromarray(img).save(path)
+    return path
+
+
+def test_an_untextured_head_warns_once_and_texture_fixes_it(files, tmp_path, caplog):
+    import logging
+
+    from avhead.head import _WARNED_UNTEXTURED, warn_if_untextured, with_texture
+
+    head = load_head(files["head"])  # OBJ with UVs, its material has no image
+    _WARNED_UNTEXTURED.discard(head.source)
+    with caplog.at_level(logging.WARNING, logger="avhead.head"):
+        assert warn_if_untextured(head) and warn_if_untextured(head)
+    warnings = [r for r in caplog.records if "has no texture image" in r.getMessage()]
+    assert len(warnings) == 1 and "--texture IMAGE" in warnings[0].getMessage()  # once
+    image = _checker(tmp_path / "skin.png")
+    textured = load_head(files["head"], texture=image)
+    assert not warn_if_untextured(textured)
+    face = next(p for p in textured.parts if p.name == "Face")
+    assert face.texture is not None and face.texture.shape == (64, 64, 3)
+    assert not warn_if_untextured(with_texture(head, image))
+    from avhead.errors import HeadError
+
+    with pytest.raises(HeadError, match="cannot read texture image"):
+        load_head(files["head"], texture=tmp_path / "missing.jpg")
+
+
+def test_animate_and_fit_take_a_texture(files, tmp_path, capsys):
+    from avhead.head import _WARNED_UNTEXTURED
+    from avhead.video import read_video
+
+    image = _checker(tmp_path / "skin.png")
+    _WARNED_UNTEXTURED.clear()
+    base = ["animate", "--params", str(files["params"]), "--head", str(files["head"]),
+            "--calibration", str(files["cal"]), "--size", "96x72"]  # fmt: skip
+    capsys.readouterr()
+    assert main([*base, "-o", str(tmp_path / "grey.mp4")]) == 0
+    assert capsys.readouterr().err.count("has no texture image") == 1  # the CLI's log: once
+    assert main([*base, "--texture", str(image), "-o", str(tmp_path / "tex.mp4")]) == 0
+    assert "has no texture image" not in capsys.readouterr().err
+    grey = read_video(tmp_path / "grey.mp4")[0][0].astype(float)
+    tex = read_video(tmp_path / "tex.mp4")[0][0].astype(float)
+    # the checkerboard's red squares show on the face
+    assert (tex[..., 0] - tex[..., 1]).max() > (grey[..., 0] - grey[..., 1]).max() + 40
+    assert main([*base, "--texture", str(tmp_path / "no.png"), "-o", str(tmp_path / "x.mp4")]) == 2
+    assert "cannot read texture image" in capsys.readouterr().err
+    assert not (tmp_path / "x.mp4").exists()
+    out = tmp_path / "cal.json"
+    assert main(["fit", str(files["head"]), "--texture", str(image), "--auto", "-o", str(out)]) == 0

@@ -150,3 +150,28 @@ def test_not_toml_and_missing(tmp_path):
     bad.write_bytes(b'name = "\xe9"')
     with pytest.raises(ProtocolError, match=r"not UTF-8"):
         load_protocol(bad)
+
+
+def test_head_texture_is_read_and_part_of_the_head_fingerprint(tmp_path):
+    from avhead.errors import StimulusError
+    from perceptual._synthesis import head_fingerprint
+    from tests.perceptual.experiment_helpers import protocol_text
+
+    head = tmp_path / "head.obj"
+    head.write_text("v 0 0 0\n")
+    text = protocol_text().replace(
+        '[head]\nname = "lee-perry-smith"', f'[head]\nname = "{head}"\ntexture = "skin.jpg"'
+    )
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    protocol = load_protocol(path)
+    assert protocol.head.texture == "skin.jpg"
+    with pytest.raises(StimulusError, match=r"head texture .*skin.jpg does not exist"):
+        head_fingerprint(protocol, str(head))
+    (tmp_path / "skin.jpg").write_bytes(b"one")
+    first = head_fingerprint(protocol, str(head))
+    (tmp_path / "skin.jpg").write_bytes(b"two")
+    assert head_fingerprint(protocol, str(head)) != first  # a new texture: new clips
+    bad = text.replace('texture = "skin.jpg"', "texture = 3")
+    with pytest.raises(ProtocolError, match="texture"):
+        parse_protocol(bad, path=path)
