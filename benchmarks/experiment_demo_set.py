@@ -124,10 +124,12 @@ def main() -> None:
     parser.add_argument("--conditions", nargs="+", default=["audio_only", "natural"])
     parser.add_argument("--snrs", nargs="+", type=float, default=[-10.0])
     parser.add_argument("--practice", type=int, default=4)
+    parser.add_argument("--break-every", type=int, default=54, help="main trials per break")
     args = parser.parse_args()
     folder, protocol = build(
-        args.folder, conditions=args.conditions, snrs=args.snrs, practice=args.practice
-    )
+        args.folder, conditions=args.conditions, snrs=args.snrs, practice=args.practice,
+        break_every=args.break_every,
+    )  # fmt: skip
     print(f"{folder}  (protocol {protocol})")
 
 

@@ -322,6 +322,7 @@ class MessagePage(QWidget):
         self.body.setText(body)
         for b in self.buttons:
             self._buttons.removeWidget(b)
+            b.hide()  # at once: deleteLater waits for the event loop
             b.deleteLater()
         self.buttons = []
         while self._buttons.count():
