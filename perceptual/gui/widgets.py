@@ -228,7 +228,12 @@ class ResponseGrid(QWidget):
                 style = "QPushButton { background: #fff3b0; border: 3px solid #c89b00; }"
             else:
                 style = ""
-            button.setStyleSheet(style)
+            if button.styleSheet() != style:
+                # Only when it changes: a style sheet change connects and disconnects Qt
+                # signals, which takes Qt's signal lock while this thread holds Python's GIL;
+                # QtMultimedia's audio thread can hold that lock and wait for the GIL when it
+                # tears a clip's audio sink down (a deadlock seen once in a real-window run).
+                button.setStyleSheet(style)
         for head in self.headers:
             head.setFont(head_font)
             key = head.property("key")
