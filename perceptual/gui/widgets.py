@@ -249,6 +249,9 @@ class ResponsePage(QWidget):
     def __init__(self, response: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.grid = ResponseGrid(response, self)
+        # The page itself takes the focus when it appears (Tab moves into the grid): a focused
+        # answer button would be pressed by a stray Space.
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         question = (
             "Which syllable did you perceive?" if self.grid.is_grid else "What did you perceive?"
         )

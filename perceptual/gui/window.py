@@ -424,6 +424,7 @@ class ExperimentWindow(QMainWindow):
         page.grid.setEnabled(True)
         self._paused_ms = 0.0
         self._go("response", page)
+        page.setFocus()  # no answer button has the focus: Space cannot answer by accident
         self._response_shown = time.perf_counter()
         upcoming = self._upcoming()
         if upcoming is not None:
@@ -534,6 +535,7 @@ class ExperimentWindow(QMainWindow):
         if origin == "response":
             self._paused_ms += (time.perf_counter() - self._confirm_started) * 1000.0
             self._go("response", self.response_page)
+            self.response_page.setFocus()
         elif origin in ("fixation", "clip", "iti", "feedback") and self._trial is not None:
             if origin in ("fixation", "clip") and self.session is not None:
                 self.session.log_event("replay", f"trial {self._trial.index} restarted after Esc")

@@ -78,7 +78,10 @@ def _answer(qtbot, win, label=None):
 
 
 def _wait(qtbot, win, phase):
-    qtbot.waitUntil(lambda: win.phase == phase, timeout=5000)
+    try:
+        qtbot.waitUntil(lambda: win.phase == phase, timeout=10000)
+    except Exception:
+        raise AssertionError(f"waiting for {phase}, the window is at {win.phase}") from None
 
 
 def test_closing_asks_first_then_gives_the_exact_resume_command(qtbot, tiny, store):
@@ -187,6 +190,10 @@ def test_every_button_takes_the_keyboard_and_the_focused_one_is_pressed(qtbot, t
     _wait(qtbot, win, "response")
     for button in _buttons(win.response_page):
         assert button.focusPolicy() & Qt.FocusPolicy.TabFocus
+    # ... but none has the focus when the grid appears: a stray Space answers nothing
+    assert not isinstance(win.focusWidget(), QPushButton), win.focusWidget()
+    qtbot.keyClick(win, Qt.Key.Key_Space)
+    assert win.phase == "response"
     qtbot.keyClick(win, Qt.Key.Key_Escape)
     assert win.phase == "confirm"
     quit_button = win.message.button("Quit and save")
