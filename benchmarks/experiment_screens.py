@@ -41,8 +41,8 @@ def main(argv=None) -> int:
     Path(args.output).mkdir(parents=True, exist_ok=True)
     try:
         with PrivatePulse() as pulse, tempfile.TemporaryDirectory() as tmp:
-            env = {**os.environ, **pulse.env, "DISPLAY": display, "QT_QPA_PLATFORM": "xcb",
-                   "PYTHONPATH": str(ROOT), "QT_LOGGING_RULES": "qt.multimedia.*=false"}  # fmt: skip
+            env = {**os.environ, **pulse.env, "DISPLAY": display, "QT_QPA_PLATFORM": "xcb"}
+            env.update(PYTHONPATH=str(ROOT), QT_LOGGING_RULES="qt.multimedia.*=false")
             for size in args.sizes:
                 store, out = Path(tmp) / f"{size}.sqlite", Path(tmp) / f"{size}.json"
                 done = subprocess.run(
