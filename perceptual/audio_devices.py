@@ -44,7 +44,7 @@ def _core_application():
     from PySide6.QtCore import QCoreApplication
 
     if QCoreApplication.instance() is None:
-        from perceptual.gui.app import route_qt_messages
+        from perceptual.qt_messages import route_qt_messages
 
         route_qt_messages()
         app = QCoreApplication(["avhead"])

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from avhead.errors import ConfigError
+from perceptual.qt_messages import route_qt_messages
 from perceptual.store import ResponseStore
 
 __all__ = ["run", "ensure_application", "check_display"]
@@ -25,30 +26,6 @@ def check_display() -> None:
         "no display for the experiment window (neither DISPLAY nor WAYLAND_DISPLAY is set): run "
         "it on the lab computer's desktop, or set QT_QPA_PLATFORM=offscreen for a headless try"
     )
-
-
-def route_qt_messages() -> None:
-    """Send Qt's own messages to :mod:`logging` (logger ``qt``) instead of the terminal, so that
-    a refusal stays one ``avhead: error:`` line; warnings stay visible with ``-v``."""
-    from PySide6.QtCore import QtMsgType, qInstallMessageHandler
-
-    levels = {
-        QtMsgType.QtDebugMsg: logging.DEBUG,
-        QtMsgType.QtInfoMsg: logging.DEBUG,
-        QtMsgType.QtWarningMsg: logging.INFO,
-        QtMsgType.QtCriticalMsg: logging.WARNING,
-        QtMsgType.QtFatalMsg: logging.ERROR,
-    }
-    qt_log = logging.getLogger("qt")
-
-    def handler(kind, context, message):
-        qt_log.log(levels.get(kind, logging.INFO), "%s", message)
-
-    _HANDLER[:] = [handler]
-    qInstallMessageHandler(handler)
-
-
-_HANDLER: list = []
 
 
 def ensure_application():

@@ -58,12 +58,34 @@ def test_methods_table_names_level_silence_and_sync(tmp_path, small):
     assert "Some sessions were silent" in html and "65.0 dB SPL (A-weighted)" in html
 
 
-def test_a_store_without_the_table_says_level_not_calibrated(tmp_path, small):
-    from analysis.report import _presentation_html
+class _Page:
+    """Records what a report section adds (a stand-in for ReportBuilder)."""
 
+    def __init__(self):
+        self.parts = []
+
+    def add_note(self, html):
+        self.parts.append(("note", html))
+
+    def add_section(self, html):
+        self.parts.append(("section", html))
+
+    def add_table(self, frame, *, caption, **_):
+        self.parts.append(("table", caption))
+
+
+def _section(source):
+    from types import SimpleNamespace
+
+    from analysis.report import _section_presentation
+
+    page = _Page()
+    _section_presentation(page, SimpleNamespace(responses=SimpleNamespace(source=source)), None)
+    return page.parts
+
+
+def test_a_store_without_the_table_says_level_not_calibrated(tmp_path, small):
     path = make_store(tmp_path / "r.sqlite", small)
     assert read_presentation(path) == {}
-    assert "Presentation: not recorded (level not calibrated)" in "".join(
-        _presentation_html(str(path))
-    )
-    assert _presentation_html(str(tmp_path / "responses.csv")) == []  # a CSV has no such table
+    assert _section(str(path)) == [("note", "Presentation: not recorded (level not calibrated).")]
+    assert _section(str(tmp_path / "responses.csv")) == []  # a CSV has no such table

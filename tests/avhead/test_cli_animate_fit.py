@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from avhead.cli import main
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = pytest.mark.render
 
@@ -20,7 +20,7 @@ def candide(data_dir):
 def files(tmp_path_factory, candide):
     import soundfile as sf
 
-    from avhead.calibration import save_calibration
+    from avhead.face.calibration import save_calibration
     from tests.avhead._synthetic_heads import synthetic_head, true_calibration
 
     folder = tmp_path_factory.mktemp("cli")
@@ -180,12 +180,14 @@ def test_fit_screenshot(files, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     from avhead.synthetic import make_synthetic_corpus
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     folder = tmp_path_factory.mktemp("model")
     corpus = make_synthetic_corpus(folder / "corpus", n_utterances=4, duration_s=(1.0, 1.5))
     path = folder / "tiny.avhmm"
-    train_model(corpus, n_states=3, n_mixtures=1, n_iter=3, covariance="diag").save(path)
+    train_model(
+        corpus, settings=TrainingSettings(n_states=3, n_mixtures=1, n_iter=3, covariance="diag")
+    ).save(path)
     return path
 
 
@@ -246,11 +248,11 @@ def _checker(path, size=64):
 def test_an_untextured_head_warns_once_and_texture_fixes_it(files, tmp_path, caplog):
     import logging
 
-    from avhead.head import _WARNED_UNTEXTURED, warn_if_untextured, with_texture
+    from avhead.face.head import _WARNED_UNTEXTURED, warn_if_untextured, with_texture
 
     head = load_head(files["head"])  # OBJ with UVs, its material has no image
     _WARNED_UNTEXTURED.discard(head.source)
-    with caplog.at_level(logging.WARNING, logger="avhead.head"):
+    with caplog.at_level(logging.WARNING, logger="avhead.face.head"):
         assert warn_if_untextured(head) and warn_if_untextured(head)
     warnings = [r for r in caplog.records if "has no texture image" in r.getMessage()]
     assert len(warnings) == 1 and "--texture IMAGE" in warnings[0].getMessage()  # once
@@ -267,7 +269,7 @@ def test_an_untextured_head_warns_once_and_texture_fixes_it(files, tmp_path, cap
 
 
 def test_animate_and_fit_take_a_texture(files, tmp_path, capsys):
-    from avhead.head import _WARNED_UNTEXTURED
+    from avhead.face.head import _WARNED_UNTEXTURED
     from avhead.video import read_video
 
     image = _checker(tmp_path / "skin.png")

@@ -14,8 +14,9 @@ pytest.importorskip("PySide6.QtMultimedia")
 
 import perceptual.audio_devices as audio_devices
 from avhead.cli import main
-from avhead.errors import ConfigError, StoreError
+from avhead.errors import ConfigError
 from perceptual.audio_devices import AudioDevice, choose_output, format_devices
+from perceptual.errors import StoreError
 from perceptual.experiment import load_experiment
 from perceptual.qt_platform import check_platform_plugin, debian_package, missing_libraries
 from perceptual.store import ResponseStore

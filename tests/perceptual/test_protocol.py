@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from avhead.errors import ProtocolError
+from perceptual.errors import ProtocolError
 from perceptual.protocol import CONDITIONS, load_protocol, parse_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -153,8 +153,8 @@ def test_not_toml_and_missing(tmp_path):
 
 
 def test_head_texture_is_read_and_part_of_the_head_fingerprint(tmp_path):
-    from avhead.errors import StimulusError
     from perceptual._synthesis import head_fingerprint
+    from perceptual.errors import StimulusError
     from tests.perceptual.experiment_helpers import protocol_text
 
     head = tmp_path / "head.obj"

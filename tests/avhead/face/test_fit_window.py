@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = [pytest.mark.gui, pytest.mark.render]
 
@@ -21,7 +21,7 @@ def head(tmp_path_factory, candide):
 
 
 def _window(qtbot, head, candide, output):
-    from avhead.fit_tool import window_class
+    from avhead.face.fit_window import window_class
     from tests.avhead._synthetic_heads import true_calibration
 
     win = window_class()(
@@ -103,7 +103,7 @@ def test_closing_with_unsaved_changes_asks(qtbot, head, candide, tmp_path):
     win.ask_unsaved = lambda: "discard"
     win.close()
     assert not win.isVisible()
-    from avhead.calibration import load_calibration
+    from avhead.face.calibration import load_calibration
 
     saved = load_calibration(tmp_path / "u.json")  # the discarded change is not in the file
     assert saved.to_json() != win.calibration().to_json()
@@ -117,7 +117,7 @@ def test_auto_fit_runs_in_a_worker_and_the_window_keeps_responding(
 
     from PySide6.QtCore import QTimer
 
-    import avhead.calibration as calibration_module
+    import avhead.face.calibration as calibration_module
     from tests.avhead._synthetic_heads import true_calibration
 
     release = threading.Event()

@@ -171,15 +171,15 @@ def get_rig(head, *, calibration=None, candide=None, texture=None):
     if texture is not None:
         from dataclasses import replace
 
-        from avhead.head import with_texture
+        from avhead.face.head import with_texture
 
         rig = replace(rig, head=with_texture(rig.head, texture))
     return rig
 
 
 def _get_rig(head, *, calibration=None, candide=None):
-    from avhead.calibration import Calibration, auto_calibrate, load_calibration
-    from avhead.head import load_head
+    from avhead.face.calibration import Calibration, auto_calibrate, load_calibration
+    from avhead.face.head import load_head
     from avhead.retarget import Rig, build_rig, load_rig
 
     if isinstance(head, Rig):
@@ -236,8 +236,8 @@ class TalkingHead:
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
     ):
-        from avhead.render import HeadRenderer, face_camera
-        from avhead.shading import mouth_shading
+        from avhead.face.render import HeadRenderer, face_camera
+        from avhead.face.shading import mouth_shading
 
         self.rig = get_rig(rig)
         self.size = _check_size(size)
@@ -279,7 +279,7 @@ class TalkingHead:
             )
         basis = self.rig.unit_basis(list(names))
         if wireframe:
-            from avhead.render import draw_wireframe, triangle_edges
+            from avhead.face.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
         for row in arr:
