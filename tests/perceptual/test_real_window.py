@@ -93,3 +93,26 @@ def test_a_whole_session_in_a_real_window_with_measured_sound(sync_set, tmp_path
         "noise_level_dbfs": -26.0, "noise_played_s": presentation["level"]["noise_played_s"],
     }  # fmt: skip
     assert presentation["level"]["noise_played_s"] > 0
+
+
+def test_synctest_plays_flash_and_click_clips_and_measures_them(tmp_path, real_env):
+    out = tmp_path / "synctest.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "avhead", "experiment", "synctest", "--clips", "4",
+         "--gap-ms", "100", "--record-monitor", "avnull.monitor", "-o", str(out)],
+        env=real_env, cwd=ROOT, capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "4 of 4 sync-test clips played through Null Output" in done.stdout
+    result = json.loads(out.read_text())
+    assert result["complete"] and result["monitor"]["n"] == 4
+    for clip in result["clips"]:
+        assert clip["measured_by"] == "monitor"
+        assert abs(clip["av_offset_ms"]) <= 40 and 0 <= clip["clip_onset_ms"] <= 100
+    bad = subprocess.run(
+        [sys.executable, "-m", "avhead", "experiment", "synctest", "--clips", "0"],
+        env=real_env, cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    lines = bad.stderr.strip().splitlines()
+    assert bad.returncode == 2 and len(lines) == 1
+    assert lines[0].startswith("avhead: error: --clips must be >= 1")
