@@ -90,6 +90,9 @@ class ResponseAnalysis:
     manifest: Manifest | None
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    #: Psychometric fits, thresholds and visual benefit in dB
+    #: (:class:`analysis.threshold_report.ThresholdAnalysis`), or None when they failed.
+    thresholds: object | None = None
 
 
 def _item_table(responses: Responses) -> pd.DataFrame:
@@ -112,8 +115,15 @@ def analyse_responses(
     n_resamples: int = 9999,
     seed: int = 0,
     expand: bool = True,
+    target: float = 0.7071,
+    n_boot: int = 400,
+    engine: str = "ml",
 ) -> ResponseAnalysis:
-    """Compute every table of the report (scores, C_V, confusions, features, regressions)."""
+    """Compute every table of the report (scores, C_V, confusions, features, regressions).
+
+    Also the psychometric fits per condition (``target``, ``n_boot``, ``engine``: see
+    :func:`analysis.threshold_report.analyse_thresholds`).
+    """
     start = time.perf_counter()
     notes: list[str] = []
     if responses.n_practice:
@@ -163,7 +173,22 @@ def analyse_responses(
             regressions[name] = str(exc)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
             regressions[name] = f"the fit failed: {exc}"
+    from analysis.threshold_report import analyse_thresholds
+
+    thresholds = None
+    try:
+        thresholds = analyse_thresholds(
+            responses,
+            target=target,
+            n_boot=n_boot,
+            confidence=confidence,
+            seed=seed,
+            engine=engine,
+        )
+    except (AnalysisError, np.linalg.LinAlgError, ValueError) as exc:
+        notes.append(f"psychometric fits failed: {exc}")
     return ResponseAnalysis(
+        thresholds=thresholds,
         responses=responses,
         scores=scores,
         features=features,
@@ -460,8 +485,9 @@ def _section_scores(report: ReportBuilder, analysis: ResponseAnalysis, _table1) 
 
     report.add_section("Scores (Fig. 6)")
     main = analysis.scores["syllable"]
+    curves = analysis.thresholds.fits.pooled if analysis.thresholds is not None else None
     report.add_figure(
-        figures.plot_scores(main),
+        figures.plot_scores(main, curves=curves),
         "fig6",
         alt="Fig. 6: intelligibility scores vs SNR",
         formats=("png", "pdf"),
@@ -555,6 +581,15 @@ def _section_statistics(report: ReportBuilder, analysis: ResponseAnalysis, _tabl
         report.add_html(_regression_html(name, result))
 
 
+def _section_thresholds(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    if analysis.thresholds is None:
+        return
+    from analysis.threshold_report import threshold_section
+
+    report.add_note("Fig. 6 draws the pooled psychometric fits (below) through the points.")
+    threshold_section(report, analysis.thresholds, with_figure=False)
+
+
 def _section_notes(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
     report.add_list("Notes", analysis.notes)
 
@@ -565,6 +600,7 @@ SECTIONS = (
     _section_presentation,
     _section_table1,
     _section_scores,
+    _section_thresholds,
     _section_cv,
     _section_confusions,
     _section_items,
@@ -599,5 +635,13 @@ def _summary(analysis: ResponseAnalysis, table1, *, created: str, input_path) ->
         },
         "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1},
         "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
+        "thresholds": (
+            _records(analysis.thresholds.fits.threshold_table())
+            if analysis.thresholds is not None
+            else None
+        ),
+        "benefit": (
+            _records(analysis.thresholds.fits.benefit) if analysis.thresholds is not None else None
+        ),
         "notes": analysis.notes,
     }

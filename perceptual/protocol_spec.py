@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from perceptual.adaptive import AdaptiveSpec
 from perceptual.vocabulary import CONDITIONS, PROTOCOL_VERSION
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "AUDIO_ONLY_SHOWS",
     "TOKEN_SOURCES",
     "FOLDER_LABELLING",
+    "PROCEDURES",
     "ResponseSet",
     "FieldSpec",
     "NoiseSpec",
@@ -51,6 +53,7 @@ LEVEL_REFERENCES = ("noise", "speech", "mixture")
 AUDIO_ONLY_SHOWS = ("still_head", "blank")
 TOKEN_SOURCES = ("grid", "folder")
 FOLDER_LABELLING = ("filename", "csv")
+PROCEDURES = ("fixed", "adaptive")
 
 
 # --------------------------------------------------------------------------------------------
@@ -130,6 +133,9 @@ class HeadSpec:
     calibration: str = ""
     fill: float = 0.9  # fraction of the image height the Candide-3 face spans
     texture: str = ""  # colour image for a head file whose texture is a separate file
+    # "retarget" (the paper's rule), "blendshapes" (the head's own ARKit morph targets), or ""
+    # (the calibration's drive option, retarget by default)
+    drive: str = ""
 
     @property
     def given(self) -> bool:
@@ -195,6 +201,13 @@ class Protocol:
     model: ModelSpec = field(default_factory=ModelSpec)
     path: Path | None = None
     text: str = ""
+    procedure: str = "fixed"
+    adaptive: AdaptiveSpec | None = None
+
+    @property
+    def is_adaptive(self) -> bool:
+        """``procedure = "adaptive"``: one SNR track per condition (``snrs_db`` is its grid)."""
+        return self.procedure == "adaptive"
 
     @property
     def base_dir(self) -> Path:
@@ -217,7 +230,12 @@ class Protocol:
 
     @property
     def n_main_trials(self) -> int:
-        """Trials per participant if every label has one token (tokens x conditions x SNRs)."""
+        """Trials per participant if every label has one token (tokens x conditions x SNRs).
+
+        Adaptive protocols: the most trials a session can have (conditions x max_trials).
+        """
+        if self.is_adaptive and self.adaptive is not None:
+            return len(self.conditions) * self.adaptive.max_trials
         return (
             len(self.response.labels) * len(self.conditions) * len(self.snrs_db) * self.repetitions
         )
