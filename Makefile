@@ -9,18 +9,23 @@ STAMP := $(VENV)/.avhead-installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
-# Qt's xcb platform plugin (real windows): every library `ldd` lists for
-# PySide6/Qt/plugins/platforms/libqxcb.so and libQt6XcbQpa.so. The real-window tests start their
-# own Xvfb server and a private PulseAudio daemon (recorded with parec).
+# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against;
+# the online experiment: npm (jsPsych from the npm registry), espeak-ng (the sound-check words),
+# chromium + chromium-driver (its browser tests, through Selenium). Qt's xcb platform plugin
+# (real windows): every library `ldd` lists for PySide6/Qt/plugins/platforms/libqxcb.so and
+# libQt6XcbQpa.so; the real-window tests start their own Xvfb server and a private PulseAudio
+# daemon (recorded with parec).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
 	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	nodejs npm espeak-ng chromium chromium-driver \
 	libxkbcommon-x11-0 libxcb1 libx11-6 libx11-xcb1 libxcb-icccm4 libxcb-util1 libxcb-image0 \
 	libxcb-keysyms1 libxcb-randr0 libxcb-render0 libxcb-render-util0 libxcb-shm0 libxcb-sync1 \
 	libxcb-xfixes0 libxcb-shape0 libxcb-xkb1 libglx0 libfreetype6 \
-	xvfb pulseaudio pulseaudio-utils \
-	chromium nodejs
+	xvfb pulseaudio pulseaudio-utils
+# jsPsych 8 and its plugins, pinned by perceptual/web/package-lock.json (node_modules is not
+# committed; `avhead experiment web` also runs npm ci itself when they are missing).
+WEB_MODULES := perceptual/web/node_modules/.package-lock.json
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).
@@ -34,7 +39,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv node bench clean docs
+.PHONY: all demo test check-model lint format deps venv node web-deps bench clean docs
 
 all: test
 
@@ -51,7 +56,12 @@ $(STAMP): pyproject.toml | deps
 	$(PY) -m pip install --quiet -e '.[test,docs]'
 	@touch $@
 
-venv: $(STAMP)
+venv: $(STAMP) $(WEB_MODULES)
+
+$(WEB_MODULES): perceptual/web/package.json perceptual/web/package-lock.json | deps
+	cd perceptual/web && npm ci --no-audit --no-fund --loglevel=error
+
+web-deps: $(WEB_MODULES)
 
 # three.js from the npm registry (package-lock.json) for the glTF viewer test: `npm ci` when
 # node_modules is missing or older than the lock file.
@@ -74,7 +84,7 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint node
+test: lint node $(WEB_MODULES)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model

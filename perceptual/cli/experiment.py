@@ -1,7 +1,8 @@
-"""``avhead experiment run|simulate|export|devices|synctest|sync-analyse``.
+"""``avhead experiment run|simulate|export|devices|synctest|sync-analyse|web|serve|import``.
 
 Run a session, simulate participants, export CSV; list the audio outputs; present
-flash-and-click clips for a photodiode + microphone check and analyse that recording.
+flash-and-click clips for a photodiode + microphone check and analyse that recording; and the
+test online (``perceptual.cli.experiment_web``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
     parser = subparsers.add_parser(
         "experiment",
-        help="run the forced-choice experiment, simulate participants, export responses",
+        help="run the forced-choice experiment (lab or online), simulate participants, export",
         description=(
             "Run the perceptual experiment on a stimulus set (Qt GUI), simulate participants "
             "through the same trial logic and response store, or export a store to CSV. "
@@ -168,6 +169,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--include-unanswered", action="store_true", help="also planned trials not answered"
     )
     p_exp.set_defaults(func=run)
+
+    from perceptual.cli.experiment_web import add_parsers
+
+    add_parsers(sub, common_options)
     return parser
 
 
@@ -189,14 +194,18 @@ def _audio_options(parser) -> None:
 
 
 def run(args: argparse.Namespace) -> int | None:
-    action = {
+    from perceptual.cli.experiment_web import ACTIONS
+
+    actions = {
         "run": _run,
         "simulate": _simulate,
         "export": _export,
         "devices": _devices,
         "synctest": _synctest,
         "sync-analyse": _sync_analyse,
-    }[args.experiment_command]
+        **ACTIONS,
+    }
+    action = actions[args.experiment_command]
     return action(args)
 
 
