@@ -149,9 +149,19 @@ def read_store(
 
 
 def read_presentation(path: str | Path) -> dict[str, dict[str, dict]]:
-    """``{participant: {key: value}}`` of the store's ``presentation`` table (the latest value
-    of each key: audio output or silent, presentation level, sync checks); empty for a store
-    made before the table existed."""
+    """The store's ``presentation`` table, per participant (the latest value of each key).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.sqlite`` response store (opened read-only).
+
+    Returns
+    -------
+    dict
+        ``{participant: {key: value}}``: audio output or silent, presentation level, sync
+        checks; empty for a store made before the table existed.
+    """
     path = Path(path)
     con = _connect(path)
     try:
@@ -171,7 +181,19 @@ def read_presentation(path: str | Path) -> dict[str, dict[str, dict]]:
 
 
 def presentation_rows(presentation: dict[str, dict[str, dict]]) -> pd.DataFrame:
-    """One methods-table row per participant: audio output, level, measured sync."""
+    """One methods-table row per participant: audio output, level, measured sync.
+
+    Parameters
+    ----------
+    presentation : dict
+        What :func:`read_presentation` returns.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``participant``, ``audio output``, ``presentation level``,
+        ``audio-video offset`` (texts for the report).
+    """
     rows = []
     for participant, keys in presentation.items():
         audio = keys.get("audio", {})

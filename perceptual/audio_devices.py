@@ -22,7 +22,25 @@ __all__ = ["AudioDevice", "list_outputs", "choose_output", "audio_backend", "for
 
 @dataclass(frozen=True)
 class AudioDevice:
-    """One audio output (``QAudioDevice``) and what Qt reports about it."""
+    """One audio output (``QAudioDevice``) and what Qt reports about it.
+
+    Parameters
+    ----------
+    name : str
+        The device's description (what Qt and the sound server call it).
+    id : str
+        Qt's device id.
+    sample_rate : int
+        Its preferred sample rate, Hz.
+    channels : int
+        Its preferred number of channels.
+    is_default : bool
+        Whether it is the system's default output.
+    latency_ms : float or None, optional
+        The buffer of a ``QAudioSink`` opened on it, ms (None: not measured).
+    backend : str, optional
+        Qt's version and media backend, and the sound server.
+    """
 
     name: str
     id: str
@@ -56,7 +74,13 @@ _KEEP: list = []
 
 
 def audio_backend() -> str:
-    """Qt's version and media backend, and the sound server's name and version if it answers."""
+    """Qt's version and media backend, and the sound server's name and version if it answers.
+
+    Returns
+    -------
+    str
+        E.g. ``"Qt 6.12.1 multimedia (ffmpeg), sound server pulseaudio 16.1"``.
+    """
     from PySide6.QtCore import qVersion
 
     media = os.environ.get("QT_MEDIA_BACKEND", "ffmpeg")
@@ -103,7 +127,18 @@ def _latency_ms(device) -> float | None:
 
 
 def list_outputs(*, measure_latency: bool = False) -> list[AudioDevice]:
-    """Every audio output Qt finds (the default first)."""
+    """Every audio output Qt finds (the default first).
+
+    Parameters
+    ----------
+    measure_latency : bool, optional
+        Also open a ``QAudioSink`` on each to read its latency (slower).
+
+    Returns
+    -------
+    list of AudioDevice
+        Empty when there is no output device.
+    """
     _core_application()
     from PySide6.QtMultimedia import QMediaDevices
 
@@ -140,9 +175,22 @@ def choose_output(name: str | None = None, *, allow_silent: bool = False) -> Aud
     """The output to play through: ``name`` (a device's name or id, or a unique part of its
     name, case-insensitive), else the default one, with its latency measured.
 
-    Returns ``None`` when there is no output device and ``allow_silent`` is true; raises
-    :class:`ConfigError` when there is none otherwise, or when ``name`` matches no device or
-    several.
+    Parameters
+    ----------
+    name : str, optional
+        Device name, id or a unique part of its name; default: the default output.
+    allow_silent : bool, optional
+        Return ``None`` instead of raising when there is no output device.
+
+    Returns
+    -------
+    AudioDevice or None
+        The device with its latency, or ``None`` (no device, ``allow_silent``).
+
+    Raises
+    ------
+    ConfigError
+        When there is no device (and not ``allow_silent``), or ``name`` matches none or several.
     """
     devices = list_outputs()
     if not devices:
@@ -172,7 +220,18 @@ def _latency_of(device: AudioDevice) -> float | None:
 
 
 def format_devices(devices: list[AudioDevice]) -> str:
-    """The table ``avhead experiment devices`` prints."""
+    """The table ``avhead experiment devices`` prints.
+
+    Parameters
+    ----------
+    devices : list of AudioDevice
+        What :func:`list_outputs` found.
+
+    Returns
+    -------
+    str
+        One line per device (the default marked), or a line saying there is none.
+    """
     if not devices:
         return (
             "no audio output device found (Qt QMediaDevices.audioOutputs() is empty): a session "

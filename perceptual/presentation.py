@@ -31,7 +31,20 @@ _log = logging.getLogger(__name__)
 
 
 def clip_reference(path: str | Path, rate: int) -> np.ndarray:
-    """A clip's audio, mono, aligned to its first video frame, at ``rate`` Hz."""
+    """A clip's audio, mono, aligned to its first video frame, at ``rate`` Hz.
+
+    Parameters
+    ----------
+    path : str or Path
+        The clip (a video with sound).
+    rate : int
+        The sample rate of the result (the recording's), Hz.
+
+    Returns
+    -------
+    ndarray, shape (n_samples,)
+        Sample 0 is the time of the clip's first video frame.
+    """
     from avhead.video import read_audio
 
     audio, clip_rate = read_audio(path, align_to_video=True)
@@ -47,7 +60,17 @@ def clip_reference(path: str | Path, rate: int) -> np.ndarray:
 
 
 class MonitorSyncMeter:
-    """Measure each trial's clip onset and audio-video offset (see the module docstring)."""
+    """Measure each trial's clip onset and audio-video offset (see the module docstring).
+
+    Parameters
+    ----------
+    recorder : MonitorRecorder
+        The running recorder of the output's monitor.
+    min_correlation : float, optional
+        Below this normalised correlation the clip's sound counts as not found.
+    wait_s : float, optional
+        How long :meth:`measure` waits for the recording to cover the clip.
+    """
 
     def __init__(self, recorder, *, min_correlation: float = 0.5, wait_s: float = 2.0) -> None:
         self.recorder = recorder

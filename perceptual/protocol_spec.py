@@ -201,6 +201,8 @@ class HeadSpec:
         Calibration/rig file for that head; empty: the automatic calibration.
     fill : float, optional
         Fraction of the image height the Candide-3 face spans (default 0.9).
+    texture : str, optional
+        Colour image for a head file whose texture is a separate file; empty: none.
     drive : str, optional
         ``"retarget"`` (the paper's rule), ``"blendshapes"`` (the head's own ARKit morph
         targets), or empty (the calibration's drive option, retarget by default).

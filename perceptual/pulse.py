@@ -39,7 +39,13 @@ set-default-sink {sink}
 
 
 def pulse_available() -> str | None:
-    """``None`` when ``pulseaudio`` and ``parec`` are installed, else what is missing."""
+    """Whether ``pulseaudio`` and ``parec`` are installed.
+
+    Returns
+    -------
+    str or None
+        ``None`` when both are, else what is missing and how to install it.
+    """
     missing = [b for b in ("pulseaudio", "parec") if shutil.which(b) is None]
     if missing:
         return (
@@ -50,7 +56,17 @@ def pulse_available() -> str | None:
 
 
 class PrivatePulse:
-    """``pulseaudio`` with a null sink, in its own temporary folder (a context manager)."""
+    """``pulseaudio`` with a null sink, in its own temporary folder (a context manager).
+
+    Parameters
+    ----------
+    sink : str, optional
+        The null sink's name (its monitor is ``<sink>.monitor``).
+    rate : int, optional
+        The sink's sample rate, Hz.
+    channels : int, optional
+        The sink's number of channels.
+    """
 
     def __init__(self, *, sink: str = "avnull", rate: int = 48000, channels: int = 2) -> None:
         self.sink, self.rate, self.channels = sink, int(rate), int(channels)
@@ -135,7 +151,21 @@ class PrivatePulse:
 
 
 class MonitorRecorder:
-    """Record a PulseAudio source with ``parec`` and map its samples to ``perf_counter``."""
+    """Record a PulseAudio source with ``parec`` and map its samples to ``perf_counter``.
+
+    Parameters
+    ----------
+    source : str, optional
+        The source to record (a sink's monitor; default the default sink's).
+    rate : int, optional
+        Sample rate of the recording, Hz.
+    channels : int, optional
+        Channels of the recording.
+    env : dict, optional
+        Extra environment for ``parec`` (e.g. :attr:`PrivatePulse.env`).
+    latency_ms : int, optional
+        The latency ``parec`` asks the server for (small: chunks arrive often).
+    """
 
     def __init__(
         self,

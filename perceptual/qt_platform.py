@@ -32,7 +32,13 @@ _PACKAGES = {"libGL.so.1": "libgl1", "libEGL.so.1": "libegl1", "libOpenGL.so.0":
 
 
 def platform_name() -> str:
-    """The platform plugin Qt will load: ``QT_QPA_PLATFORM``, else wayland or xcb on Linux."""
+    """The platform plugin Qt will load: ``QT_QPA_PLATFORM``, else wayland or xcb on Linux.
+
+    Returns
+    -------
+    str
+        The plugin's name (``"xcb"``, ``"offscreen"``, ...).
+    """
     env = os.environ.get("QT_QPA_PLATFORM", "").strip()
     if env:
         return re.split(r"[:;]", env)[0]
@@ -42,7 +48,18 @@ def platform_name() -> str:
 
 
 def plugin_path(name: str) -> Path | None:
-    """``.../PySide6/Qt/plugins/platforms/libq<name>.so`` if it exists."""
+    """``.../PySide6/Qt/plugins/platforms/libq<name>.so`` if it exists.
+
+    Parameters
+    ----------
+    name : str
+        The plugin's name.
+
+    Returns
+    -------
+    Path or None
+        The plugin file, or ``None`` (no PySide6, or no such plugin).
+    """
     import importlib.util
 
     spec = importlib.util.find_spec("PySide6")
@@ -54,13 +71,35 @@ def plugin_path(name: str) -> Path | None:
 
 
 def missing_libraries(ldd_output: str) -> list[str]:
-    """The sonames ``ldd`` reports as ``not found``, in order, without duplicates."""
+    """The sonames ``ldd`` reports as ``not found``, in order, without duplicates.
+
+    Parameters
+    ----------
+    ldd_output : str
+        What ``ldd FILE`` printed.
+
+    Returns
+    -------
+    list of str
+        E.g. ``["libxcb-icccm.so.4"]``.
+    """
     found = re.findall(r"^\s*(\S+)\s*=>\s*not found", ldd_output, flags=re.MULTILINE)
     return list(dict.fromkeys(found))
 
 
 def debian_package(soname: str) -> str:
-    """The Debian package that ships ``soname`` (``libxcb-icccm.so.4`` -> ``libxcb-icccm4``)."""
+    """The Debian package that ships ``soname`` (``libxcb-icccm.so.4`` -> ``libxcb-icccm4``).
+
+    Parameters
+    ----------
+    soname : str
+        A shared library's soname.
+
+    Returns
+    -------
+    str
+        The package name by Debian's naming rule (a few exceptions are listed).
+    """
     if soname in _PACKAGES:
         return _PACKAGES[soname]
     m = re.fullmatch(r"(.+?)\.so\.(\d+)(?:\.\d+)*", soname)
@@ -85,6 +124,16 @@ def check_platform_plugin(name: str | None = None) -> None:
     """Raise :class:`ConfigError` when Qt's platform plugin ``name`` misses a system library.
 
     Only Linux is checked (``ldd``); the offscreen and minimal plugins need nothing beyond Qt.
+
+    Parameters
+    ----------
+    name : str, optional
+        The plugin; default :func:`platform_name`.
+
+    Raises
+    ------
+    ConfigError
+        Naming the missing libraries and the ``apt-get`` command that installs them.
     """
     if not sys.platform.startswith("linux"):
         return

@@ -52,10 +52,30 @@ def write_sync_clip(
     size: tuple[int, int] = (160, 120),
     sample_rate: int = 48000,
 ) -> float:
-    """Write a flash-and-click clip (H.264 + AAC mp4); returns the flash time in s.
+    """Write a flash-and-click clip (H.264 + AAC mp4).
 
     The flash is one white frame at ``flash_s`` (rounded to a frame); the click starts at the
     same time of the clip's timeline. Everything else is dark grey and silent.
+
+    Parameters
+    ----------
+    path : str or Path
+        The mp4 to write.
+    fps : int, optional
+        Frame rate.
+    seconds : float, optional
+        Clip duration.
+    flash_s : float, optional
+        Time of the flash (and the click) in the clip.
+    size : (int, int), optional
+        Frame width and height.
+    sample_rate : int, optional
+        Audio sample rate, Hz.
+
+    Returns
+    -------
+    float
+        The flash time in s (``flash_s`` rounded to a frame).
     """
     from avhead.video import write_video
 
@@ -84,10 +104,29 @@ def onsets(
     min_gap_s: float = 0.2,
     floor_quantile: float = 0.5,
 ) -> np.ndarray:
-    """Onset times (s) of the events in ``signal``: rising crossings of a level between its
-    floor (the ``floor_quantile`` of ``|signal - median|``) and its peak, at ``threshold`` of
-    the way up, linearly interpolated between samples; events closer than ``min_gap_s`` to the
-    previous one are part of it.
+    """Onset times (s) of the events in ``signal``.
+
+    Onsets are rising crossings of a level between the floor (the ``floor_quantile`` of
+    ``|signal - median|``) and the peak, ``threshold`` of the way up, linearly interpolated
+    between samples; events closer than ``min_gap_s`` to the previous one are part of it.
+
+    Parameters
+    ----------
+    signal : ndarray, shape (n_samples,)
+        One channel.
+    rate : float
+        Its sample rate, Hz.
+    threshold : float, optional
+        Fraction of the way from floor to peak.
+    min_gap_s : float, optional
+        Shortest time between two events.
+    floor_quantile : float, optional
+        Quantile of the magnitude taken as the floor.
+
+    Returns
+    -------
+    ndarray
+        Onset times in s (empty for a flat signal).
     """
     x = np.asarray(signal, dtype=np.float64).ravel()
     if x.size < 3:
@@ -116,14 +155,41 @@ def onsets(
 
 
 def first_onset(signal: np.ndarray, rate: float, **kwargs) -> float | None:
-    """The first onset of :func:`onsets` in s, or ``None`` if the signal is flat."""
+    """The first onset of :func:`onsets`.
+
+    Parameters
+    ----------
+    signal : ndarray, shape (n_samples,)
+        One channel.
+    rate : float
+        Its sample rate, Hz.
+    **kwargs
+        Options of :func:`onsets`.
+
+    Returns
+    -------
+    float or None
+        The time in s, or ``None`` if the signal is flat.
+    """
     found = onsets(signal, rate, **kwargs)
     return float(found[0]) if found.size else None
 
 
 @dataclass(frozen=True)
 class SyncAnalysis:
-    """Flash and click times (s) in a recording and their offsets (ms, picture − sound)."""
+    """Flash and click times (s) in a recording and their offsets (ms, picture − sound).
+
+    Parameters
+    ----------
+    flashes_s : tuple of float
+        Flash onsets on the photodiode channel.
+    clicks_s : tuple of float
+        Click onsets on the microphone channel.
+    offsets_ms : tuple of float
+        Flash − nearest click, for every flash with a click within the window.
+    unmatched : int
+        Flashes without a click within the window.
+    """
 
     flashes_s: tuple[float, ...]
     clicks_s: tuple[float, ...]
@@ -156,7 +222,20 @@ class SyncAnalysis:
 
 
 def read_recording(path: str | Path) -> tuple[np.ndarray, int]:
-    """A WAV/FLAC recording as ``(samples (n, channels) float, rate)``."""
+    """Read a WAV/FLAC recording.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording.
+
+    Returns
+    -------
+    samples : ndarray, shape (n_samples, n_channels)
+        Float samples.
+    rate : int
+        Sample rate, Hz.
+    """
     import soundfile as sf
 
     path = Path(path)
@@ -180,8 +259,30 @@ def analyse_recording(
 ) -> SyncAnalysis:
     """Pair each flash (photodiode channel) with the click (microphone channel) nearest to it.
 
-    A flash with no click within ``max_offset_ms`` is counted in ``unmatched``. Raises
-    :class:`ConfigError` for a recording without two channels, or without a flash or a click.
+    A flash with no click within ``max_offset_ms`` is counted in ``unmatched``.
+
+    Parameters
+    ----------
+    data : ndarray, shape (n_samples, n_channels)
+        The recording.
+    rate : int
+        Its sample rate, Hz.
+    photodiode, microphone : int, optional
+        The two channels.
+    max_offset_ms : float, optional
+        Largest flash-to-click distance that pairs them.
+    source : str, optional
+        Name of the recording in messages.
+
+    Returns
+    -------
+    SyncAnalysis
+        Flashes, clicks and offsets.
+
+    Raises
+    ------
+    ConfigError
+        For a recording without two channels, or without a flash or a click.
     """
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] < 2:
@@ -221,9 +322,19 @@ def analyse_recording(
 def audio_lag(reference: np.ndarray, recording: np.ndarray) -> tuple[float, float]:
     """Where ``reference`` (a clip's mono audio) starts in ``recording`` (mono, same rate).
 
-    Returns ``(lag in samples, normalised peak correlation)``; the lag is refined to a fraction
-    of a sample by a parabola through the peak. A correlation well below 1 means the recording
-    does not hold the clip (e.g. it was silent).
+    Parameters
+    ----------
+    reference : ndarray, shape (n,)
+        The clip's audio.
+    recording : ndarray, shape (m,)
+        The recording, ``m >= n``.
+
+    Returns
+    -------
+    lag : float
+        Samples from the recording's start, refined by a parabola through the peak.
+    correlation : float
+        Normalised peak correlation; well below 1 means the recording does not hold the clip.
     """
     ref = np.asarray(reference, dtype=np.float64).ravel()
     rec = np.asarray(recording, dtype=np.float64).ravel()
