@@ -330,8 +330,6 @@ def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
     -------
     ndarray, shape (n_frames, n_visual)
     """
-    from scipy.ndimage import gaussian_filter1d
-
     if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.number):
         raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
     if not (np.isfinite(sigma) and sigma >= 0):
@@ -343,4 +341,6 @@ def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
         )
     if sigma == 0:
         return o_v.copy()
+    from scipy.ndimage import gaussian_filter1d  # only when smoothing: 0.2 s to import
+
     return gaussian_filter1d(o_v, float(sigma), axis=0, mode="nearest")

@@ -138,7 +138,15 @@ class FeatureConfig:
         return 1 << (self.window_length(sr) - 1).bit_length()
 
     def window_function(self, n: int):
-        """The analysis window of length ``n`` (periodic, as librosa's STFT uses)."""
+        """The analysis window of length ``n`` (periodic, as librosa's STFT uses).
+
+        The cosine-sum windows (hann, hamming, blackman, boxcar) are computed in NumPy; any
+        other :func:`scipy.signal.get_window` name imports scipy.signal (about a second).
+        """
+        from avhead.features._dsp import COSINE_WINDOWS, cosine_window
+
+        if self.window in COSINE_WINDOWS:
+            return cosine_window(self.window, n)
         from scipy.signal import get_window
 
         return get_window(self.window, n, fftbins=True)

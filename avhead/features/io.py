@@ -186,13 +186,11 @@ def validate_waveform(y, *, name: str = "y") -> np.ndarray:
 
 def resample(y: np.ndarray, *, orig_sr: float, target_sr: float) -> np.ndarray:
     """Resample with soxr (high quality, linear phase: sample 0 keeps its time)."""
-    import librosa
+    from avhead.features._dsp import resample_soxr
 
     for label, value in (("orig_sr", orig_sr), ("target_sr", target_sr)):
         if not np.isfinite(value) or value <= 0:
             raise ConfigError(f"{label} must be a positive sample rate, got {value!r}")
     if orig_sr == target_sr:
         return y
-    return librosa.resample(
-        np.asarray(y), orig_sr=orig_sr, target_sr=target_sr, res_type="soxr_hq"
-    ).astype(np.asarray(y).dtype, copy=False)
+    return resample_soxr(np.asarray(y), orig_sr=orig_sr, target_sr=target_sr)

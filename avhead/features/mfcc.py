@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from avhead.errors import AudioError, ConfigError
+from avhead.features import _dsp
 from avhead.features.config import FeatureConfig
 from avhead.features.io import resample, validate_waveform
 
@@ -108,8 +109,6 @@ def mfcc_frames(
     a : ndarray, shape (n_frames, config.n_mfcc)
         Cepstral coefficients c1 ... c_n_mfcc of each frame (c0 dropped), float64.
     """
-    import librosa
-
     _check_config(config)
     y = validate_waveform(y)
     sr, fps = _check_rate("sr", sr), _check_rate("fps", fps)
@@ -123,17 +122,11 @@ def mfcc_frames(
     length = config.window_length(sr)
     n_fft = config.fft_size(sr)
     window = config.window_function(length)
-    mel_basis = librosa.filters.mel(
-        sr=sr,
-        n_fft=n_fft,
-        n_mels=config.n_mels,
-        fmin=config.fmin,
-        fmax=fmax,
-        htk=config.htk,
-        dtype=np.float64,
+    mel_basis = _dsp.mel_filters(
+        sr=sr, n_fft=n_fft, n_mels=config.n_mels, fmin=config.fmin, fmax=fmax, htk=config.htk
     )
     if config.preemphasis > 0:  # the sample before 0 is silence, as in the zero padding
-        y = librosa.effects.preemphasis(y, coef=config.preemphasis, zi=0.0)
+        y = _dsp.preemphasis(y, coef=config.preemphasis)
 
     starts = window_starts(n_frames, sr=sr, fps=fps, length=length)
     # Zero-pad so that every window lies inside the padded signal.
@@ -147,10 +140,14 @@ def mfcc_frames(
         frames = padded[(starts[lo:hi, None] + pad_left) + offsets]
         power = np.abs(np.fft.rfft(frames * window, n=n_fft, axis=1)) ** 2
         mel[:, lo:hi] = mel_basis @ power.T
-    log_mel = librosa.power_to_db(mel, ref=1.0, amin=config.log_floor, top_db=None)
-    cepstra = librosa.feature.mfcc(
-        S=log_mel, n_mfcc=config.n_mfcc + 1, dct_type=2, norm="ortho", lifter=config.lifter
-    )
+    log_mel = _dsp.power_to_db(mel, amin=config.log_floor)
+    # librosa.feature.mfcc(S=log_mel, n_mfcc=n_mfcc + 1, dct_type=2, norm="ortho", lifter=...)
+    cepstra = _dsp.dct_matrix(config.n_mels, config.n_mfcc + 1) @ log_mel
+    if config.lifter > 0:
+        n = config.n_mfcc + 1
+        cepstra *= (1 + (config.lifter / 2) * np.sin(np.pi * np.arange(1, 1 + n) / config.lifter))[
+            :, None
+        ]
     return np.ascontiguousarray(cepstra[1:].T)
 
 

@@ -11,7 +11,11 @@ overflows, that sequence is recomputed in the log domain.
   compiler and little memory;
 - :func:`forward_backward`, :func:`log_probability` and :func:`viterbi` handle one long
   sequence with the numba kernels of :mod:`avhead.hmm._compiled` (imported on first use),
-  which is what inference (HMM inversion) spends its time in.
+  which is what inference (HMM inversion) spends its time in. Importing numba and loading
+  the cached kernels costs about a second in a fresh process, more than a short utterance's
+  whole inversion, so the scaled recursions of sequences of up to :data:`NUMPY_MAX_FRAMES`
+  frames run as NumPy loops instead (the choice depends on the length only, so a result
+  never depends on what the process did before).
 """
 
 from __future__ import annotations
@@ -19,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
 from avhead.errors import ModelError
 
@@ -36,6 +39,46 @@ __all__ = [
 _MIN_SCALE = 1e-300
 #: Emission probabilities (relative to each frame's best state) below this are zero.
 _TINY = 1e-250
+#: One sequence of at most this many frames runs the scaled recursions in NumPy (a few
+#: microseconds a frame, no compiler to load); longer ones use the numba kernels.
+NUMPY_MAX_FRAMES = 400
+
+
+def _forward_scaled_numpy(startprob, transmat, frameprob):
+    """The scaled forward pass of :func:`avhead.hmm._compiled.forward_scaled`, in NumPy."""
+    n_frames, n_states = frameprob.shape
+    alpha = np.empty((n_frames, n_states))
+    scale = np.empty(n_frames)
+    a = startprob * frameprob[0]
+    for t in range(n_frames):
+        if t:
+            a = (a @ transmat) * frameprob[t]
+        total = a.sum()
+        scale[t] = total
+        if total > 0.0:
+            a = a / total
+        alpha[t] = a
+    return alpha, scale
+
+
+def _backward_scaled_numpy(transmat, frameprob, scale):
+    """The scaled backward pass of :func:`avhead.hmm._compiled.backward_scaled`, in NumPy."""
+    n_frames, n_states = frameprob.shape
+    beta = np.empty((n_frames, n_states))
+    beta[-1] = 1.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for t in range(n_frames - 2, -1, -1):
+            beta[t] = transmat @ (frameprob[t + 1] * beta[t + 1] / scale[t + 1])
+    return beta
+
+
+def _scaled_kernels(n_frames: int):
+    """``(forward_scaled, backward_scaled)`` for a sequence of ``n_frames``."""
+    if n_frames <= NUMPY_MAX_FRAMES:
+        return _forward_scaled_numpy, _backward_scaled_numpy
+    from avhead.hmm import _compiled
+
+    return _compiled.forward_scaled, _compiled.backward_scaled
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +125,8 @@ def _impossible() -> ModelError:
 # -- log domain (fallback), NumPy ---------------------------------------------------------
 def _log_domain(log_b, startprob, transmat):
     """Forward-backward of one sequence in the log domain: (log_prob, gamma, xi_sum)."""
+    from scipy.special import logsumexp
+
     with np.errstate(divide="ignore"):
         log_start, log_trans = np.log(startprob), np.log(transmat)
     n_frames, n = log_b.shape
@@ -238,17 +283,16 @@ def forward_backward(
     need_xi : bool
         Also compute the expected transition counts (training needs them, inference not).
     """
-    from avhead.hmm import _compiled
-
     log_b = _check(log_b, startprob, transmat)
     top = log_b.max(axis=1)
     if np.isneginf(top).any():
         raise _impossible()
     frameprob = np.exp(log_b - top[:, None])
     frameprob[frameprob < _TINY] = 0.0  # no subnormals (slow arithmetic)
-    alpha, scale = _compiled.forward_scaled(startprob, transmat, frameprob)
+    forward_scaled, backward_scaled = _scaled_kernels(len(log_b))
+    alpha, scale = forward_scaled(startprob, transmat, frameprob)
     if np.all(scale > _MIN_SCALE):
-        beta = _compiled.backward_scaled(transmat, frameprob, scale)
+        beta = backward_scaled(transmat, frameprob, scale)
         if np.all(np.isfinite(beta)):
             log_prob = float(np.sum(np.log(scale)) + np.sum(top))
             gamma = alpha * beta
@@ -259,6 +303,8 @@ def forward_backward(
             elif need_xi:
                 xi = np.zeros_like(transmat)
             return Posterior(log_prob, gamma, xi, gamma[0] if need_xi else None)
+    from avhead.hmm import _compiled
+
     with np.errstate(divide="ignore"):
         log_start, log_trans = np.log(startprob), np.log(transmat)
     log_prob, la, lb, xi = _compiled.forward_backward_log(log_start, log_trans, log_b)
@@ -270,15 +316,16 @@ def forward_backward(
 
 def log_probability(log_b: np.ndarray, startprob: np.ndarray, transmat: np.ndarray) -> float:
     """log P(O | λ) of one sequence (the forward pass only; -inf if impossible)."""
-    from avhead.hmm import _compiled
-
     log_b = _check(log_b, startprob, transmat)
     top = log_b.max(axis=1)
     if np.isneginf(top).any():
         return -np.inf
-    _, scale = _compiled.forward_scaled(startprob, transmat, np.exp(log_b - top[:, None]))
+    forward_scaled, _ = _scaled_kernels(len(log_b))
+    _, scale = forward_scaled(startprob, transmat, np.exp(log_b - top[:, None]))
     if np.all(scale > _MIN_SCALE):
         return float(np.sum(np.log(scale)) + np.sum(top))
+    from avhead.hmm import _compiled
+
     with np.errstate(divide="ignore"):
         log_prob, *_ = _compiled.forward_backward_log(np.log(startprob), np.log(transmat), log_b)
     return float(log_prob)

@@ -131,3 +131,36 @@ def test_impossible_sequence_is_a_clear_error():
 def test_bad_input(log_b, match):
     with pytest.raises(ModelError, match=match):
         forward_backward(log_b, np.array([0.5, 0.5]), np.full((2, 2), 0.5))
+
+
+def test_numpy_recursions_equal_the_compiled_ones(rng):
+    """Short sequences run the scaled recursions in NumPy, long ones compiled: same numbers."""
+    from avhead.hmm import _compiled
+    from avhead.hmm import forward_backward as fb
+
+    start, trans = random_chain(rng, 28)
+    frameprob = np.exp(rng.normal(size=(300, 28)) * 3)
+    frameprob[5, :] = 0.0  # an impossible frame: zero scale, as in the compiled kernel
+    alpha, scale = fb._forward_scaled_numpy(start, trans, frameprob)
+    alpha_c, scale_c = _compiled.forward_scaled(start, trans, frameprob)
+    np.testing.assert_allclose(alpha, alpha_c, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(scale, scale_c, rtol=1e-12)
+    good = np.where(scale > 0, scale, 1.0)
+    beta = fb._backward_scaled_numpy(trans, frameprob, good)
+    np.testing.assert_allclose(beta, _compiled.backward_scaled(trans, frameprob, good), rtol=1e-12)
+
+
+def test_the_kernel_depends_on_the_length_only(rng, monkeypatch):
+    from avhead.hmm import forward_backward as fb
+
+    start, trans = random_chain(rng, 6)
+    log_b = rng.normal(size=(50, 6)) * 4
+    short = forward_backward(log_b, start, trans)
+    assert fb._scaled_kernels(fb.NUMPY_MAX_FRAMES)[0] is fb._forward_scaled_numpy
+    assert fb._scaled_kernels(fb.NUMPY_MAX_FRAMES + 1)[0] is not fb._forward_scaled_numpy
+    monkeypatch.setattr(fb, "NUMPY_MAX_FRAMES", 10)  # the same sequence through numba
+    long = forward_backward(log_b, start, trans)
+    assert short.log_prob == pytest.approx(long.log_prob, rel=1e-13)
+    np.testing.assert_allclose(short.gamma, long.gamma, atol=1e-13)
+    np.testing.assert_allclose(short.xi_sum, long.xi_sum, atol=1e-12)
+    assert log_probability(log_b, start, trans) == pytest.approx(long.log_prob, rel=1e-13)
