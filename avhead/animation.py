@@ -56,9 +56,52 @@ def cache_dir() -> Path:
     env = os.environ.get(CACHE_ENV)
     if env:
         return Path(env).expanduser()
-    import pooch
+    import platformdirs  # what pooch.os_cache uses (pooch itself takes 0.2 s to import)
 
-    return Path(pooch.os_cache("avhead"))
+    return Path(platformdirs.user_cache_dir("avhead"))
+
+
+def cached_mouth_shading(rig) -> np.ndarray:
+    """:func:`avhead.shading.mouth_shading` of ``rig``, cached in memory and under
+    :func:`cache_dir` (``shading/``): it renders the head's depth once, in a second OpenGL
+    context, and imports matplotlib, which a fresh ``avhead animate`` would otherwise pay every
+    time. The key hashes everything it reads (head, calibration, Candide-3's placement, the
+    rig's regions and the shading code itself)."""
+    from avhead import __version__, shading
+    from avhead._atomic import atomic_open
+
+    digest = hashlib.sha256()
+    for part in (
+        rig.head.source,
+        rig.head.sha256,
+        rig.calibration.to_json(),
+        __version__,
+        Path(shading.__file__).read_bytes(),
+        np.ascontiguousarray(rig.candide_rest).tobytes(),
+        np.ascontiguousarray(rig.region).tobytes(),
+    ):
+        digest.update(part if isinstance(part, bytes) else str(part).encode())
+    key = ("shading", digest.hexdigest())
+    if key in _MEMORY:
+        return _MEMORY[key]
+    cached = cache_dir() / "shading" / f"{digest.hexdigest()[:24]}.npy"
+    colors = None
+    if cached.is_file():
+        try:
+            colors = np.load(cached, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            _log.info("ignoring unreadable cached shading %s: %s", cached, exc)
+        if colors is not None and colors.shape != (rig.head.n_vertices, 4):
+            colors = None
+    if colors is None:
+        colors = shading.mouth_shading(rig)
+        try:
+            with atomic_open(cached, "wb") as fh:
+                np.save(fh, colors, allow_pickle=False)
+        except OSError as exc:
+            _log.info("cannot cache the mouth shading in %s: %s", cached, exc)
+    _MEMORY[key] = colors
+    return colors
 
 
 def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
@@ -222,7 +265,6 @@ class TalkingHead:
         names: Sequence[str] = MOUTH_UNITS,
     ):
         from avhead.render import HeadRenderer, face_camera
-        from avhead.shading import mouth_shading
 
         self.rig = get_rig(rig)
         self.size = _check_size(size)
@@ -240,7 +282,7 @@ class TalkingHead:
             size=self.size,
             camera=cam,
             antialias=antialias,
-            vertex_colors=mouth_shading(self.rig),
+            vertex_colors=cached_mouth_shading(self.rig),
             skin_color=SKIN_TONE,
             dynamic=dynamic,
         )
@@ -267,9 +309,9 @@ class TalkingHead:
             from avhead.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
-        for row in arr:
-            d = basis @ row
-            frame = self.renderer.render(self.rig.rest + self.rig.operator @ d)
+        displacements = [basis @ row for row in arr]
+        vertices = (self.rig.rest + self.rig.operator @ d for d in displacements)
+        for d, frame in zip(displacements, self.renderer.render_sequence(vertices), strict=True):
             if wireframe:
                 frame = draw_wireframe(
                     frame, self.rig.candide_rest + d, edges, self.renderer.camera
@@ -346,13 +388,16 @@ def write_talking_head(
     arr = check_params(params, names)
     if audio is not None and sample_rate is None:
         raise ConfigError("sample_rate must be given with audio")
+    from avhead._pipeline import in_background
+
     path = Path(path)
     with (
         TalkingHead(rig, size=size) as talking,
         VideoWriter(path, fps=fps, size=size, audio=audio, sample_rate=sample_rate) as writer,
+        in_background(writer.write, name="encoder") as encode,  # encodes while rendering
     ):
         for frame in talking.frames(arr, names=names, wireframe=wireframe):
-            writer.write(frame)
+            encode(frame)
     return path
 
 

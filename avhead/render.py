@@ -7,6 +7,16 @@ calibration). Each :meth:`HeadRenderer.render` call may pass new vertex position
 buffers already on the GPU are overwritten in place (``glBufferSubData``; no new pyrender Mesh
 per frame), with normals recomputed on the welded surface so that UV seams stay smooth.
 
+Reading frames back: pyrender's own read resolves and reads the depth buffer as floats and
+linearises it, then reads the colour; here only the colour is read, as RGB bytes (the
+encoder's input format). :meth:`HeadRenderer.render_sequence` renders an animation: when the
+renderer knows which vertices move (``dynamic``), each frame after the first is rasterised and
+read only inside the screen rectangle that the moving triangles cover in this frame or the
+previous one (``glScissor``); outside it the previous frame's pixels are the new frame's. On
+Mesa's software rasteriser, where the fragment work and the read dominate, that is several
+times faster, and the frames are the same pixels as a full render of each frame
+(``tests/avhead/test_render_sequence.py``).
+
 :func:`draw_wireframe` draws Candide-3's edges (and optionally its vertices as dots) projected
 with the same camera over any frame, for diagnostics and for the calibration tool.
 
@@ -19,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +51,10 @@ __all__ = [
 #: eye blend and tear film meshes render as grey shells with a plain material).
 HIDDEN_PARTS = r"occlusion|eye_?blend|lacrimal|tear|lash"
 
+
+#: Pixels added on every side of the screen rectangle of the moving triangles
+#: (:meth:`HeadRenderer.render_sequence`).
+BOX_MARGIN = 3
 
 # Multisample count of the framebuffer pyrender creates next (it hard-codes 4).
 _MSAA = {"samples": 4, "patched": False}
@@ -286,9 +300,11 @@ class HeadRenderer:
                 f"dynamic must be a mask of shape {(head.n_vertices,)}, got {np.shape(dynamic)}"
             )
         self._normals = _Normals(head, dynamic)
+        self._box_vertices = self._changing_vertices(head, dynamic)
         self._hidden = re.compile(hidden, re.IGNORECASE) if hidden else None
         self.scene = pyrender.Scene(bg_color=[*background[:3], 1.0], ambient_light=[ambient] * 3)
         self._parts = []  # (part index, primitive, slice, texcoords, colours)
+        self._nodes = []  # their scene nodes, in the head's part order
         normals = self._normals(head.vertices)
         if vertex_colors is not None:
             vertex_colors = np.asarray(vertex_colors, dtype=np.float32)
@@ -315,8 +331,9 @@ class HeadRenderer:
                 indices=part.faces.astype(np.uint32),
                 material=material,
             )
-            self.scene.add(pyrender.Mesh(primitives=[primitive], name=part.name))
+            node = self.scene.add(pyrender.Mesh(primitives=[primitive], name=part.name))
             self._parts.append((k, primitive, sl, texcoord, colors))
+            self._nodes.append(node)
         cam = pyrender.PerspectiveCamera(yfov=self.camera.yfov, aspectRatio=width / height)
         pose = self.camera.pose
         self._camera_node = self.scene.add(cam, pose=pose)
@@ -327,7 +344,36 @@ class HeadRenderer:
             raise RenderError(
                 f"cannot create a {width}x{height} offscreen OpenGL context (EGL): {exc}"
             ) from exc
+        # Read back the colour only, as RGB (pyrender also reads and linearises the depth).
+        self._read_box: tuple[int, int, int, int] | None = None
+        self._renderer._renderer._read_main_framebuffer = self._read_color
+        # Draw the parts in a fixed order (pyrender iterates over a set of nodes, whose order
+        # changes from one process to the next: overlapping parts then differ between runs).
+        self._renderer._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
         self._uploaded = False
+
+    def _sorted_mesh_nodes(self, scene):
+        """pyrender's drawing order (opaque parts, then transparent ones, each farthest first)
+        with the head's part order, not a set's, deciding between equally distant parts."""
+        cam_loc = scene.get_pose(scene.main_camera_node)[:3, 3]
+
+        def distance(node):
+            return -float(np.linalg.norm(scene.get_pose(node)[:3, 3] - cam_loc))
+
+        solid = sorted((n for n in self._nodes if not n.mesh.is_transparent), key=distance)
+        transparent = sorted((n for n in self._nodes if n.mesh.is_transparent), key=distance)
+        return solid + transparent
+
+    def _changing_vertices(self, head: Head, dynamic) -> np.ndarray | None:
+        """Stacked vertices of every triangle whose pixels can change when ``dynamic`` vertices
+        move (their normals' neighbourhood included); ``None``: anything can change."""
+        if dynamic is None:
+            return None
+        changing = np.asarray(dynamic, dtype=bool).copy()
+        if self._normals._partial is not None:
+            changing[self._normals._partial[1]] = True  # vertices whose normals are recomputed
+        faces = head.faces
+        return np.unique(faces[changing[faces].any(1)].ravel())
 
     @staticmethod
     def _material(pyrender, part, skin_color=None, double_sided=False):
@@ -387,28 +433,117 @@ class HeadRenderer:
         finally:
             self._renderer._platform.make_uncurrent()
 
+    def _check_vertices(self, vertices) -> np.ndarray:
+        vertices = np.asarray(vertices, dtype=float)
+        if vertices.shape != (self.head.n_vertices, 3):
+            raise RenderError(
+                f"expected vertices of shape {(self.head.n_vertices, 3)}, got {vertices.shape}"
+            )
+        return vertices
+
     def render(self, vertices: np.ndarray | None = None) -> np.ndarray:
         """An RGB frame ``(height, width, 3)`` uint8; ``vertices`` ``(n_vertices, 3)`` replace
         the head's stacked vertex positions for this and later frames."""
         if vertices is not None:
-            vertices = np.asarray(vertices, dtype=float)
-            if vertices.shape != (self.head.n_vertices, 3):
-                raise RenderError(
-                    f"expected vertices of shape {(self.head.n_vertices, 3)}, got {vertices.shape}"
-                )
+            vertices = self._check_vertices(vertices)
             if not self._uploaded:
                 self._render()  # the first render uploads the buffers
             self._update_buffers(vertices)
         return self._render()
 
-    def _render(self) -> np.ndarray:
+    def render_sequence(self, vertices: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
+        """RGB frames ``(height, width, 3)`` uint8, one per array of vertex positions.
+
+        The same pixels as :meth:`render` of each array in turn. With ``dynamic`` given, a
+        frame after the first is rasterised and read only inside the rectangle that the
+        triangles near the moving vertices cover in it or in the frame before (plus a margin
+        of :data:`BOX_MARGIN` pixels); the rest is the previous frame's. Each frame yielded
+        is a new array (the caller may keep it, e.g. hand it to an encoder thread).
+        """
+        previous = None
+        previous_px = None
+        camera = self.camera
+        for v in vertices:
+            v = self._check_vertices(v)
+            if not self._uploaded:
+                self._render()
+            self._update_buffers(v)
+            px = None
+            if self._box_vertices is not None and self.camera is camera:
+                px = project(v[self._box_vertices], camera, self.size)
+            if previous is None or px is None or previous_px is None:
+                frame = self._render()
+            else:
+                box = self._box(np.concatenate([px, previous_px]))
+                frame = previous.copy()
+                if box is not None:
+                    x, y, w, h = box
+                    top = self.size[1] - y - h
+                    frame[top : top + h, x : x + w] = self._render(box)
+            previous, previous_px = frame, px
+            yield frame
+
+    def _box(self, px: np.ndarray) -> tuple[int, int, int, int] | None:
+        """``(x, y, w, h)`` in OpenGL window coordinates (y up) around image points, clipped."""
+        width, height = self.size
+        if len(px) == 0:
+            return None
+        if not np.all(np.isfinite(px)):
+            return (0, 0, width, height)
+        x0 = max(0, math.floor(px[:, 0].min()) - BOX_MARGIN)
+        x1 = min(width, math.ceil(px[:, 0].max()) + BOX_MARGIN + 1)
+        r0 = max(0, math.floor(px[:, 1].min()) - BOX_MARGIN)  # image rows, y down
+        r1 = min(height, math.ceil(px[:, 1].max()) + BOX_MARGIN + 1)
+        if x1 <= x0 or r1 <= r0:
+            return None
+        return (x0, height - r1, x1 - x0, r1 - r0)
+
+    def _render(self, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Render; the colour of the whole frame, or of ``box`` (x, y, w, h; y up) only."""
+        from OpenGL import GL
+
         _MSAA["samples"] = self.antialias  # read when the first render makes the framebuffer
+        self._read_box = box
         try:
+            self._renderer._platform.make_current()
+            if box is None:
+                GL.glDisable(GL.GL_SCISSOR_TEST)
+            else:
+                GL.glEnable(GL.GL_SCISSOR_TEST)
+                GL.glScissor(*box)
             color, _depth = self._renderer.render(self.scene)
+        except RenderError:
+            raise
         except Exception as exc:
             raise RenderError(f"offscreen rendering failed: {exc}") from exc
         self._uploaded = True
-        return np.ascontiguousarray(color[:, :, :3])
+        return color
+
+    def _read_color(self, scene, flags):
+        """Replaces pyrender's ``Renderer._read_main_framebuffer``: the colour buffer only
+        (of ``self._read_box`` or the whole frame), as RGB bytes, top row first."""
+        import ctypes
+
+        from OpenGL import GL
+        from OpenGL.raw.GL.VERSION.GL_1_0 import glReadPixels
+
+        gl = self._renderer._renderer
+        x, y, w, h = self._read_box or (0, 0, *self.size)
+        if self.antialias:  # resolve the multisampled colour into the plain framebuffer
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, gl._main_fb_ms)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, gl._main_fb)
+            GL.glBlitFramebuffer(
+                x, y, x + w, y + h, x, y, x + w, y + h, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR
+            )
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, gl._main_fb)
+        else:  # a single-sample "multisample" framebuffer is read directly
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, gl._main_fb_ms)
+        out = np.empty((h, w, 3), dtype=np.uint8)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        glReadPixels(
+            x, y, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, out.ctypes.data_as(ctypes.c_void_p)
+        )
+        return np.ascontiguousarray(out[::-1]), None
 
     def close(self) -> None:
         if getattr(self, "_renderer", None) is not None:
