@@ -7,7 +7,10 @@ mixtures, D = 81 = 77 audio + 4 visual features, full covariances, frames sample
 random AV-HMM of that size):
 
 1. seconds per EM iteration and peak memory of avhead and of hmmlearn's
-   ``GMMHMM(covariance_type="full")`` at 10 × 300 frames (a size hmmlearn fits in memory);
+   ``GMMHMM(covariance_type="full")`` at 10 × 300 frames, and at the realistic 10 × 1,000
+   frames (hmmlearn: one iteration, about 7.5 GB and 50 s; ``--no-hmmlearn-10k`` skips it):
+   each speed-up is the ratio of the same run, and the BLAS threads of both sides are
+   recorded (``blas`` in each engine's result: threadpoolctl's view inside the child);
 2. avhead alone at 10 × 1,000 and 100 × 300 frames;
 3. HMMI real-time factor (seconds of speech per second of compute) for a model with
    N = 28, M = 5, t_c = 3 trained on a synthetic-talker corpus, on one minute of held-out
@@ -44,6 +47,7 @@ D = N_AUDIO + N_VISUAL
 SIZES = {"10x300": (10, 300), "10x1000": (10, 1000), "100x300": (100, 300)}
 TARGETS = {
     "em_speedup_vs_hmmlearn": (">=", 20.0),
+    "em_speedup_vs_hmmlearn_10x1000": (">=", 50.0),
     "memory_ratio_vs_hmmlearn": ("<=", 0.1),
     "em_seconds_per_iter_10k_frames": ("<=", 2.0),
     "hmmi_realtime_factor": (">=", 500.0),
@@ -156,8 +160,17 @@ def child_em(engine: str, data: Path, init: Path, iterations: int) -> dict:
     model.fit(X, lengths)
     total = time.perf_counter() - tic
     per_iter = list(model.monitor_.times if engine == "avhead" else np.diff([tic, *stamps]))
+    from threadpoolctl import threadpool_info
+
+    blas = [
+        {"library": i.get("internal_api"), "threads": i.get("num_threads")}
+        for i in threadpool_info()
+        if i.get("user_api") == "blas"
+    ]
     return {
         "engine": engine,
+        "blas": blas,
+        "blas_env": {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")},
         "frames": len(X),
         "iterations": len(per_iter),
         "seconds_per_iter": per_iter,
@@ -255,6 +268,11 @@ def main(argv=None) -> int:
     parser.add_argument("--iterations", type=int, default=3, help="EM iterations per engine")
     parser.add_argument("--quick", action="store_true", help="small HMMI training corpus")
     parser.add_argument("--skip-hmmlearn", action="store_true")
+    parser.add_argument(
+        "--no-hmmlearn-10k",
+        action="store_true",
+        help="skip hmmlearn at 10 x 1,000 frames (7.5 GB, ~50 s for its one iteration)",
+    )
     parser.add_argument("--child", nargs="*", help=argparse.SUPPRESS)
     parser.add_argument("--child-out", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -288,6 +306,11 @@ def main(argv=None) -> int:
             em["hmmlearn_10x300"] = run_child(
                 ["em", "hmmlearn", str(paths["10x300"]), str(paths["init"]), str(args.iterations)]
             )
+            if not args.no_hmmlearn_10k:
+                print("hmmlearn GMMHMM EM on 10x1000 frames, one iteration (7.5 GB) ...")
+                em["hmmlearn_10x1000"] = run_child(
+                    ["em", "hmmlearn", str(paths["10x1000"]), str(paths["init"]), "1"]
+                )
         print("HMMI: training N=28, M=5, t_c=3 on a synthetic talker, inverting 60 s ...")
         hmmi = run_child(["hmmi", str(folder), "quick" if args.quick else "full"])
     ours = em["avhead_10x300"]
@@ -309,6 +332,15 @@ def main(argv=None) -> int:
         ) / (theirs["peak_rss_mb"] - theirs["rss_after_imports_mb"])
         result["first_iteration_loglik_rel_diff"] = abs(
             ours["log_likelihood"][0] - theirs["log_likelihood"][0]
+        ) / abs(theirs["log_likelihood"][0])
+    if "hmmlearn_10x1000" in em:
+        big, theirs = em["avhead_10x1000"], em["hmmlearn_10x1000"]
+        result["em_speedup_vs_hmmlearn_10x1000"] = (
+            theirs["median_seconds_per_iter"] / big["median_seconds_per_iter"]
+        )
+        result["memory_ratio_vs_hmmlearn_10x1000"] = big["peak_rss_mb"] / theirs["peak_rss_mb"]
+        result["first_iteration_loglik_rel_diff_10x1000"] = abs(
+            big["log_likelihood"][0] - theirs["log_likelihood"][0]
         ) / abs(theirs["log_likelihood"][0])
     import hmmlearn
 
@@ -347,7 +379,7 @@ def main(argv=None) -> int:
 
 def print_table(r: dict) -> None:
     em = r["em"]
-    rows = [("engine / data", "frames", "s / EM iter", "peak RSS MB")]
+    rows = [("engine / data", "frames", "s / EM iter", "peak RSS MB", "iters", "BLAS threads")]
     for key, res in em.items():
         rows.append(
             (
@@ -355,9 +387,11 @@ def print_table(r: dict) -> None:
                 str(res["frames"]),
                 f"{res['median_seconds_per_iter']:.3f}",
                 f"{res['peak_rss_mb']:.0f}",
+                str(res["iterations"]),
+                ",".join(str(b["threads"]) for b in res.get("blas", [])) or "?",
             )
         )
-    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    widths = [max(len(row[i]) for row in rows) for i in range(6)]
     for row in rows:
         print(
             "  ".join(

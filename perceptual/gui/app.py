@@ -10,9 +10,38 @@ from typing import Any
 from avhead.errors import ConfigError
 from perceptual.store import ResponseStore
 
-__all__ = ["run", "ensure_application", "check_display"]
+__all__ = ["run", "ensure_application", "check_display", "FIRST_SCREEN_ENV"]
 
 _log = logging.getLogger(__name__)
+
+#: Set to a PNG file name, ``avhead experiment run`` saves its first painted screen there,
+#: prints ``first screen painted: FILE`` on stderr and quits: how the start-up benchmark
+#: (``benchmarks/bench_commands.py``) knows when the participant would see the window.
+FIRST_SCREEN_ENV = "AVHEAD_FIRST_SCREEN"
+
+
+def _quit_after_first_paint(app, window, png: str) -> None:
+    """Once ``window`` has been painted (its first paint event handled), save what it shows to
+    ``png``, say so on stderr and quit the event loop."""
+    from PySide6.QtCore import QEvent, QObject, QTimer
+
+    class _FirstPaint(QObject):
+        done = False
+
+        def eventFilter(self, obj, event):  # noqa: N802 - Qt's name
+            if event.type() == QEvent.Type.Paint and not self.done:
+                self.done = True
+                QTimer.singleShot(0, finish)  # after this paint event has been handled
+            return False
+
+    def finish() -> None:
+        window.grab().save(png)
+        print(f"first screen painted: {png}", file=sys.stderr, flush=True)
+        app.quit()
+
+    watcher = _FirstPaint(window)
+    window.installEventFilter(watcher)
+    window._first_paint_watcher = watcher  # kept alive with the window
 
 
 def check_display() -> None:
@@ -66,6 +95,9 @@ def run(
         resume_hint=resume_hint,
     )
     window.resize(*size)
+    first_screen = os.environ.get(FIRST_SCREEN_ENV)
+    if first_screen:
+        _quit_after_first_paint(app, window, first_screen)
     if fullscreen:
         window.showFullScreen()
     else:
