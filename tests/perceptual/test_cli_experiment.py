@@ -6,6 +6,7 @@ import os
 import shutil
 import stat
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -240,6 +241,25 @@ def test_run_opens_the_window_and_returns_when_it_closes(stimuli, tmp_path, qtbo
     assert fullscreen == [1]
     with ResponseStore(tmp_path / "r.sqlite", create=False) as store:
         assert store.participants() == []  # nobody started
+
+
+def test_first_screen_hook_saves_the_painted_window_and_quits(
+    stimuli, tmp_path, qtbot, monkeypatch, capsys
+):
+    from PIL import Image
+
+    from perceptual.gui.app import FIRST_SCREEN_ENV
+
+    folder, protocol = stimuli
+    shot = tmp_path / "first.png"
+    monkeypatch.setenv(FIRST_SCREEN_ENV, str(shot))
+    code = main(["-q", "experiment", "run", str(folder), "--protocol", str(protocol), "-o",
+                 str(tmp_path / "r.sqlite"), "--participant", "P06"])  # fmt: skip
+    assert code == 0  # returned by itself: nobody closed the window
+    assert f"first screen painted: {shot}" in capsys.readouterr().err
+    image = np.asarray(Image.open(shot).convert("L"))
+    assert image.shape == (720, 1280)
+    assert image.std() > 5  # text and buttons were painted, not an empty window
 
 
 def test_run_without_a_display_fails_cleanly(stimuli, tmp_path, capsys, monkeypatch, no_gui):
