@@ -28,7 +28,7 @@ def _quit_after_first_paint(app, window, png: str) -> None:
     class _FirstPaint(QObject):
         done = False
 
-        def eventFilter(self, obj, event):  # noqa: N802 - Qt's name
+        def eventFilter(self, obj, event):  # Qt's name
             if event.type() == QEvent.Type.Paint and not self.done:
                 self.done = True
                 QTimer.singleShot(0, finish)  # after this paint event has been handled
