@@ -351,6 +351,7 @@ class HeadRenderer:
         # changes from one process to the next: overlapping parts then differ between runs).
         self._renderer._renderer._sorted_mesh_nodes = self._sorted_mesh_nodes
         self._uploaded = False
+        self._buffer_data: dict[int, np.ndarray] = {}  # what the vertex buffers hold
 
     def _sorted_mesh_nodes(self, scene):
         """pyrender's drawing order (opaque parts, then transparent ones, each farthest first)
@@ -415,20 +416,38 @@ class HeadRenderer:
         self.scene.set_pose(self._camera_node, pose=camera.pose)
 
     def _update_buffers(self, vertices: np.ndarray) -> None:
+        """Write new positions and normals into the vertex buffers on the GPU: the first time
+        whole, then only the span of rows that changed since (positions or normals)."""
         from OpenGL.GL import GL_ARRAY_BUFFER, glBindBuffer, glBufferSubData
 
         normals = self._normals(vertices)
         self._renderer._platform.make_current()
         try:
-            for _k, primitive, sl, texcoord, colors in self._parts:
-                columns = [vertices[sl], normals[sl]]
-                if texcoord is not None:
-                    columns.append(texcoord)
-                if colors is not None:
-                    columns.append(colors)
-                data = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
+            for i, (_k, primitive, sl, texcoord, colors) in enumerate(self._parts):
+                pos = vertices[sl].astype(np.float32)
+                nor = normals[sl].astype(np.float32)
+                data = self._buffer_data.get(i)
                 glBindBuffer(GL_ARRAY_BUFFER, primitive._buffers[0])
-                glBufferSubData(GL_ARRAY_BUFFER, 0, data.nbytes, data)
+                if data is None:
+                    columns = [pos, nor]
+                    if texcoord is not None:
+                        columns.append(texcoord)
+                    if colors is not None:
+                        columns.append(colors)
+                    data = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
+                    self._buffer_data[i] = data
+                    glBufferSubData(GL_ARRAY_BUFFER, 0, data.nbytes, data)
+                    continue
+                changed = np.flatnonzero(
+                    np.any(data[:, 0:3] != pos, axis=1) | np.any(data[:, 3:6] != nor, axis=1)
+                )
+                if changed.size == 0:
+                    continue
+                lo, hi = int(changed[0]), int(changed[-1]) + 1
+                data[lo:hi, 0:3] = pos[lo:hi]
+                data[lo:hi, 3:6] = nor[lo:hi]
+                row = data.shape[1] * data.itemsize
+                glBufferSubData(GL_ARRAY_BUFFER, lo * row, (hi - lo) * row, data[lo:hi])
             glBindBuffer(GL_ARRAY_BUFFER, 0)
         finally:
             self._renderer._platform.make_uncurrent()
