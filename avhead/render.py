@@ -301,6 +301,7 @@ class HeadRenderer:
             )
         self._normals = _Normals(head, dynamic)
         self._box_vertices = self._changing_vertices(head, dynamic)
+        self._static = None if dynamic is None else np.flatnonzero(~np.asarray(dynamic, bool))
         self._hidden = re.compile(hidden, re.IGNORECASE) if hidden else None
         self.scene = pyrender.Scene(bg_color=[*background[:3], 1.0], ambient_light=[ambient] * 3)
         self._parts = []  # (part index, primitive, slice, texcoords, colours)
@@ -481,6 +482,7 @@ class HeadRenderer:
         """
         previous = None
         previous_px = None
+        previous_static = None
         camera = self.camera
         for v in vertices:
             v = self._check_vertices(v)
@@ -490,7 +492,14 @@ class HeadRenderer:
             px = None
             if self._box_vertices is not None and self.camera is camera:
                 px = project(v[self._box_vertices], camera, self.size)
-            if previous is None or px is None or previous_px is None:
+            static = None if self._static is None else v[self._static]
+            whole = (
+                previous is None
+                or px is None
+                or previous_px is None
+                or not np.array_equal(static, previous_static)  # a "static" vertex moved
+            )
+            if whole:
                 frame = self._render()
             else:
                 box = self._box(np.concatenate([px, previous_px]))
@@ -499,7 +508,7 @@ class HeadRenderer:
                     x, y, w, h = box
                     top = self.size[1] - y - h
                     frame[top : top + h, x : x + w] = self._render(box)
-            previous, previous_px = frame, px
+            previous, previous_px, previous_static = frame, px, static
             yield frame
 
     def _box(self, px: np.ndarray) -> tuple[int, int, int, int] | None:

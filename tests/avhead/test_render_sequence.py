@@ -103,3 +103,16 @@ def test_mouth_shading_is_cached_on_disk(rig, tmp_path, monkeypatch):
     monkeypatch.setattr(animation, "_MEMORY", {})
     monkeypatch.setattr("avhead.shading.mouth_shading", lambda rig: expected)
     np.testing.assert_array_equal(animation.cached_mouth_shading(rig), expected)
+
+
+def test_a_moved_static_vertex_makes_a_whole_frame(rig):
+    from avhead.render import HeadRenderer, face_camera
+
+    cam = face_camera(rig.calibration, rig.candide, aspect=4 / 3)
+    dynamic = np.zeros(rig.head.n_vertices, dtype=bool)
+    dynamic[:10] = True
+    moved = rig.rest.copy()
+    moved[:, 0] += 0.05 * rig.head.scale  # breaks the promise of ``dynamic``
+    with HeadRenderer(rig.head, size=(96, 72), camera=cam, dynamic=dynamic) as r:
+        frames = list(r.render_sequence([rig.rest, moved]))
+        assert np.array_equal(frames[1], r.render(moved))
