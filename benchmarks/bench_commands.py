@@ -156,7 +156,7 @@ def summarise(runs: list[dict]) -> dict:
 # --------------------------------------------------------------------------- in process
 def in_process(wav: Path, model_path: Path, folder: Path, runs: int) -> dict:
     """The same invert and animate work in one warm process (best of ``runs``)."""
-    from avhead.animation import get_rig, write_talking_head
+    from avhead.face.animation import get_rig, write_talking_head
     from avhead.features import load_audio
     from avhead.model import load_model
 
@@ -196,7 +196,7 @@ def frames_identical(wav: Path, model_path: Path) -> dict:
     """render_sequence's frames vs pyrender's own full-frame read, in one process."""
     import numpy as np
 
-    from avhead.animation import TalkingHead, get_rig
+    from avhead.face.animation import TalkingHead, get_rig
     from avhead.features import load_audio
     from avhead.model import load_model
 

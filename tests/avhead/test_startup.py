@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from avhead.cli import COMMANDS
+from avhead.cli import commands
 
 #: Never imported to build ``avhead --help`` or any ``avhead COMMAND --help``.
 HEAVY = (
@@ -92,7 +92,7 @@ def test_help_builds_every_parser_without_heavy_modules():
     assert loaded(modules, HEAVY) == []
     # every command's own --help in one interpreter each would take long; their parsers are
     # all built by ``avhead --help`` already, and their run functions import lazily:
-    for _name, module in COMMANDS:
+    for _name, module in commands():
         assert module in modules
 
 
@@ -104,10 +104,10 @@ def test_command_help_without_heavy_modules(command):
 
 def test_importing_the_feature_and_model_modules_is_light():
     modules = modules_after(
-        "import avhead.features, avhead.model, avhead.inversion, avhead.animation, "
-        "avhead.render, avhead.video, avhead.head"
+        "import avhead.features, avhead.model, avhead.hmm.inversion, avhead.face.animation, "
+        "avhead.face.render, avhead.video, avhead.face.head"
     )
-    assert "avhead.features.mfcc" in modules and "avhead.render" in modules
+    assert "avhead.features.mfcc" in modules and "avhead.face.render" in modules
     assert loaded(modules, (*NOT_FOR_SPEECH, "trimesh", "av")) == []
 
 
@@ -128,12 +128,13 @@ def tiny_model_and_speech(tmp_path_factory):
     import soundfile as sf
 
     from avhead.synthetic import make_synthetic_corpus
-    from avhead.training import train_model
+    from avhead.training import TrainingSettings, train_model
 
     folder = tmp_path_factory.mktemp("startup")
     corpus = make_synthetic_corpus(folder / "corpus", n_utterances=4, duration_s=(1.0, 1.5))
     model = folder / "tiny.avhmm"
-    train_model(corpus, n_states=3, n_mixtures=1, n_iter=2, covariance="full").save(model)
+    settings = TrainingSettings(n_states=3, n_mixtures=1, n_iter=2, covariance="full")
+    train_model(corpus, settings=settings).save(model)
     speech = folder / "speech.wav"
     rng = np.random.default_rng(0)
     sf.write(speech, (0.1 * rng.normal(size=16000)).astype(np.float32), 16000)

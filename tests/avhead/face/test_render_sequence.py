@@ -5,7 +5,7 @@ import pytest
 
 from avhead.candide import MOUTH_UNITS
 from avhead.errors import RenderError
-from avhead.head import load_head
+from avhead.face.head import load_head
 
 pytestmark = pytest.mark.render
 
@@ -34,7 +34,7 @@ def _params(n, rng):
 
 @pytest.mark.parametrize("antialias", [0, 4])
 def test_sequence_frames_equal_full_renders(rig, rng, antialias):
-    from avhead.animation import TalkingHead
+    from avhead.face.animation import TalkingHead
 
     params = _params(12, rng)
     with TalkingHead(rig, size=(160, 120), antialias=antialias) as th:
@@ -51,7 +51,7 @@ def test_sequence_frames_equal_full_renders(rig, rng, antialias):
 
 
 def test_sequence_without_dynamic_vertices_renders_full_frames(rig):
-    from avhead.render import HeadRenderer, face_camera
+    from avhead.face.render import HeadRenderer, face_camera
 
     cam = face_camera(rig.calibration, rig.candide, aspect=4 / 3)
     moved = rig.rest.copy()
@@ -67,7 +67,7 @@ def test_sequence_without_dynamic_vertices_renders_full_frames(rig):
 
 
 def test_box_is_clipped_to_the_image(rig):
-    from avhead.render import BOX_MARGIN, HeadRenderer, face_camera
+    from avhead.face.render import BOX_MARGIN, HeadRenderer, face_camera
 
     cam = face_camera(rig.calibration, rig.candide, aspect=4 / 3)
     with HeadRenderer(rig.head, size=(96, 72), camera=cam) as r:
@@ -84,8 +84,8 @@ def test_box_is_clipped_to_the_image(rig):
 
 
 def test_mouth_shading_is_cached_on_disk(rig, tmp_path, monkeypatch):
-    from avhead import animation
-    from avhead.shading import mouth_shading
+    from avhead.face import animation
+    from avhead.face.shading import mouth_shading
 
     monkeypatch.setenv("AVHEAD_CACHE", str(tmp_path))
     monkeypatch.setattr(animation, "_MEMORY", {})
@@ -96,17 +96,17 @@ def test_mouth_shading_is_cached_on_disk(rig, tmp_path, monkeypatch):
     assert len(files) == 1
     monkeypatch.setattr(animation, "_MEMORY", {})  # a new process: read from the disk
     monkeypatch.setattr(
-        "avhead.shading.mouth_shading", lambda rig: pytest.fail("recomputed the shading")
+        "avhead.face.shading.mouth_shading", lambda rig: pytest.fail("recomputed the shading")
     )
     np.testing.assert_array_equal(animation.cached_mouth_shading(rig), expected)
     files[0].write_bytes(b"not an array")  # a damaged cache file is recomputed, not fatal
     monkeypatch.setattr(animation, "_MEMORY", {})
-    monkeypatch.setattr("avhead.shading.mouth_shading", lambda rig: expected)
+    monkeypatch.setattr("avhead.face.shading.mouth_shading", lambda rig: expected)
     np.testing.assert_array_equal(animation.cached_mouth_shading(rig), expected)
 
 
 def test_a_moved_static_vertex_makes_a_whole_frame(rig):
-    from avhead.render import HeadRenderer, face_camera
+    from avhead.face.render import HeadRenderer, face_camera
 
     cam = face_camera(rig.calibration, rig.candide, aspect=4 / 3)
     dynamic = np.zeros(rig.head.n_vertices, dtype=bool)

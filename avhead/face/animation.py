@@ -62,12 +62,13 @@ def cache_dir() -> Path:
 
 
 def cached_mouth_shading(rig) -> np.ndarray:
-    """:func:`avhead.shading.mouth_shading` of ``rig``, cached in memory and under
+    """:func:`avhead.face.shading.mouth_shading` of ``rig``, cached in memory and under
     :func:`cache_dir` (``shading/``): it renders the head's depth once, in a second OpenGL
     context, and imports matplotlib, which a fresh ``avhead animate`` would otherwise pay every
     time. The key hashes everything it reads (head, calibration, Candide-3's placement, the
     rig's regions and the shading code itself)."""
-    from avhead import __version__, shading
+    from avhead import __version__
+    from avhead.face import shading
     from avhead._atomic import atomic_open
 
     digest = hashlib.sha256()
@@ -206,8 +207,8 @@ def get_rig(head, *, calibration=None, candide=None):
     Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
     head file's and the calibration's hashes, and in memory for the process.
     """
-    from avhead.calibration import Calibration, auto_calibrate, load_calibration
-    from avhead.head import load_head
+    from avhead.face.calibration import Calibration, auto_calibrate, load_calibration
+    from avhead.face.head import load_head
     from avhead.retarget import Rig, build_rig, load_rig
 
     if isinstance(head, Rig):
@@ -264,7 +265,7 @@ class TalkingHead:
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
     ):
-        from avhead.render import HeadRenderer, face_camera
+        from avhead.face.render import HeadRenderer, face_camera
 
         self.rig = get_rig(rig)
         self.size = _check_size(size)
@@ -306,7 +307,7 @@ class TalkingHead:
             )
         basis = self.rig.unit_basis(list(names))
         if wireframe:
-            from avhead.render import draw_wireframe, triangle_edges
+            from avhead.face.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
         displacements = [basis @ row for row in arr]
