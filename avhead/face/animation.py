@@ -68,8 +68,8 @@ def cached_mouth_shading(rig) -> np.ndarray:
     time. The key hashes everything it reads (head, calibration, Candide-3's placement, the
     rig's regions and the shading code itself)."""
     from avhead import __version__
-    from avhead.face import shading
     from avhead._atomic import atomic_open
+    from avhead.face import shading
 
     digest = hashlib.sha256()
     for part in (
