@@ -8,6 +8,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.avhead-installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
+# The demo folder the command benchmark runs the real commands on (made by 'avhead demo').
+BENCH_DEMO ?= .cache/bench-demo
 
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
@@ -93,6 +95,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_render.py
 	rm -rf .cache/bench-corpus && $(PY) benchmarks/bench_corpus_build.py --output .cache/bench-corpus
 	$(PY) benchmarks/report_speed.py
+	$(PY) -m avhead demo -o $(BENCH_DEMO) && $(PY) benchmarks/bench_commands.py --demo $(BENCH_DEMO)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info

@@ -8,7 +8,9 @@
 ``responses.sqlite``). A ~3 s sentence is spoken by espeak-ng into a temporary WAV. Every
 command runs through ``subprocess`` as the user would type it (``python -m avhead ...``, a new
 interpreter each time), ``--runs`` times; the table gives the best and the median wall time
-beside the in-process figure of the same work (measured here in one warm process, after a
+and the median CPU time (user + system of the process and all its threads: on a loaded machine
+the wall time grows with the load, the CPU time much less) beside the in-process figure of the
+same work (measured here in one warm process, after a
 warm-up run) and the target:
 
 - ``avhead --help`` (target <= 0.3 s);
@@ -42,6 +44,7 @@ import hashlib
 import json
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -95,7 +98,8 @@ def report_command(python: str) -> list[str]:
     proc = subprocess.run(
         [python, "-m", "avhead", "report", "--help"], capture_output=True, text=True, env=env
     )
-    return ["report", "responses"] if "{responses,model}" in proc.stdout else ["report"]
+    sub = "{responses,model}" in proc.stdout or "'responses'" in proc.stdout
+    return ["report", "responses"] if sub else ["report"]
 
 
 class Command:
@@ -117,6 +121,7 @@ class Command:
         env = {**os.environ, **ENV, **self.env}
         load = os.getloadavg()[0]
         cmd = [python, "-m", "avhead", *map(str, self.args)]
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         tic = time.perf_counter()
         if self.until is None:
             proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
@@ -137,16 +142,26 @@ class Command:
         if code != 0:
             tail = " | ".join(err.strip().splitlines()[-3:])
             raise RuntimeError(f"{self.name}: exit code {code}: {tail}")
-        return {"wall_s": wall, "load_before": load, "load_after": os.getloadavg()[0]}
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - usage.ru_utime) + (after.ru_stime - usage.ru_stime)
+        return {
+            "wall_s": wall,
+            "cpu_s": cpu,  # user + system of the whole process (all its threads, to its exit)
+            "load_before": load,
+            "load_after": os.getloadavg()[0],
+        }
 
 
 def summarise(runs: list[dict]) -> dict:
     walls = [r["wall_s"] for r in runs]
+    cpus = [r["cpu_s"] for r in runs]
     loads = [r["load_before"] for r in runs] + [r["load_after"] for r in runs]
     return {
         "best_s": min(walls),
         "median_s": statistics.median(walls),
         "runs_s": walls,
+        "cpu_median_s": statistics.median(cpus),
+        "cpu_runs_s": cpus,
         "load_min": min(loads),
         "load_max": max(loads),
         "load_mean": statistics.fmean(loads),
@@ -335,7 +350,7 @@ def main(argv=None) -> int:
                         timings[engine][name].append(r)
                         print(
                             f"run {k + 1}/{args.runs}  {engine:<4} {name:<30} {r['wall_s']:7.2f} s"
-                            f"  load {r['load_before']:.2f}",
+                            f"  cpu {r['cpu_s']:6.2f} s  load {r['load_before']:.2f}",
                             flush=True,
                         )
         same = {}
@@ -400,11 +415,11 @@ def print_table(r: dict) -> None:
     fresh = r["fresh_process"]
     this, base = fresh["this"], fresh.get("base", {})
     print(f"\nfresh processes, best / median of {r['runs']} (speech {r['speech_seconds']:.2f} s)")
-    head = f"{'command':<31} {'best':>7} {'median':>7}  {'load':>9}"
+    head = f"{'command':<31} {'best':>7} {'median':>7} {'cpu':>6}  {'load':>9}"
     head += f"  {'base median':>11}" if base else ""
     print(head + f"  {'in-process':>10}  {'target':>7}")
     for name, s in this.items():
-        row = f"{name:<31} {s['best_s']:7.2f} {s['median_s']:7.2f}"
+        row = f"{name:<31} {s['best_s']:7.2f} {s['median_s']:7.2f} {s['cpu_median_s']:6.2f}"
         row += f"  {s['load_min']:4.1f}-{s['load_max']:<4.1f}"
         if base:
             row += f"  {base[name]['median_s']:11.2f}" if name in base else f"  {'-':>11}"
