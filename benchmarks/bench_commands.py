@@ -96,7 +96,11 @@ def report_command(python: str) -> list[str]:
     """``report`` or, where responses and model reports are sub-commands, ``report responses``."""
     env = {**os.environ, **ENV}
     proc = subprocess.run(
-        [python, "-m", "avhead", "report", "--help"], capture_output=True, text=True, env=env
+        [python, "-m", "avhead", "report", "--help"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tempfile.gettempdir(),  # not a checkout (see Command.run)
     )
     sub = "{responses,model}" in proc.stdout or "'responses'" in proc.stdout
     return ["report", "responses"] if sub else ["report"]
@@ -111,6 +115,8 @@ class Command:
         self.env = env or {}
 
     def run(self, python: str, cwd: Path) -> dict:
+        """One fresh run in ``cwd`` (not a checkout: ``python -m`` puts the working folder first
+        on ``sys.path``, so a checkout there would be imported instead of the engine's own)."""
         for path in self.fresh:
             if path.is_dir():
                 shutil.rmtree(path)
@@ -338,7 +344,7 @@ def main(argv=None) -> int:
             for name in names:
                 if name in commands[engine] and name not in ("stimuli build", "report", "--help"):
                     print(f"warm-up: {engine} {name} ...", flush=True)
-                    commands[engine][name].run(python, ROOT)
+                    commands[engine][name].run(python, tmp)
         timings: dict[str, dict[str, list]] = {e: {n: [] for n in names} for e in engines}
         for k in range(args.runs):
             for name in names:
@@ -346,7 +352,7 @@ def main(argv=None) -> int:
                     if name == "stimuli build" and k >= args.stimuli_runs:
                         continue
                     if name in commands[engine]:
-                        r = commands[engine][name].run(python, ROOT)
+                        r = commands[engine][name].run(python, tmp)
                         timings[engine][name].append(r)
                         print(
                             f"run {k + 1}/{args.runs}  {engine:<4} {name:<30} {r['wall_s']:7.2f} s"
