@@ -156,9 +156,9 @@ def child_em(engine: str, data: Path, init: Path, iterations: int) -> dict:
             report(log_prob)
 
         model.monitor_.report = timed
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     model.fit(X, lengths)
-    total = time.perf_counter() - tic
+    total, cpu = time.perf_counter() - tic, time.process_time() - cpu
     per_iter = list(model.monitor_.times if engine == "avhead" else np.diff([tic, *stamps]))
     from threadpoolctl import threadpool_info
 
@@ -176,6 +176,9 @@ def child_em(engine: str, data: Path, init: Path, iterations: int) -> dict:
         "seconds_per_iter": per_iter,
         "median_seconds_per_iter": float(np.median(per_iter)),
         "total_seconds": total,
+        # CPU seconds of the whole fit (all threads): with one BLAS thread, about the wall time
+        # on a quiet machine, and much less affected by other jobs than the wall time
+        "cpu_seconds_per_iter": cpu / max(1, len(per_iter)),
         "log_likelihood": [float(v) for v in model.monitor_.history],
         "peak_rss_mb": peak_mb(),
         "rss_after_imports_mb": baseline,
