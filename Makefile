@@ -11,10 +11,16 @@ DEMO_ARGS ?=
 # The demo folder the command benchmark runs the real commands on (made by 'avhead demo').
 BENCH_DEMO ?= .cache/bench-demo
 
-# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
+# Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against;
+# the online experiment: npm (jsPsych from the npm registry), espeak-ng (the sound-check words),
+# chromium + chromium-driver (its browser tests, through Selenium).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
-	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	nodejs npm espeak-ng chromium chromium-driver
+# jsPsych 8 and its plugins, pinned by perceptual/web/package-lock.json (node_modules is not
+# committed; `avhead experiment web` also runs npm ci itself when they are missing).
+WEB_MODULES := perceptual/web/node_modules/.package-lock.json
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).
@@ -28,7 +34,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv bench clean docs
+.PHONY: all demo test check-model lint format deps venv node web-deps bench clean docs
 
 all: test
 
@@ -45,7 +51,24 @@ $(STAMP): pyproject.toml | deps
 	$(PY) -m pip install --quiet -e '.[test,docs]'
 	@touch $@
 
-venv: $(STAMP)
+venv: $(STAMP) $(WEB_MODULES)
+
+$(WEB_MODULES): perceptual/web/package.json perceptual/web/package-lock.json | deps
+	cd perceptual/web && npm ci --no-audit --no-fund --loglevel=error
+
+web-deps: $(WEB_MODULES)
+
+# three.js from the npm registry (package-lock.json) for the glTF viewer test: `npm ci` when
+# node_modules is missing or older than the lock file.
+NPM_STAMP := node_modules/.avhead-npm-installed
+$(NPM_STAMP): package.json package-lock.json | deps
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --no-audit --no-fund && touch $@; \
+	else \
+	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm): the three.js test will be skipped" >&2; \
+	fi
+
+node: $(NPM_STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
@@ -56,7 +79,7 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint
+test: lint node $(WEB_MODULES)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model

@@ -79,7 +79,32 @@ def _snr_label(value: object) -> str:
 
 @dataclass(frozen=True)
 class ResponseAnalysis:
-    """Everything the responses report shows."""
+    """Everything the responses report shows.
+
+    Parameters
+    ----------
+    responses : Responses
+        The validated responses.
+    scores : dict of str to IntelligibilityScores
+        Scores per scoring rule (``"syllable"``, and ``"consonant"`` when the labels split and
+        have vowels).
+    features : pandas.DataFrame or None
+        :func:`analysis.confusion.feature_scores`, None when the labels do not split.
+    confusions : dict or None
+        Consonant confusion matrices per (condition, SNR), None when the labels do not split.
+    regressions : dict of str to RegressionResult or str
+        ``"cluster"`` and ``"gee"`` fits, or the reason a fit failed.
+    items : pandas.DataFrame
+        Proportion correct per stimulus label (rows) and condition (columns).
+    manifest : Manifest or None
+        The stimulus manifest the responses were checked against.
+    notes : list of str, optional
+        Notes for the report.
+    seconds : float, optional
+        Time the analysis took, in seconds.
+    thresholds : ThresholdAnalysis or None, optional
+        Psychometric fits, thresholds and visual benefit in dB, or None when they failed.
+    """
 
     responses: Responses
     scores: dict[str, IntelligibilityScores]
@@ -90,6 +115,9 @@ class ResponseAnalysis:
     manifest: Manifest | None
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    #: Psychometric fits, thresholds and visual benefit in dB
+    #: (:class:`analysis.threshold_report.ThresholdAnalysis`), or None when they failed.
+    thresholds: object | None = None
 
 
 def _item_table(responses: Responses) -> pd.DataFrame:
@@ -112,8 +140,46 @@ def analyse_responses(
     n_resamples: int = 9999,
     seed: int = 0,
     expand: bool = True,
+    target: float = 0.7071,
+    n_boot: int = 400,
+    engine: str = "ml",
 ) -> ResponseAnalysis:
-    """Compute every table of the report (scores, C_V, confusions, features, regressions)."""
+    """Compute every table of the report (scores, C_V, confusions, features, regressions).
+
+    Also the psychometric fits per condition (``target``, ``n_boot``, ``engine``: see
+    :func:`analysis.threshold_report.analyse_thresholds`).
+
+    Parameters
+    ----------
+    responses : Responses
+        Validated responses.
+    manifest : Manifest or None, optional
+        Check the responses against this stimulus manifest (:func:`check_responses`).
+    confidence : float, optional
+        Confidence level of the intervals (default 0.95).
+    n_resamples : int, optional
+        Bootstrap resamples per score interval (default 9999).
+    seed : int, optional
+        Seed of the bootstraps (default 0).
+    expand : bool, optional
+        Small-sample expansion of the score intervals (default True).
+    target : float, optional
+        Proportion correct of the psychometric thresholds (default 0.7071).
+    n_boot : int, optional
+        Bootstrap resamples of the psychometric fits (default 400).
+    engine : str, optional
+        Psychometric fit engine (default ``"ml"``).
+
+    Returns
+    -------
+    ResponseAnalysis
+        Every table of the report; fits that fail are recorded as notes or messages.
+
+    Raises
+    ------
+    AnalysisError
+        If the responses disagree with ``manifest``, or the scores cannot be computed.
+    """
     start = time.perf_counter()
     notes: list[str] = []
     if responses.n_practice:
@@ -163,7 +229,22 @@ def analyse_responses(
             regressions[name] = str(exc)
         except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
             regressions[name] = f"the fit failed: {exc}"
+    from analysis.threshold_report import analyse_thresholds
+
+    thresholds = None
+    try:
+        thresholds = analyse_thresholds(
+            responses,
+            target=target,
+            n_boot=n_boot,
+            confidence=confidence,
+            seed=seed,
+            engine=engine,
+        )
+    except (AnalysisError, np.linalg.LinAlgError, ValueError) as exc:
+        notes.append(f"psychometric fits failed: {exc}")
     return ResponseAnalysis(
+        thresholds=thresholds,
         responses=responses,
         scores=scores,
         features=features,
@@ -318,6 +399,25 @@ def write_response_report(
 
     The page is the sections of :data:`SECTIONS`, in order; the data files (tables as CSV)
     and ``report.json`` are written beside it.
+
+    Parameters
+    ----------
+    analysis : ResponseAnalysis
+        The result of :func:`analyse_responses`.
+    out_dir : str or os.PathLike
+        The report folder, created or replaced (only a folder this function wrote).
+    input_path : str, os.PathLike or None, optional
+        The responses file, recorded (with its sha256) in ``report.json``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``out_dir`` is a file or a non-empty folder without ``report.json``.
     """
     out_dir = Path(out_dir)
     with atomic_folder(out_dir, marker=MARKER) as tmp:
@@ -443,8 +543,9 @@ def _section_scores(report: ReportBuilder, analysis: ResponseAnalysis, _table1) 
 
     report.add_section("Scores (Fig. 6)")
     main = analysis.scores["syllable"]
+    curves = analysis.thresholds.fits.pooled if analysis.thresholds is not None else None
     report.add_figure(
-        figures.plot_scores(main),
+        figures.plot_scores(main, curves=curves),
         "fig6",
         alt="Fig. 6: intelligibility scores vs SNR",
         formats=("png", "pdf"),
@@ -523,6 +624,24 @@ def _section_confusions(report: ReportBuilder, analysis: ResponseAnalysis, _tabl
             report.add_figure(fig, f"confusions_snr{snr:g}", alt=f"confusions at {snr:g} dB")
 
 
+def _section_timing(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    """Clip-onset distribution per mode (lab / online), when the responses carry it."""
+    from analysis.timing import clip_onset_summary, plot_clip_onsets
+
+    trials = analysis.responses.trials
+    summary = clip_onset_summary(trials)
+    if summary.empty:
+        return
+    report.add_section("Presentation timing")
+    report.add_note(
+        "Delay from each trial's onset to its clip's first frame, ms: lab sessions measured by "
+        "the Qt player, online sessions by the browser (<code>requestVideoFrameCallback</code>)."
+    )
+    report.add_csvs({"timing.csv": summary})
+    report.add_table(summary.set_index("mode"), decimals=1, caption="Clip onset (ms)")
+    report.add_figure(plot_clip_onsets(trials), "timing", alt="clip onset distribution per mode")
+
+
 def _section_items(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
     report.add_section("Items")
     items = analysis.items.copy()
@@ -538,6 +657,15 @@ def _section_statistics(report: ReportBuilder, analysis: ResponseAnalysis, _tabl
         report.add_html(_regression_html(name, result))
 
 
+def _section_thresholds(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    if analysis.thresholds is None:
+        return
+    from analysis.threshold_report import threshold_section
+
+    report.add_note("Fig. 6 draws the pooled psychometric fits (below) through the points.")
+    threshold_section(report, analysis.thresholds, with_figure=False)
+
+
 def _section_notes(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
     report.add_list("Notes", analysis.notes)
 
@@ -547,8 +675,10 @@ SECTIONS = (
     _section_overview,
     _section_table1,
     _section_scores,
+    _section_thresholds,
     _section_cv,
     _section_confusions,
+    _section_timing,
     _section_items,
     _section_statistics,
     _section_notes,
@@ -581,5 +711,13 @@ def _summary(analysis: ResponseAnalysis, table1, *, created: str, input_path) ->
         },
         "table1": {stem: _records(t1.reset_index()) for stem, _cap, t1 in table1},
         "cv": {k: _records(sc.cv) for k, sc in analysis.scores.items()},
+        "thresholds": (
+            _records(analysis.thresholds.fits.threshold_table())
+            if analysis.thresholds is not None
+            else None
+        ),
+        "benefit": (
+            _records(analysis.thresholds.fits.benefit) if analysis.thresholds is not None else None
+        ),
         "notes": analysis.notes,
     }

@@ -15,6 +15,12 @@ Tables (``docs/experiment.md`` documents every column):
 - ``responses``: one row per answered trial: response, correct, reaction time, trial onset, the
   measured clip onset and audio-video offset, timestamps, app version, protocol hash.
 - ``events``: what happened around the trials: start, resume, breaks, interruption, completion.
+- ``screening``: online screening (headphone and sound checks) per participant, passed or
+  screened out; a screened-out participant has a row here and no session.
+
+Version 2 added ``sessions.mode`` (``lab`` for the Qt app and simulations, ``online`` for the
+browser) and the ``screening`` table; a version-1 file is upgraded in place when opened (one
+transaction, its sessions get ``mode = 'lab'``).
 
 The file is created readable and writable by its owner only (mode 0600; SQLite gives its ``-wal``
 and ``-shm`` files the same mode). Participants are identified by pseudonymous ids only
@@ -41,7 +47,7 @@ from avhead import __version__
 from avhead._atomic import atomic_path
 from perceptual.errors import StoreError
 from perceptual.trials import Trial
-from perceptual.vocabulary import KINDS, STORE_FORMAT, STORE_VERSION
+from perceptual.vocabulary import KINDS, MODES, STORE_FORMAT, STORE_VERSION
 
 __all__ = [
     "ResponseStore",
@@ -64,7 +70,8 @@ _log = logging.getLogger(__name__)
 _PARTICIPANT_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,31}")
 _ID_ALPHABET = "0123456789ABCDEFGHJKMNPQRSTVWXYZ"  # Crockford base32: no I, L, O, U
 
-_SCHEMA = """
+_SCHEMA = (
+    """
 CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -85,7 +92,8 @@ CREATE TABLE sessions (
     n_trials         INTEGER NOT NULL,
     created_utc      TEXT NOT NULL,
     status           TEXT NOT NULL CHECK (status IN ('running', 'interrupted', 'completed')),
-    ended_utc        TEXT
+    ended_utc        TEXT,
+    mode             TEXT NOT NULL DEFAULT 'lab' CHECK (mode IN ('lab', 'online'))
 );
 CREATE TABLE trials (
     session        TEXT NOT NULL REFERENCES sessions (session),
@@ -129,6 +137,22 @@ CREATE TABLE events (
     detail  TEXT NOT NULL DEFAULT ''
 );
 """
+    + ""
+)
+
+_SCREENING_SCHEMA = """
+CREATE TABLE IF NOT EXISTS screening (
+    participant      TEXT PRIMARY KEY,
+    mode             TEXT NOT NULL CHECK (mode IN ('lab', 'online')),
+    passed           INTEGER NOT NULL CHECK (passed IN (0, 1)),
+    result           TEXT NOT NULL,
+    participant_info TEXT NOT NULL,
+    environment      TEXT NOT NULL,
+    protocol_sha256  TEXT NOT NULL,
+    stimuli_sha256   TEXT NOT NULL,
+    t_utc            TEXT NOT NULL
+);
+"""
 
 #: Columns of :meth:`ResponseStore.to_dataframe` and the CSV export, in order (PsychoPy-like:
 #: ``participant``, ``session``, ``date``, ``expName``, ``trials.thisN``, ``resp.keys``,
@@ -163,12 +187,47 @@ CSV_COLUMNS: tuple[str, ...] = (
     "av_offset_ms",
     "response_utc",
     "kind",
+    "mode",
 )
 
 
 @dataclass(frozen=True)
 class SessionRecord:
-    """One row of the ``sessions`` table."""
+    """One row of the ``sessions`` table.
+
+    Parameters
+    ----------
+    session : str
+        Session id.
+    participant : str
+        Pseudonymous participant id (one session per participant).
+    kind : str
+        ``"human"`` or ``"simulated"``.
+    protocol_name, protocol_sha256 : str
+        Name and sha256 of the protocol.
+    stimuli_sha256 : str
+        sha256 of the stimulus set's ``manifest.json``.
+    stimuli_path : str
+        The stimulus-set folder.
+    seed : int
+        The participant's order seed.
+    randomisation : str
+        The protocol's randomisation, or ``"adaptive"``.
+    response_labels : tuple of str
+        The response alternatives.
+    participant_info : Mapping[str, Any]
+        Answers of the participant dialog.
+    app_version : str
+        The avhead version that created the session.
+    n_trials : int
+        Planned trials.
+    created_utc : str
+        Creation time, UTC, ISO-8601.
+    status : str
+        ``"running"``, ``"interrupted"`` or ``"completed"``.
+    ended_utc : str or None
+        When the session ended, None while it has not.
+    """
 
     session: str
     participant: str
@@ -186,11 +245,45 @@ class SessionRecord:
     created_utc: str
     status: str
     ended_utc: str | None
+    mode: str = "lab"
 
 
 @dataclass(frozen=True)
 class Response:
-    """One answered trial (a row of the ``responses`` table)."""
+    """One answered trial (a row of the ``responses`` table).
+
+    Parameters
+    ----------
+    session : str
+        Session id.
+    trial : int
+        Trial index in the session's list.
+    participant : str
+        Participant id.
+    stimulus_id : str
+        Clip id presented.
+    response : str
+        The label chosen.
+    correct : bool
+        Whether it is the clip's label.
+    rt_ms : float
+        Reaction time in ms from the appearance of the response grid (pauses subtracted).
+    input : str
+        ``"mouse"``, ``"key"`` or ``"simulated"``.
+    trial_onset_utc : str
+        Wall-clock time the clip was started (after the fixation), UTC ISO-8601.
+    clip_onset_ms : float or None
+        Measured delay from the trial onset to the clip's first painted frame (None for
+        simulations).
+    av_offset_ms : float or None
+        Measured audio-video offset, in ms (None for simulations).
+    response_utc : str
+        Wall-clock time of the answer, UTC ISO-8601.
+    app_version : str
+        The avhead version that recorded it.
+    protocol_sha256 : str
+        sha256 of the protocol.
+    """
 
     session: str
     trial: int
@@ -209,7 +302,13 @@ class Response:
 
 
 def utc_now() -> str:
-    """The current time, UTC, ISO-8601 with microseconds."""
+    """The current time, UTC, ISO-8601 with microseconds.
+
+    Returns
+    -------
+    str
+        E.g. ``"2026-01-31T12:00:00.000000+00:00"``.
+    """
     return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
@@ -218,6 +317,21 @@ def validate_participant_id(participant: str) -> str:
 
     Ids are 1-32 characters of letters, digits, ``.``, ``_`` and ``-``, starting with a letter
     or digit: codes such as ``P07`` or ``K3X9QH``, never names or e-mail addresses.
+
+    Parameters
+    ----------
+    participant : str
+        The id to check.
+
+    Returns
+    -------
+    str
+        ``participant`` unchanged.
+
+    Raises
+    ------
+    StoreError
+        If ``participant`` is not a valid id.
     """
     if not isinstance(participant, str) or not _PARTICIPANT_RE.fullmatch(participant):
         raise StoreError(
@@ -228,7 +342,18 @@ def validate_participant_id(participant: str) -> str:
 
 
 def new_participant_id(prefix: str = "P-") -> str:
-    """A fresh random pseudonymous id such as ``P-7K3QXM`` (30 bits of randomness)."""
+    """A fresh random pseudonymous id such as ``P-7K3QXM`` (30 bits of randomness).
+
+    Parameters
+    ----------
+    prefix : str, optional
+        Put before the 6 random Crockford base32 characters (default ``"P-"``).
+
+    Returns
+    -------
+    str
+        The new id.
+    """
     return prefix + "".join(secrets.choice(_ID_ALPHABET) for _ in range(6))
 
 
@@ -237,6 +362,19 @@ class ResponseStore:
 
     Use as a context manager, or call :meth:`close`. One process writes at a time; readers may
     open the same file concurrently (WAL).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The store file (SQLite); a new one is created owner-only.
+    create : bool, optional
+        Create the file and its schema when absent (default True); False: it must exist.
+
+    Raises
+    ------
+    StoreError
+        If ``path`` is a folder, is absent with ``create=False``, cannot be created, or is not
+        a response store of this format.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
@@ -324,7 +462,9 @@ class ResponseStore:
             f"INSERT INTO meta (key, value) VALUES ({_sql_text(k)}, {_sql_text(v)});"
             for k, v in meta
         )
-        self._con.executescript("BEGIN IMMEDIATE;" + _SCHEMA + inserts + "COMMIT;")
+        self._con.executescript(
+            "BEGIN IMMEDIATE;" + _SCHEMA + _SCREENING_SCHEMA + inserts + "COMMIT;"
+        )
 
     def _check_format(self) -> None:
         try:
@@ -337,11 +477,25 @@ class ResponseStore:
             raise StoreError(
                 f"{self.path}: expected format {FORMAT!r}, found {meta.get('format')!r}"
             )
-        if meta.get("version") != str(VERSION):
+        if meta.get("version") == "1":
+            self._upgrade_from_1()
+        elif meta.get("version") != str(VERSION):
             raise StoreError(
                 f"{self.path}: response store version {meta.get('version')} is not supported "
-                f"(this avhead reads version {VERSION})"
+                f"(this avhead reads versions 1 and {VERSION})"
             )
+
+    def _upgrade_from_1(self) -> None:
+        """Version 1 -> 2 in one transaction: ``sessions.mode`` (all 'lab') and ``screening``."""
+        _log.info("response store %s: upgrading from version 1 to %d", self.path, VERSION)
+        self._con.executescript(
+            "BEGIN IMMEDIATE;"
+            "ALTER TABLE sessions ADD COLUMN mode TEXT NOT NULL DEFAULT 'lab' "
+            "CHECK (mode IN ('lab', 'online'));"
+            + _SCREENING_SCHEMA
+            + f"UPDATE meta SET value = '{VERSION}' WHERE key = 'version';"
+            "COMMIT;"
+        )
 
     # -- sessions -------------------------------------------------------------------------------
 
@@ -359,14 +513,20 @@ class ResponseStore:
         response_labels: Sequence[str],
         participant_info: Mapping[str, Any] | None = None,
         kind: str = "human",
+        mode: str = "lab",
+        created_utc: str | None = None,
     ) -> SessionRecord:
         """Create a session with its planned trial list (one transaction).
 
+        ``mode`` is ``"lab"`` (the Qt app, simulations) or ``"online"`` (the browser);
+        ``created_utc`` defaults to now (an import gives the browser's start time).
         Raises :class:`StoreError` when ``participant`` already has a session in this store.
         """
         validate_participant_id(participant)
         if kind not in KINDS:
             raise StoreError(f"session kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        if mode not in MODES:
+            raise StoreError(f"session mode must be one of {', '.join(MODES)}, got {mode!r}")
         if not trials:
             raise StoreError("cannot create a session with an empty trial list")
         labels = tuple(str(x) for x in response_labels)
@@ -385,11 +545,14 @@ class ResponseStore:
                 f"{existing.status})"
             )
         session = "s-" + secrets.token_hex(6)
-        now = utc_now()
+        now = created_utc or utc_now()
         info = dict(participant_info or {})
         with self._transaction() as con:
             con.execute(
-                "INSERT INTO sessions VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                "INSERT INTO sessions (session, participant, kind, protocol_name, protocol_sha256, "
+                "stimuli_sha256, stimuli_path, seed, randomisation, response_labels, "
+                "participant_info, app_version, n_trials, created_utc, status, ended_utc, mode) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (
                     session,
                     participant,
@@ -407,6 +570,7 @@ class ResponseStore:
                     now,
                     "running",
                     None,
+                    mode,
                 ),
             )
             con.executemany(
@@ -484,6 +648,16 @@ class ResponseStore:
         )
         return [r[0] for r in rows]
 
+    def answered_history(self, session: str) -> list[tuple[int, str, float | None, bool]]:
+        """(trial, condition, presented SNR, correct) of the answered main trials, in order."""
+        rows = self._con.execute(
+            "SELECT t.trial, t.condition, t.snr_db, r.correct FROM trials t JOIN responses r "
+            "ON r.session = t.session AND r.trial = t.trial "
+            "WHERE t.session = ? AND t.role = 'main' ORDER BY t.trial",
+            (session,),
+        )
+        return [(r[0], r[1], r[2], bool(r[3])) for r in rows]
+
     def n_answered(self, session: str) -> int:
         return self._con.execute(
             "SELECT COUNT(*) FROM responses WHERE session = ?", (session,)
@@ -546,11 +720,16 @@ class ResponseStore:
         clip_onset_ms: float | None = None,
         av_offset_ms: float | None = None,
         response_utc: str | None = None,
+        presented: tuple[str, str, float] | None = None,
     ) -> Response:
         """Store the answer to one planned trial and commit it before returning.
 
         ``correct`` is computed here from the planned label. Raises :class:`StoreError` when the
         trial does not exist, is already answered, or ``response`` is not a response label.
+
+        ``presented`` = (stimulus id, stimulus file, SNR in dB) of an adaptive trial, whose clip
+        is chosen when it is presented: the planned row (stored without them) gets them in the
+        same transaction as the response, so the trials table then says what was presented.
         """
         record = self.get_session(session)
         if record is None:
@@ -572,11 +751,21 @@ class ResponseStore:
             raise StoreError(
                 f"session {session} has no planned trial {trial} (0..{record.n_trials - 1})"
             )
+        if presented is not None and row["stimulus_id"]:
+            raise StoreError(
+                f"trial {trial} of session {session} already has its clip ({row['stimulus_id']}); "
+                "only a trial planned without one (adaptive) takes the presented clip"
+            )
+        if presented is None and not row["stimulus_id"]:
+            raise StoreError(
+                f"trial {trial} of session {session} is adaptive: its presented clip and SNR "
+                "must be given"
+            )
         values = Response(
             session=session,
             trial=int(trial),
             participant=record.participant,
-            stimulus_id=row["stimulus_id"],
+            stimulus_id=presented[0] if presented is not None else row["stimulus_id"],
             response=response,
             correct=response == row["stimulus_label"],
             rt_ms=float(rt_ms),
@@ -588,32 +777,105 @@ class ResponseStore:
             app_version=__version__,
             protocol_sha256=record.protocol_sha256,
         )
+        row_values = (
+            values.session,
+            values.trial,
+            values.participant,
+            values.stimulus_id,
+            values.response,
+            int(values.correct),
+            values.rt_ms,
+            values.input,
+            values.trial_onset_utc,
+            values.clip_onset_ms,
+            values.av_offset_ms,
+            values.response_utc,
+            values.app_version,
+            values.protocol_sha256,
+        )
+        insert = "INSERT INTO responses VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)"
         try:
-            # One statement in autocommit mode = one durable transaction (WAL, synchronous=FULL).
-            self._con.execute(
-                "INSERT INTO responses VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                (
-                    values.session,
-                    values.trial,
-                    values.participant,
-                    values.stimulus_id,
-                    values.response,
-                    int(values.correct),
-                    values.rt_ms,
-                    values.input,
-                    values.trial_onset_utc,
-                    values.clip_onset_ms,
-                    values.av_offset_ms,
-                    values.response_utc,
-                    values.app_version,
-                    values.protocol_sha256,
-                ),
-            )
+            if presented is None:
+                # One statement in autocommit mode = one durable transaction (WAL, FULL sync).
+                self._con.execute(insert, row_values)
+            else:
+                with self._transaction() as con:
+                    con.execute(
+                        "UPDATE trials SET stimulus_id = ?, stimulus_file = ?, snr_db = ? "
+                        "WHERE session = ? AND trial = ? AND stimulus_id = ''",
+                        (
+                            str(presented[0]),
+                            str(presented[1]),
+                            float(presented[2]),
+                            session,
+                            int(trial),
+                        ),
+                    )
+                    con.execute(insert, row_values)
         except sqlite3.IntegrityError as exc:
             raise StoreError(
                 f"trial {trial} of session {session} is already answered ({exc})"
             ) from exc
         return values
+
+    # -- screening (online) ---------------------------------------------------------------------
+
+    def record_screening(
+        self,
+        participant: str,
+        *,
+        passed: bool,
+        result: Mapping[str, Any],
+        protocol_sha256: str,
+        stimuli_sha256: str,
+        participant_info: Mapping[str, Any] | None = None,
+        environment: Mapping[str, Any] | None = None,
+        mode: str = "online",
+        t_utc: str | None = None,
+    ) -> None:
+        """Store a participant's screening outcome (one durable transaction).
+
+        Raises :class:`StoreError` when the participant was already screened.
+        """
+        validate_participant_id(participant)
+        if mode not in MODES:
+            raise StoreError(f"screening mode must be one of {', '.join(MODES)}, got {mode!r}")
+        try:
+            self._con.execute(
+                "INSERT INTO screening VALUES (?,?,?,?,?,?,?,?,?)",
+                (
+                    participant,
+                    mode,
+                    int(bool(passed)),
+                    json.dumps(dict(result), sort_keys=True),
+                    json.dumps(dict(participant_info or {}), sort_keys=True, ensure_ascii=False),
+                    json.dumps(dict(environment or {}), sort_keys=True, ensure_ascii=False),
+                    protocol_sha256,
+                    stimuli_sha256,
+                    t_utc or utc_now(),
+                ),
+            )
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(
+                f"participant {participant} has already been screened in {self.path} ({exc})"
+            ) from exc
+
+    def screening(self, participant: str) -> dict[str, Any] | None:
+        """The screening row of ``participant`` (``passed`` as bool, JSON fields decoded)."""
+        row = self._con.execute(
+            "SELECT * FROM screening WHERE participant = ?", (participant,)
+        ).fetchone()
+        if row is None:
+            return None
+        out = dict(row)
+        out["passed"] = bool(out["passed"])
+        for key in ("result", "participant_info", "environment"):
+            out[key] = json.loads(out[key])
+        return out
+
+    def screenings(self) -> list[dict[str, Any]]:
+        rows = self._con.execute("SELECT participant FROM screening ORDER BY t_utc, participant")
+        return [self.screening(r[0]) for r in rows.fetchall()]
 
     # -- export ---------------------------------------------------------------------------------
 
@@ -634,7 +896,8 @@ class ResponseStore:
                    t.condition, t.snr_db, t.stimulus_id, t.stimulus_file, t.token,
                    t.stimulus_label, r.response, r.response AS "resp.keys", r.correct,
                    r.correct AS "resp.corr", r.rt_ms, r.rt_ms / 1000.0 AS "resp.rt", r.input,
-                   r.trial_onset_utc, r.clip_onset_ms, r.av_offset_ms, r.response_utc, s.kind
+                   r.trial_onset_utc, r.clip_onset_ms, r.av_offset_ms, r.response_utc, s.kind,
+                   s.mode
             FROM trials t JOIN sessions s ON s.session = t.session
             {join} responses r ON r.session = t.session AND r.trial = t.trial
             {where}
@@ -664,7 +927,25 @@ class ResponseStore:
 
 
 def read_responses(path: str | os.PathLike[str], **kwargs: Any):
-    """The responses of a store file as a DataFrame (see :meth:`ResponseStore.to_dataframe`)."""
+    """The responses of a store file as a DataFrame (see :meth:`ResponseStore.to_dataframe`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An existing store file.
+    **kwargs
+        Passed to :meth:`ResponseStore.to_dataframe`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per trial (by default only answered ones), columns :data:`CSV_COLUMNS`.
+
+    Raises
+    ------
+    StoreError
+        If the file does not exist or is not a response store.
+    """
     with ResponseStore(path, create=False) as store:
         return store.to_dataframe(**kwargs)
 
@@ -691,4 +972,5 @@ def _session_record(row: sqlite3.Row) -> SessionRecord:
         created_utc=row["created_utc"],
         status=row["status"],
         ended_utc=row["ended_utc"],
+        mode=row["mode"],
     )

@@ -106,7 +106,28 @@ def cached_mouth_shading(rig) -> np.ndarray:
 
 
 def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
-    """``params`` as a finite float array ``(n_frames, len(names))``; errors name the problem."""
+    """``params`` as a finite float array ``(n_frames, len(names))``; errors name the problem.
+
+    Parameters
+    ----------
+    params : array_like, shape (n_frames, len(names))
+        Unit values (1-D when there is one name).
+    names : sequence of str
+        The Candide-3 units of the columns.
+    candide : Candide, optional
+        When given, the names are checked against its animation units.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, len(names))
+        The values as floats.
+
+    Raises
+    ------
+    ConfigError
+        If ``names`` is empty, the shape is wrong, there are no frames, a value is not
+        finite, or a name is not a unit of ``candide``.
+    """
     names = list(names)
     if not names:
         raise ConfigError("names must list at least one Candide-3 animation unit")
@@ -130,12 +151,34 @@ def check_params(params, names: Sequence[str], candide=None) -> np.ndarray:
 
 
 def read_params_csv(path, *, candide=None) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-    """Read a parameter table: ``(times (n,), values (n, k), unit names)``.
+    """Read a parameter table of times and Candide-3 unit values.
 
     The CSV has a header; one column is the time in seconds (``time`` as ``avhead track``
     writes, or ``time_s`` as ``avhead invert`` writes), the columns named after Candide-3
     animation units (``AUV0``, ``AUV11``...) are the values, other columns (pose, residual,
     lost) are ignored. Times must increase.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (UTF-8).
+    candide : Candide, optional
+        The face model whose unit names are recognised; default Candide-3.
+
+    Returns
+    -------
+    times : ndarray, shape (n,)
+        The times, in seconds.
+    values : ndarray, shape (n, k)
+        The unit values.
+    names : tuple of str
+        The k unit names.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, lacks a time or unit column, holds a malformed or
+        non-finite value, or its times do not increase.
     """
     import csv
     from pathlib import Path
@@ -197,15 +240,29 @@ def _check_size(size) -> tuple[int, int]:
 def get_rig(head, *, calibration=None, candide=None):
     """A :class:`avhead.retarget.Rig` for ``head``.
 
+    Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
+    head file's and the calibration's hashes, and in memory for the process.
+
     Parameters
     ----------
     head : Rig, str or Path
         A rig (returned as is), a reference-head name, a head file, or a rig file (``.npz``).
     calibration : Calibration, str or Path, optional
         A calibration (object or JSON file) or a rig file; default: an automatic calibration.
+    candide : Candide, optional
+        The face model; default Candide-3 from the data folder.
 
-    Automatic calibrations and rigs are cached under :func:`cache_dir` (``rigs/``), keyed by the
-    head file's and the calibration's hashes, and in memory for the process.
+    Returns
+    -------
+    Rig
+        The rig.
+
+    Raises
+    ------
+    HeadError
+        If the head cannot be found or read.
+    CalibrationError
+        If a calibration or rig file is invalid or does not fit the head.
     """
     from avhead.face.calibration import Calibration, auto_calibrate, load_calibration
     from avhead.face.head import load_head
@@ -254,6 +311,30 @@ class TalkingHead:
     >>> with TalkingHead(rig, size=(640, 480)) as th:
     ...     still = th.still()
     ...     frames = list(th.frames(params))
+
+    Parameters
+    ----------
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    size : (width, height)
+        Frame size in pixels (at least 16x16); default 640x480.
+    antialias : int
+        Multisample anti-aliasing samples (0 = off).
+    camera : Camera, optional
+        Default :func:`avhead.face.render.face_camera` framing the face.
+    names : sequence of str
+        The Candide-3 units of the parameter sequences; default the four mouth units.
+    drive : {"retarget", "blendshapes"} or BlendshapeDrive, optional
+        ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
+        :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
+        default: the calibration's ``drive`` option.
+    smoothness : float
+        Temporal smoothness of the blendshape solver; default 0.
+
+    Raises
+    ------
+    ConfigError
+        If ``size`` or ``drive`` is invalid.
     """
 
     def __init__(
@@ -264,6 +345,8 @@ class TalkingHead:
         antialias: int = 0,
         camera=None,
         names: Sequence[str] = MOUTH_UNITS,
+        drive=None,
+        smoothness: float = 0.0,
     ):
         from avhead.face.render import HeadRenderer, face_camera
 
@@ -278,6 +361,18 @@ class TalkingHead:
         moving_candide = np.abs(basis).sum(1) > 0
         dynamic = np.asarray(abs(self.rig.operator[:, moving_candide]).sum(1)).ravel() > 0
         self.names = tuple(names)
+        # drive="blendshapes": the head's own ARKit morph targets (avhead.retarget.arkit)
+        self.drive = None
+        if drive is None:
+            drive = str(self.rig.calibration.options.get("drive", "retarget"))
+        if not isinstance(drive, str) or drive != "retarget":
+            from avhead.retarget.arkit import BlendshapeDrive, check_drive
+
+            if isinstance(drive, str):
+                check_drive(drive)
+                drive = BlendshapeDrive(self.rig, smoothness=smoothness, units=self.names)
+            self.drive = drive
+            dynamic = dynamic | drive.moving
         self.renderer = HeadRenderer(
             self.rig.head,
             size=self.size,
@@ -310,8 +405,12 @@ class TalkingHead:
             from avhead.face.render import draw_wireframe, triangle_edges
 
             edges = triangle_edges(self.rig.candide.faces)
+        weights = self.drive.weights(arr, names) if self.drive is not None else None
         displacements = [basis @ row for row in arr]
-        vertices = (self.rig.rest + self.rig.operator @ d for d in displacements)
+        if weights is not None:
+            vertices = (self.drive.vertices(w) for w in weights)
+        else:
+            vertices = (self.rig.rest + self.rig.operator @ d for d in displacements)
         for d, frame in zip(displacements, self.renderer.render_sequence(vertices), strict=True):
             if wireframe:
                 frame = draw_wireframe(
@@ -373,11 +472,47 @@ def write_talking_head(
     audio: np.ndarray | None = None,
     sample_rate: int | None = None,
     wireframe: bool = False,
+    drive=None,
 ) -> Path:
     """Render ``params`` and write an H.264 mp4 (with the speech as AAC when ``audio`` is given).
 
-    The file appears atomically: on any error nothing is left at ``path``. Returns the path.
-    ``wireframe`` draws the animated Candide-3 over the head (diagnostics).
+    The file appears atomically: on any error nothing is left at ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The mp4 file.
+    params : ndarray, shape (n_frames, len(names))
+        Unit values, one row per video frame.
+    names : sequence of str
+        The Candide-3 units of ``params``; default the four mouth units.
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    fps : float
+        Frame rate, in frames per second; default 25.
+    size : (width, height)
+        Frame size in pixels (even numbers); default 640x480.
+    audio : ndarray, shape (n_samples,), optional
+        The speech.
+    sample_rate : int, optional
+        Its sample rate, in Hz (required with ``audio``).
+    wireframe : bool
+        Draw the animated Candide-3 over the head (diagnostics).
+    drive : {"retarget", "blendshapes"} or BlendshapeDrive, optional
+        ``"retarget"`` (the rig's operator) or ``"blendshapes"`` / a
+        :class:`avhead.retarget.arkit.BlendshapeDrive` (the head's own ARKit morph targets);
+        default: the calibration's ``drive`` option.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ConfigError
+        If ``fps``, ``size`` or ``params`` is invalid, or ``audio`` comes without
+        ``sample_rate``.
     """
     from avhead.video import VideoWriter
 
@@ -393,7 +528,7 @@ def write_talking_head(
 
     path = Path(path)
     with (
-        TalkingHead(rig, size=size) as talking,
+        TalkingHead(rig, size=size, names=names, drive=drive) as talking,
         VideoWriter(path, fps=fps, size=size, audio=audio, sample_rate=sample_rate) as writer,
         in_background(writer.write, name="encoder") as encode,  # encodes while rendering
     ):
@@ -403,7 +538,19 @@ def write_talking_head(
 
 
 def render_still(rig, *, size=DEFAULT_SIZE) -> np.ndarray:
-    """The head's neutral frame, ``(height, width, 3)`` uint8 (mouth closed, as framed in
-    :func:`write_talking_head`)."""
+    """The head's neutral frame (mouth closed, as framed in :func:`write_talking_head`).
+
+    Parameters
+    ----------
+    rig : Rig, str or Path
+        A rig, or what :func:`get_rig` accepts.
+    size : (width, height)
+        Frame size in pixels; default 640x480.
+
+    Returns
+    -------
+    ndarray of uint8, shape (height, width, 3)
+        The RGB frame.
+    """
     with TalkingHead(rig, size=size) as talking:
         return talking.still()
