@@ -532,6 +532,23 @@ def _section_overview(report: ReportBuilder, analysis: ResponseAnalysis, _table1
     )
 
 
+def _section_presentation(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    """The methods table of how the sessions were presented (stores of the GUI only)."""
+    from analysis.store import presentation_rows, read_presentation
+
+    path = Path(analysis.responses.source)
+    if path.suffix.lower() not in (".sqlite", ".db") or not path.is_file():
+        return
+    frame = presentation_rows(read_presentation(path))
+    if frame.empty:
+        report.add_note("Presentation: not recorded (level not calibrated).")
+        return
+    report.add_section("Methods: presentation")
+    if frame["audio output"].str.startswith("SILENT").any():
+        report.add_note("<b>Some sessions were silent</b> (no audio device).")
+    report.add_table(frame, caption="Audio output, presentation level and A/V offset per session")
+
+
 def _section_table1(report: ReportBuilder, analysis: ResponseAnalysis, table1) -> None:
     report.add_section("Table 1")
     for _stem, cap, t1 in table1:
@@ -673,6 +690,7 @@ def _section_notes(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -
 #: The sections of the responses report, in page order: ``section(report, analysis, table1)``.
 SECTIONS = (
     _section_overview,
+    _section_presentation,
     _section_table1,
     _section_scores,
     _section_thresholds,
