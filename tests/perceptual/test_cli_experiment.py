@@ -255,7 +255,8 @@ def test_first_screen_hook_saves_the_painted_window_and_quits(
     shot = tmp_path / "first.png"
     monkeypatch.setenv(FIRST_SCREEN_ENV, str(shot))
     code = main(["-q", "experiment", "run", str(folder), "--protocol", str(protocol), "-o",
-                 str(tmp_path / "r.sqlite"), "--participant", "P06"])  # fmt: skip
+                 str(tmp_path / "r.sqlite"), "--participant", "P06",
+                 "--allow-silent"])  # fmt: skip
     assert code == 0  # returned by itself: nobody closed the window
     assert f"first screen painted: {shot}" in capsys.readouterr().err
     image = np.asarray(Image.open(shot).convert("L"))
