@@ -10,7 +10,11 @@ in-process, through :func:`avhead.cli.main`):
 5. animate both reference heads from a held-out sentence;
 6. build the grid-letters stimulus set (4 conditions x 3 SNRs);
 7. run simulated participants through the real trial logic and response store;
-8. write the model report and the Table-1 report.
+8. write the model report and the Table-1 report;
+9. score the stimulus set with the model observer (``avhead observe``: an objective Table 1
+   from the clips themselves), let simulated participants answer from its posteriors
+   (``experiment simulate --observer model``) and report them, marked MODEL OBSERVER.
+   A reduced run (``--small``) has too few natural training tokens and skips this stage.
 
 Every stage records a fingerprint of its inputs in ``OUT/demo-stages.json``; a stage whose
 fingerprint and outputs are unchanged is skipped, so a second run takes a fraction of the first.
@@ -258,10 +262,15 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
             f"demo protocol {config.protocol} not found (run the demo from a "
             f"source checkout of avhead, or pass --protocol)"
         )
-    stages = _Stages(out, 9, echo)
+    stages = _Stages(out, 12, echo)
     corpus, model = out / "corpus", out / "model.avhmm"
     stimuli, responses = out / "stimuli", out / "responses.sqlite"
-    reports = {"model": out / "report-model", "responses": out / "report"}
+    reports = {
+        "model": out / "report-model",
+        "responses": out / "report",
+        "observer": out / "observer",
+        "observer responses": out / "report-observer-participants",
+    }
     global _QUIET
     _QUIET = bool(config.extra.get("quiet"))
 
@@ -454,6 +463,82 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
         report_responses,
     )
 
+    # 10-12. The model observer: objective scores from the clips, participants that look.
+    observer_ok = config.clips is None
+    observer_responses = out / "responses-observer.sqlite"
+
+    def observe() -> None:
+        shutil.rmtree(reports["observer"], ignore_errors=True)
+        _cli(["observe", stimuli, "-o", reports["observer"], "--cache", out / "observer-cache"])
+
+    def simulate_observer() -> None:
+        if observer_responses.exists():
+            observer_responses.unlink()
+        _cli(
+            [
+                "experiment",
+                "simulate",
+                stimuli,
+                "--protocol",
+                protocol,
+                "--participants",
+                config.participants,
+                "--observer",
+                "model",
+                "--posteriors",
+                reports["observer"],
+                "-o",
+                observer_responses,
+            ]
+        )
+
+    def report_observer() -> None:
+        shutil.rmtree(reports["observer responses"], ignore_errors=True)
+        _cli(
+            [
+                "report",
+                observer_responses,
+                "--manifest",
+                stimuli / "manifest.json",
+                "--kind",
+                "simulated",
+                "--banner",
+                "MODEL OBSERVER",
+                "-o",
+                reports["observer responses"],
+            ]
+        )
+
+    if observer_ok:
+        stages.run(
+            "observe",
+            "MODEL OBSERVER: objective Table 1 from the clips (avhead observe)",
+            [_file_digest(stimuli / "manifest.json"), "observer-1"],
+            [reports["observer"] / "summary.json"],
+            observe,
+        )
+        stages.run(
+            "simulate-observer",
+            f"run {config.participants} simulated participants answering from the MODEL "
+            "OBSERVER's posteriors",
+            [_file_digest(reports["observer"] / "posteriors.csv"), config.participants],
+            [observer_responses],
+            simulate_observer,
+        )
+        stages.run(
+            "report-observer",
+            "MODEL OBSERVER Table-1 report of those participants",
+            [_file_digest(observer_responses)],
+            [reports["observer responses"] / "report.html"],
+            report_observer,
+        )
+    else:
+        stages.index += 3
+        echo(
+            f"[{stages.index}/{stages.n_stages}] model observer: not run in a reduced demo "
+            "(too few natural training tokens outside the stimulus set)"
+        )
+
     where = {
         "corpus": corpus,
         "model": model,
@@ -463,6 +548,9 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
         "model report": reports["model"] / "report.html",
         "Table-1 report": reports["responses"] / "report.html",
     }
+    if observer_ok:
+        where["MODEL OBSERVER"] = reports["observer"] / "table1.md"
+        where["MODEL OBSERVER participants"] = reports["observer responses"] / "report.html"
     _summary(where, reports, echo)
     return {k: [str(p) for p in v] if isinstance(v, list) else str(v) for k, v in where.items()}
 
@@ -478,7 +566,13 @@ def _summary(where: dict, reports: dict, echo: Callable[[str], None]) -> None:
     table1 = reports["responses"] / "table1.md"
     for title, path in (
         ("Model quality (held-out split)", metrics),
-        ("Table 1 (simulated participants)", table1),
+        ("Table 1 (simulated participants) - curve-based, independent of the clips", table1),
+        (
+            "Table 1 (MODEL OBSERVER participants: answers drawn from the model observer's "
+            "posteriors of the clips)",
+            reports["observer responses"] / "table1.md",
+        ),
+        ("MODEL OBSERVER (objective, from the clips)", reports["observer"] / "table1.md"),
     ):
         if path.is_file():
             echo("")

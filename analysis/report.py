@@ -349,8 +349,13 @@ def write_response_report(
     out_dir: str | os.PathLike[str],
     *,
     input_path: str | os.PathLike[str] | None = None,
+    banner: str | None = None,
 ) -> Path:
-    """Write the report folder ``out_dir`` (atomically: all of it or none of it)."""
+    """Write the report folder ``out_dir`` (atomically: all of it or none of it).
+
+    ``banner`` (e.g. ``"MODEL OBSERVER"``) heads the page and every table caption: the report
+    of responses that did not come from people says so in every file.
+    """
     from analysis import figures
 
     out_dir = Path(out_dir)
@@ -377,6 +382,8 @@ def write_response_report(
                 "Average intelligibility scores C_A, C_N, C_S and relative visual contribution "
                 f"C_V per SNR ({caption}; {len(responses.participants)} participants)"
             )
+            if banner:
+                cap = f"{banner}: {cap}"
             files += _write_table_formats(tmp, stem, t1, caption=cap)
             table1_variants.append((stem, cap, t1))
         csvs = {
@@ -447,7 +454,14 @@ def write_response_report(
 
         # ---- HTML
         n_p = len(responses.participants)
-        body.append("<h1>Intelligibility report</h1>")
+        if banner:
+            body.append(f"<h1>{html.escape(banner)}: intelligibility report</h1>")
+            body.append(
+                f'<p class="warning">{html.escape(banner)}: these answers come from a '
+                "recogniser, not from people; they are no estimate of human intelligibility.</p>"
+            )
+        else:
+            body.append("<h1>Intelligibility report</h1>")
         src = html.escape(Path(responses.source).name)
         proto = ""
         if analysis.manifest is not None:
@@ -555,7 +569,11 @@ def write_response_report(
             f"Files: {', '.join(html.escape(f) for f in files)}.</p>"
         )
         atomic_write_text(
-            tmp / "report.html", _html_page("Intelligibility report", "\n".join(body))
+            tmp / "report.html",
+            _html_page(
+                f"{banner}: intelligibility report" if banner else "Intelligibility report",
+                "\n".join(body),
+            ),
         )
         files.append("report.html")
 
@@ -568,6 +586,7 @@ def write_response_report(
             "source_sha256": _sha256(Path(input_path)) if input_path else None,
             "manifest": str(analysis.manifest.path) if analysis.manifest else None,
             "n_participants": n_p,
+            "banner": banner,
             "n_trials": len(trials),
             "n_practice_dropped": responses.n_practice,
             "labels": list(responses.labels.labels),

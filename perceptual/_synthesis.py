@@ -277,6 +277,13 @@ def still_head_frame(ctx):
 def _render(ctx, params):
     import numpy as np
 
+    if getattr(ctx, "degrade", ""):
+        from perceptual.degrade import degrade_parameters
+
+        params = degrade_parameters(
+            params, kind=ctx.degrade, names=visual_names(ctx), fps=ctx.protocol.output.fps
+        )
+
     frames = list(talking_head(ctx).frames(params, names=visual_names(ctx)))
     return np.stack(frames)
 

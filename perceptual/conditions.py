@@ -42,6 +42,7 @@ class TokenContext:
     media: TokenMedia
     model_path: Path | None = None
     head: str = ""
+    degrade: str = ""  # a deliberately broken synthesis (perceptual.degrade), "" for none
     info: dict[str, Any] = field(default_factory=dict)  # per-condition notes for the manifest
 
     @property

@@ -47,6 +47,8 @@ __all__ = [
     "SimulatedParticipant",
     "LabelSpace",
     "DEFAULT_VISEME_CLASSES",
+    "PosteriorParticipant",
+    "load_posteriors",
     "make_panel",
     "run_simulated_session",
     "simulate_experiment",
@@ -250,10 +252,86 @@ class SimulatedParticipant:
         return pool[rng.integers(len(pool))]
 
 
+@dataclass
+class PosteriorParticipant(SimulatedParticipant):
+    """A simulated participant who answers from the model observer's posterior of each clip.
+
+    The answer to a main trial is drawn from the posterior over the response set that
+    ``avhead observe`` computed for that clip, sharpened or flattened by the participant's own
+    ``temperature`` (``p ** (1 / temperature)``, renormalised) and mixed with the lapse rate
+    (a uniform guess). Trials without a posterior (practice clips) are answered as by
+    :class:`SimulatedParticipant`. So the simulated scores depend on the stimuli.
+    """
+
+    posteriors: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    temperature: float = 1.0
+
+    def respond(self, trial: Trial, space: LabelSpace) -> tuple[str, float]:
+        post = self.posteriors.get(trial.stimulus_id)
+        if post is None:
+            return super().respond(trial, space)
+        m, labels = self.model, space.labels
+        p = np.array([max(float(post.get(lab, 0.0)), 1e-12) for lab in labels])
+        p = p ** (1.0 / self.temperature)
+        p = (1.0 - m.lapse) * p / p.sum() + m.lapse / len(labels)
+        answer = labels[int(self.rng.choice(len(labels), p=p))]
+        p_right = float(p[labels.index(trial.label)]) if trial.label in labels else 0.0
+        rt = (
+            m.rt_mu_ms
+            + m.rt_difficulty_ms * (1.0 - p_right)
+            + self.rng.normal(0.0, m.rt_sigma_ms)
+            + self.rng.exponential(m.rt_tau_ms)
+        ) * self.speed + (0.0 if answer == trial.label else m.rt_error_ms)
+        return answer, max(150.0, float(rt))
+
+
+def load_posteriors(path) -> dict[str, dict[str, float]]:
+    """Per-clip posteriors from ``avhead observe``'s ``posteriors.csv`` (or its folder).
+
+    Columns ``clip`` and ``p_<label>`` (the audio-visual posterior over the response set).
+    """
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "posteriors.csv"
+    if not path.is_file():
+        raise ConfigError(f"model-observer posteriors {path} not found (run 'avhead observe')")
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        fields_ = reader.fieldnames or []
+        cols = [f for f in fields_ if f.startswith("p_")]
+        if "clip" not in fields_ or not cols:
+            raise ConfigError(
+                f"{path}: expected columns 'clip' and p_<label> (avhead observe's "
+                f"posteriors.csv), found {', '.join(fields_) or 'none'}"
+            )
+        out: dict[str, dict[str, float]] = {}
+        for line, row in enumerate(reader, start=2):
+            try:
+                out[row["clip"]] = {c[2:]: float(row[c]) for c in cols}
+            except (TypeError, ValueError):
+                raise ConfigError(f"{path}, line {line}: a posterior is not a number") from None
+    if not out:
+        raise ConfigError(f"{path}: no posteriors")
+    return out
+
+
 def make_panel(
-    n: int, *, model: ObserverModel | None = None, seed: int = 0, prefix: str = "sim-"
+    n: int,
+    *,
+    model: ObserverModel | None = None,
+    seed: int = 0,
+    prefix: str = "sim-",
+    posteriors: Mapping[str, Mapping[str, float]] | None = None,
+    temperature_sd: float = 0.3,
 ) -> list[SimulatedParticipant]:
-    """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits."""
+    """``n`` simulated participants ``sim-01``, ``sim-02``, ... with seeded individual traits.
+
+    With ``posteriors`` (``avhead observe``'s), each is a :class:`PosteriorParticipant` whose
+    temperature is ``exp(N(0, temperature_sd²))``.
+    """
     if int(n) != n or n < 1:
         raise ConfigError(f"the number of simulated participants must be >= 1, got {n!r}")
     model = model or ObserverModel()
@@ -264,7 +342,14 @@ def make_panel(
         rng = np.random.default_rng(ss)
         shift = float(rng.normal(0.0, model.threshold_sd_db))
         speed = float(math.exp(rng.normal(0.0, model.speed_sd)))
-        panel.append(SimulatedParticipant(f"{prefix}{i:0{width}d}", model, shift, speed, rng))
+        pid = f"{prefix}{i:0{width}d}"
+        if posteriors is not None:
+            temperature = float(math.exp(rng.normal(0.0, temperature_sd)))
+            panel.append(
+                PosteriorParticipant(pid, model, shift, speed, rng, posteriors, temperature)
+            )
+        else:
+            panel.append(SimulatedParticipant(pid, model, shift, speed, rng))
     return panel
 
 
@@ -294,8 +379,12 @@ def simulate_experiment(
     model: ObserverModel | None = None,
     seed: int = 0,
     prefix: str = "sim-",
+    posteriors: Mapping[str, Mapping[str, float]] | None = None,
 ) -> list[str]:
     """Run ``n_participants`` simulated observers through the real trial logic and store.
+
+    ``posteriors`` (from :func:`load_posteriors`) makes them answer from the model observer's
+    posterior of each main clip (:class:`PosteriorParticipant`); every main clip needs one.
 
     Returns the participant ids. Raises :class:`~avhead.errors.StoreError` before anything is
     written when one of the ids already has a session in ``store``.
@@ -304,7 +393,14 @@ def simulate_experiment(
     space = LabelSpace.from_response_set(protocol.response)
     for clip in stimulus_set.clips:
         model.curve(clip.condition)  # every condition needs a curve: fail before writing
-    panel = make_panel(n_participants, model=model, seed=seed, prefix=prefix)
+    if posteriors is not None:
+        missing = [c.id for c in stimulus_set.main if c.id not in posteriors]
+        if missing:
+            raise ConfigError(
+                f"the model-observer posteriors lack {len(missing)} main clip(s) of the "
+                f"stimulus set (e.g. {missing[0]}); run 'avhead observe' on this set"
+            )
+    panel = make_panel(n_participants, model=model, seed=seed, prefix=prefix, posteriors=posteriors)
     taken = sorted(set(store.participants()) & {p.participant for p in panel})
     if taken:
         from avhead.errors import StoreError
@@ -321,6 +417,9 @@ def simulate_experiment(
             "seed": seed,
             "observer_model": model.to_dict(),
         }
+        if isinstance(observer, PosteriorParticipant):
+            info["observer"] = "model"
+            info["temperature"] = round(observer.temperature, 6)
         session = open_session(
             store,
             protocol=protocol,

@@ -80,6 +80,7 @@ class _TokenJob:
     out_dir: str
     model_path: str | None
     head: str
+    degrade: str = ""
 
 
 def _worker_init() -> None:
@@ -119,6 +120,7 @@ def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
         media=media,
         model_path=Path(job.model_path) if job.model_path else None,
         head=job.head,
+        degrade=job.degrade,
     )
     frames_by_condition: dict[str, np.ndarray] = {}
     audio_by_seed: dict[tuple[float, int], np.ndarray] = {}
@@ -172,6 +174,7 @@ def build_stimuli(
     model: str | Path | None = None,
     head: str | None = None,
     jobs: int | None = None,
+    degrade: str | None = None,
 ) -> BuildResult:
     """Build (or complete) the stimulus set of ``protocol`` in ``out_dir``.
 
@@ -185,6 +188,9 @@ def build_stimuli(
         Override the protocol's ``[model] path`` and ``[head] name``.
     jobs : int, optional
         Worker processes (default: the number of cores; 1 renders in this process).
+    degrade : str, optional
+        Render the synthetic conditions from a deliberately broken parameter track
+        (:mod:`perceptual.degrade`; diagnostics only, recorded in the manifest).
     """
     from avhead import __version__
     from avhead._atomic import atomic_write_text
@@ -194,7 +200,14 @@ def build_stimuli(
         protocol = load_protocol(protocol)
     root = Path(out_dir)
     _check_folder(root, protocol)
-    plan = plan_build(protocol, model=model, head=head)
+    if degrade:
+        from perceptual.degrade import DEGRADATIONS
+
+        if degrade not in DEGRADATIONS:
+            raise StimulusError(
+                f"unknown degradation {degrade!r}; expected one of {', '.join(DEGRADATIONS)}"
+            )
+    plan = plan_build(protocol, model=model, head=head, degrade=degrade or "")
     model_path = None
     if protocol.needs_model:
         model_path = str(
@@ -252,6 +265,7 @@ def build_stimuli(
             out_dir=str(root),
             model_path=model_path,
             head=plan.head,
+            degrade=degrade or "",
         )
         for tid, clips in sorted(todo.items())
     ]
@@ -314,6 +328,7 @@ def build_stimuli(
         "model_sha256": plan.model_sha256,
         "head": plan.head,
         "head_sha256": plan.head_sha256,
+        **({"degrade": degrade} if degrade else {}),
         "seeds": {
             "protocol": protocol.seed,
             "noise": "sha256('avhead-noise|seed|token|snr')[:8] per (token, SNR), see noise_seed",

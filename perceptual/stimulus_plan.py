@@ -179,6 +179,7 @@ def plan_build(
     *,
     model: str | Path | None = None,
     head: str | None = None,
+    degrade: str = "",
 ) -> BuildPlan:
     """Plan a stimulus set: tokens, clip ids, seeds, levels and the common gain.
 
@@ -189,6 +190,9 @@ def plan_build(
         Overrides ``[model] path`` of the protocol.
     head : str, optional
         Overrides ``[head] name``.
+    degrade : str
+        A deliberately broken synthesis (:mod:`perceptual.degrade`): part of the synthetic
+        clips' ids.
     """
     from perceptual.noise import long_term_spectrum, noise_seed
     from perceptual.tokens import load_token_audio, select_per_label, tokens_from_protocol
@@ -271,6 +275,9 @@ def plan_build(
         # the tracked parameters come from [tokens] corpus or the model's corpus
         "synthetic_true": f"{head_sha}|{model_sha}|{_corpus_digest(protocol)}",
     }
+    if degrade:
+        for cond in ("synthetic_audio", "synthetic_true"):
+            fingerprints[cond] += f"|degrade={degrade}"
     from avhead import __version__
 
     # the avhead version is an input too: another version may render other pixels

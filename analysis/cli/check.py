@@ -2,6 +2,11 @@
 
     avhead check --model M --corpus C --baseline B.json [--tolerance 0.01]
                  [--parameter-tolerance T] [--update-baseline] [--split S] [--method hmmi]
+    avhead check --stimuli PROTOCOL --model M --baseline B.json [--work DIR] [--tolerance 0.1]
+                 [--degrade KIND] [--update-baseline]
+
+The second form is the perceptual regression check (analysis.observer.check): a small stimulus
+set built with the model and head, scored by the model observer.
 
 Recomputes AMSE and ACC on the held-out split, compares them with the baseline and prints a
 table. Exit status: 0 within tolerance (or baseline written), 1 regression beyond tolerance,
@@ -31,13 +36,36 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--model", required=True, metavar="M", help="the model (.avhmm)")
-    parser.add_argument("--corpus", required=True, metavar="C", help="the corpus folder")
+    parser.add_argument("--corpus", metavar="C", help="the corpus folder (model-quality check)")
+    stim = parser.add_argument_group("stimulus-level check (the model observer)")
+    stim.add_argument(
+        "--stimuli",
+        metavar="PROTOCOL",
+        help="check at the stimulus level: build PROTOCOL's set with --model, score it with the "
+        "model observer, compare visual-only bilabial accuracy and C_V with the baseline",
+    )
+    stim.add_argument(
+        "--work",
+        metavar="DIR",
+        default=".cache/stimulus-check",
+        help="where the set, the observer's cache and its output go (%(default)s)",
+    )
+    stim.add_argument("--head", metavar="HEAD", help="head (overrides the protocol's)")
+    stim.add_argument(
+        "--degrade",
+        choices=("lips-open", "delay", "frozen", "reversed"),
+        help="check a deliberately broken synthesis instead (it must fail)",
+    )
+    stim.add_argument(
+        "--draws", type=int, default=3, help="noise samples per training token and SNR (3)"
+    )
     parser.add_argument("--baseline", required=True, metavar="B.json", help="the baseline file")
     parser.add_argument(
         "--tolerance",
         type=float,
-        default=0.01,
-        help="allowed worsening of the overall AMSE and ACC, absolute (default 0.01)",
+        default=None,
+        help="allowed worsening, absolute: of the overall AMSE and ACC (default 0.01), of each "
+        "stimulus-level figure (default 0.1)",
     )
     parser.add_argument(
         "--parameter-tolerance",
@@ -77,6 +105,14 @@ def run(args: argparse.Namespace) -> int:
     from analysis.model_report import _sha256, model_training_utterances, training_overlap
     from avhead.errors import AnalysisError
 
+    if args.stimuli:
+        return _run_stimuli(args)
+    if not args.corpus:
+        raise AnalysisError("avhead check: --corpus is required (or --stimuli PROTOCOL)")
+    if args.degrade:
+        raise AnalysisError("avhead check: --degrade needs --stimuli")
+    if args.tolerance is None:
+        args.tolerance = 0.01
     if args.tolerance < 0 or (
         args.parameter_tolerance is not None and args.parameter_tolerance < 0
     ):
@@ -139,3 +175,25 @@ def run(args: argparse.Namespace) -> int:
         print("improved beyond tolerance; consider --update-baseline")
     print("OK")
     return 0
+
+
+def _run_stimuli(args: argparse.Namespace) -> int:
+    from analysis.observer.check import run_stimulus_check
+    from analysis.observer.observer import ObserverSettings
+    from avhead.errors import AnalysisError
+
+    if args.corpus:
+        raise AnalysisError("avhead check: --corpus is not used with --stimuli")
+    if args.draws < 1:
+        raise AnalysisError(f"--draws must be >= 1, got {args.draws}")
+    return run_stimulus_check(
+        protocol=args.stimuli,
+        model=args.model,
+        baseline=args.baseline,
+        work=args.work,
+        tolerance=0.1 if args.tolerance is None else args.tolerance,
+        update=args.update_baseline,
+        head=args.head,
+        degrade=args.degrade,
+        settings=ObserverSettings(n_draws=args.draws),
+    )

@@ -71,6 +71,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_false",
         help="plain BCa intervals, without the small-sample expansion (see docs/analysis.md)",
     )
+    parser.add_argument(
+        "--banner",
+        metavar="TEXT",
+        help="head the page and every table caption with TEXT (e.g. 'MODEL OBSERVER' for "
+        "simulated participants answering from the model observer's posteriors)",
+    )
     model = parser.add_argument_group("model report ('avhead report model')")
     model.add_argument("--model", metavar="M", help="the model (.avhmm)")
     model.add_argument("--corpus", metavar="C", help="the corpus folder")
@@ -170,9 +176,12 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         expand=args.expand,
     )
-    out = write_response_report(analysis, args.output, input_path=args.responses)
+    banner = getattr(args, "banner", None)
+    out = write_response_report(analysis, args.output, input_path=args.responses, banner=banner)
     table = analysis.scores["syllable"].table1()
-    print(f"Table 1 ({len(responses.participants)} participants, {len(responses.trials)} trials)")
+    prefix = f"{banner}: " if banner else ""
+    n_p, n_t = len(responses.participants), len(responses.trials)
+    print(f"{prefix}Table 1 ({n_p} participants, {n_t} trials)")
     print(f"{'SNR':>10} {'C_A':>7} {'C_N':>7} {'C_S':>7} {'C_V':>7}")
     for snr, row in table.iterrows():
         cells = " ".join(f"{row[c]:7.4f}" for c in ("C_A", "C_N", "C_S", "C_V"))

@@ -38,6 +38,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("animate", "avhead.cli.animate"),
     ("report", "analysis.cli.report"),
     ("check", "analysis.cli.check"),
+    ("observe", "analysis.cli.observe"),
     ("protocol", "perceptual.cli.protocol"),
     ("stimuli", "perceptual.cli.stimuli"),
     ("experiment", "perceptual.cli.experiment"),

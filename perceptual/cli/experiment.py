@@ -80,6 +80,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--append", action="store_true", help="add to an existing store instead of refusing"
     )
     p_sim.add_argument("--csv", metavar="FILE", help="also export the responses to CSV")
+    p_sim.add_argument(
+        "--observer",
+        choices=("curves", "model"),
+        default="curves",
+        help="curves: psychometric curves fitted to the paper (default); model: answers drawn "
+        "from the model observer's posterior of each clip (needs --posteriors)",
+    )
+    p_sim.add_argument(
+        "--posteriors",
+        metavar="PATH",
+        help="'avhead observe' output folder or its posteriors.csv (for --observer model)",
+    )
     p_sim.set_defaults(func=run)
 
     p_exp = sub.add_parser(
@@ -190,6 +202,15 @@ def _simulate(args: argparse.Namespace) -> None:
 
     if args.participants < 1:
         raise ConfigError(f"--participants must be >= 1, got {args.participants}")
+    posteriors = None
+    if args.observer == "model":
+        from perceptual.observer import load_posteriors
+
+        if not args.posteriors:
+            raise ConfigError("--observer model needs --posteriors (avhead observe's output)")
+        posteriors = load_posteriors(args.posteriors)
+    elif args.posteriors:
+        raise ConfigError("--posteriors is only used with --observer model")
     exp = load_experiment(args.stimuli, args.protocol)
     out = Path(args.output)
     log = logging.getLogger("avhead.experiment")
@@ -200,6 +221,7 @@ def _simulate(args: argparse.Namespace) -> None:
             ids = simulate_experiment(
                 store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
                 n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                posteriors=posteriors,
             )  # fmt: skip
     else:
         if not out.parent.is_dir():
@@ -211,6 +233,7 @@ def _simulate(args: argparse.Namespace) -> None:
                 ids = simulate_experiment(
                     store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
                     n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                    posteriors=posteriors,
                 )  # fmt: skip
     log.info("%d simulated participants written to %s", len(ids), out)
     if args.csv:

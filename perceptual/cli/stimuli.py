@@ -33,6 +33,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     build.add_argument("--model", metavar="FILE", help="AV-HMM file (overrides [model] path)")
     build.add_argument("--head", metavar="HEAD", help="head name or file (overrides [head] name)")
     build.add_argument(
+        "--degrade",
+        choices=("lips-open", "delay", "frozen", "reversed"),
+        default=None,
+        help="diagnostics only: render the synthetic conditions from a deliberately broken "
+        "parameter track (lips never close, 200 ms late, frozen at rest, time-reversed)",
+    )
+    build.add_argument(
         "-j",
         "--jobs",
         type=int,
@@ -61,7 +68,12 @@ def run_build(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
     result = build_stimuli(
-        args.protocol, args.output, model=args.model, head=args.head, jobs=args.jobs
+        args.protocol,
+        args.output,
+        model=args.model,
+        head=args.head,
+        jobs=args.jobs,
+        degrade=args.degrade,
     )
     print(
         f"{result.root}: {result.n_clips} clips ({result.n_rendered} rendered, "

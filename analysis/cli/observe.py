@@ -1,0 +1,58 @@
+"""``avhead observe STIMULI -o DIR``: score a stimulus set with the model observer.
+
+The model observer recognises each clip from its noisy sound (MFCCs) and from the mouth the
+project's tracker measures on the clip's own frames, with recognisers trained on natural tokens
+outside the set (docs/observer.md). It is an instrument for regression checks and pilots, not a
+model of human listeners: everything it writes is marked MODEL OBSERVER.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from avhead.cli import common_options
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "observe",
+        parents=[common_options()],
+        help="score a stimulus set with the model observer (objective C_A, C_N, C_S, C_V)",
+        description=(
+            "Train audio and visual recognisers on natural tokens outside the stimulus set, "
+            "track the mouth on every clip's frames, and write per-trial posteriors, an "
+            "objective Table 1 with bootstrap intervals over tokens, visual-only accuracy per "
+            "condition and viseme class, confusions and a report, all marked MODEL OBSERVER."
+        ),
+    )
+    parser.add_argument("stimuli", metavar="STIMULI", help="the stimulus-set folder")
+    parser.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--cache",
+        default=None,
+        metavar="DIR",
+        help="where tracked clips and training features are kept (default STIMULI/observer-cache)",
+    )
+    parser.add_argument(
+        "--draws", type=int, default=6, help="noise samples per training token and SNR (6)"
+    )
+    parser.add_argument("--folds", type=int, default=5, help="cross-validation folds (5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of noise and bootstrap (0)")
+    parser.add_argument("--no-report", action="store_true", help="skip the HTML report folder")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.observer.observer import ObserverSettings
+    from analysis.observer.run import observe_stimuli
+
+    settings = ObserverSettings(n_draws=args.draws, n_folds=args.folds, seed=args.seed)
+    result = observe_stimuli(
+        args.stimuli, args.output, cache=args.cache, settings=settings, report=not args.no_report
+    )
+    print((result.out_dir / "observer.md").read_text(encoding="utf-8").rstrip())
+    print(f"\nMODEL OBSERVER output -> {result.out_dir}")
+    return 0
