@@ -26,7 +26,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv bench clean
+.PHONY: all demo test check-model check-stimuli lint format deps venv bench clean
 
 all: test
 
@@ -54,6 +54,7 @@ format: $(STAMP)
 test: lint
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory check-model
+	@$(MAKE) --no-print-directory check-stimuli
 
 # The model-quality regression check on GRID s1 (needs the reference data): build the corpus
 # (face tracking), train the README's model (N=28, M=5, t_c=3) and compare its held-out AMSE/ACC
@@ -70,6 +71,27 @@ check-model: $(STAMP)
 	$(PY) -m avhead -q train --corpus $(CHECK_DIR)/corpus -o $(CHECK_DIR)/model.avhmm; \
 	$(PY) -m avhead check --model $(CHECK_DIR)/model.avhmm --corpus $(CHECK_DIR)/corpus \
 	  --baseline $(BASELINE)
+
+# The perceptual regression check (needs check-model's model): a small grid-letters set built
+# with that model and head, scored by the model observer, compared with the committed baseline
+# (visual-only bilabial accuracy of the speech-driven head, objective C_V); then the same check
+# on a deliberately broken synthesis (the head frozen at rest), which must fail with exit 1.
+STIMULUS_BASELINE ?= benchmarks/results/stimulus_baseline.json
+check-stimuli: $(STAMP)
+	@if [ -z "$$AVHEAD_DATA" ]; then \
+	  echo "stimulus regression check skipped: AVHEAD_DATA is not set (the GRID s1 data is needed)"; \
+	  exit 0; fi; \
+	set -e; \
+	echo "stimulus regression check (MODEL OBSERVER): protocols/grid-letters-check.toml, against $(STIMULUS_BASELINE)"; \
+	$(PY) -m avhead -q check --stimuli protocols/grid-letters-check.toml \
+	  --model $(CHECK_DIR)/model.avhmm --baseline $(STIMULUS_BASELINE) --work $(CHECK_DIR)/stimuli; \
+	echo "the same check on a deliberately broken synthesis (head frozen at rest) must fail:"; \
+	code=0; $(PY) -m avhead -q check --stimuli protocols/grid-letters-check.toml \
+	  --model $(CHECK_DIR)/model.avhmm --baseline $(STIMULUS_BASELINE) --work $(CHECK_DIR)/stimuli \
+	  --degrade frozen || code=$$?; \
+	if [ "$$code" != 1 ]; then \
+	  echo "FAIL: the stimulus check did not catch a frozen head (exit $$code, expected 1)"; exit 1; fi; \
+	echo "OK: the broken synthesis was caught"
 
 demo: $(STAMP)
 	$(PY) -m avhead demo $(DEMO_ARGS)

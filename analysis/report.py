@@ -344,6 +344,15 @@ def _records(frame: pd.DataFrame) -> list[dict]:
     return json.loads(frame.to_json(orient="records", double_precision=15))
 
 
+def _marked(fig, banner: str | None):
+    """The figure with ``banner`` in its lower left corner (e.g. MODEL OBSERVER)."""
+    if banner:
+        fig.text(
+            0.005, 0.005, banner, ha="left", va="bottom", fontsize=9, color="#a00", weight="bold"
+        )
+    return fig
+
+
 def write_response_report(
     analysis: ResponseAnalysis,
     out_dir: str | os.PathLike[str],
@@ -425,16 +434,16 @@ def write_response_report(
 
         # ---- figures
         fig = figures.plot_scores(main)
-        figures.save_figure(fig, tmp / "fig6", formats=("png", "pdf"))
+        figures.save_figure(_marked(fig, banner), tmp / "fig6", formats=("png", "pdf"))
         files += ["fig6.png", "fig6.pdf"]
         figure_html = [_img(tmp / "fig6.png", "Fig. 6: intelligibility scores vs SNR")]
         if "consonant" in analysis.scores:
             fig = figures.plot_scores(analysis.scores["consonant"])
-            figures.save_figure(fig, tmp / "fig6_consonant", formats=("png",))
+            figures.save_figure(_marked(fig, banner), tmp / "fig6_consonant", formats=("png",))
             files.append("fig6_consonant.png")
         if len(main.cv):
             fig = figures.plot_cv(main)
-            figures.save_figure(fig, tmp / "cv", formats=("png",))
+            figures.save_figure(_marked(fig, banner), tmp / "cv", formats=("png",))
             files.append("cv.png")
         confusion_html = []
         if analysis.confusions is not None:
@@ -444,12 +453,12 @@ def write_response_report(
                     mats, title=f"Consonant confusions at {_snr_label(snr)} (rows: stimulus)"
                 )
                 name = f"confusions_snr{snr:g}"
-                figures.save_figure(fig, tmp / name, formats=("png",))
+                figures.save_figure(_marked(fig, banner), tmp / name, formats=("png",))
                 files.append(name + ".png")
                 confusion_html.append(_img(tmp / f"{name}.png", f"confusions at {snr:g} dB"))
         if analysis.features is not None:
             fig = figures.plot_feature_transmission(analysis.features)
-            figures.save_figure(fig, tmp / "features", formats=("png",))
+            figures.save_figure(_marked(fig, banner), tmp / "features", formats=("png",))
             files.append("features.png")
 
         # ---- HTML

@@ -195,5 +195,5 @@ def _run_stimuli(args: argparse.Namespace) -> int:
         update=args.update_baseline,
         head=args.head,
         degrade=args.degrade,
-        settings=ObserverSettings(n_draws=args.draws),
+        settings=ObserverSettings(n_draws=args.draws, curve_snrs=()),
     )

@@ -40,6 +40,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds (5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of noise and bootstrap (0)")
+    parser.add_argument(
+        "--audio-curve",
+        default="30,0,-5",
+        metavar="DB,DB",
+        help="extra SNRs where only the audio recogniser's cross-validated accuracy is measured "
+        "(default 30,0,-5; empty for none)",
+    )
     parser.add_argument("--no-report", action="store_true", help="skip the HTML report folder")
     parser.set_defaults(func=run)
     return parser
@@ -48,8 +55,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from analysis.observer.observer import ObserverSettings
     from analysis.observer.run import observe_stimuli
+    from avhead.errors import AnalysisError
 
-    settings = ObserverSettings(n_draws=args.draws, n_folds=args.folds, seed=args.seed)
+    try:
+        curve = tuple(float(s) for s in args.audio_curve.split(",") if s.strip())
+    except ValueError:
+        raise AnalysisError(
+            f"--audio-curve: expected comma-separated SNRs in dB, got {args.audio_curve!r}"
+        ) from None
+    settings = ObserverSettings(
+        n_draws=args.draws, n_folds=args.folds, seed=args.seed, curve_snrs=curve
+    )
     result = observe_stimuli(
         args.stimuli, args.output, cache=args.cache, settings=settings, report=not args.no_report
     )

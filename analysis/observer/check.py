@@ -159,7 +159,7 @@ def run_stimulus_check(
     from perceptual.protocol import load_protocol
     from perceptual.stimuli import build_stimuli
 
-    settings = settings or ObserverSettings(n_draws=3)
+    settings = settings or ObserverSettings(n_draws=3, curve_snrs=())
     if tolerance < 0:
         raise AnalysisError(f"--tolerance must be >= 0, got {tolerance}")
     if not Path(model).is_file():

@@ -71,6 +71,9 @@ class ObserverSettings:
     seed: int = 0
     still_threshold: float = 0.01
     recognisers: tuple[str, ...] = ("hmm", "lda")
+    #: extra SNRs (dB) at which only the audio recogniser's cross-validated accuracy is
+    #: measured (its curve; +30 dB stands for quiet)
+    curve_snrs: tuple[float, ...] = (30.0, 0.0, -5.0)
     lambdas: tuple[float, ...] = tuple(round(x, 2) for x in np.arange(0.0, 1.0001, 0.05))
 
     def __post_init__(self) -> None:
@@ -150,133 +153,172 @@ def _noise_seed(seed: int, token: str, snr: float, draw: int) -> int:
     return int.from_bytes(digest[:8], "little")
 
 
-def _token_features(protocol, token, *, person, spectrum, snrs, settings) -> TrainingToken:
+def _token_visual(protocol, token, media, *, person) -> np.ndarray:
+    """The token as the natural condition shows it, tracked: units of its frames (T, 4)."""
     from perceptual.facecrop import crop_frames, stable_face_box
-    from perceptual.noise import mix_at_snr
-    from perceptual.tokens import load_token_media
 
     out = protocol.output
-    media = load_token_media(token, fps=out.fps, sample_rate=out.sample_rate)
     lead = round(protocol.noise.lead_s * out.fps)
     lag = round(protocol.noise.lag_s * out.fps)
-    n_tok = media.n_frames
     box = stable_face_box(media.frames, aspect=out.width / out.height, margin=out.face_margin)
     crop = crop_frames(media.frames, box, size=(out.width, out.height))
     held = np.concatenate(
         [np.repeat(crop[:1], lead, axis=0), crop, np.repeat(crop[-1:], lag, axis=0)]
     )
-    units = track_clip_frames(held, fps=out.fps, person=person)["units"][lead : lead + n_tok]
+    return track_clip_frames(held, fps=out.fps, person=person)["units"][
+        lead : lead + media.n_frames
+    ]
+
+
+def _token_audio(protocol, token, clean, *, snr, spectrum, settings) -> list[np.ndarray]:
+    """``n_draws`` noisy versions of the token, mixed as the stimulus builder mixes: MFCCs."""
+    from perceptual.noise import mix_at_snr
+
+    out = protocol.output
     rate = out.sample_rate
+    lead = round(protocol.noise.lead_s * out.fps)
+    lag = round(protocol.noise.lag_s * out.fps)
+    n_tok = round(clean.size / rate * out.fps)
     total = round((lead + n_tok + lag) / out.fps * rate)
     start = round(lead / out.fps * rate)
-    stop = min(total, start + media.audio.size)
+    stop = min(total, start + clean.size)
     track = np.zeros(total)
-    track[start:stop] = media.audio[: stop - start]
-    audio: dict[float, list[np.ndarray]] = {}
-    for snr in snrs:
-        draws = []
-        for d in range(settings.n_draws):
-            mix = mix_at_snr(
-                track,
-                span=(start, stop),
-                snr_db=float(snr),
-                sample_rate=rate,
-                rng=np.random.default_rng(_noise_seed(settings.seed, token.id, snr, d)),
-                kind=protocol.noise.type,
-                spectrum=spectrum,
-                snr_reference=protocol.noise.snr_reference,
-                level_reference=protocol.noise.level_reference,
-                level_dbfs=protocol.noise.level_dbfs,
-                ramp_s=protocol.noise.ramp_s,
-            )
-            draws.append(audio_stream(mix.mixture[start:stop], sample_rate=rate))
-        audio[float(snr)] = draws
-    return TrainingToken(token.id, token.label, with_deltas(units), audio)
+    track[start:stop] = clean[: stop - start]
+    draws = []
+    for d in range(settings.n_draws):
+        mix = mix_at_snr(
+            track,
+            span=(start, stop),
+            snr_db=float(snr),
+            sample_rate=rate,
+            rng=np.random.default_rng(_noise_seed(settings.seed, token.id, snr, d)),
+            kind=protocol.noise.type,
+            spectrum=spectrum,
+            snr_reference=protocol.noise.snr_reference,
+            level_reference=protocol.noise.level_reference,
+            level_dbfs=protocol.noise.level_dbfs,
+            ramp_s=protocol.noise.ramp_s,
+        )
+        draws.append(audio_stream(mix.mixture[start:stop], sample_rate=rate))
+    return draws
 
 
-def _training_key(protocol, token, snrs, settings, person_key: str) -> str:
-    parts = [
+def _key(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()[:24]
+
+
+def _token_key(protocol, token) -> list:
+    out = protocol.output
+    return [
         TRAIN_VERSION,
         token.id,
         str(token.video.name),
         token.start_s,
         token.end_s,
-        sorted(float(s) for s in snrs),
-        settings.n_draws,
-        settings.seed,
-        person_key,
-        protocol.noise.type,
-        protocol.noise.snr_reference,
-        protocol.noise.level_reference,
-        protocol.noise.level_dbfs,
-        protocol.noise.ramp_s,
         protocol.noise.lead_s,
         protocol.noise.lag_s,
-        protocol.output.width,
-        protocol.output.height,
-        protocol.output.fps,
-        protocol.output.sample_rate,
-        protocol.output.face_margin,
+        out.width,
+        out.height,
+        out.fps,
+        out.sample_rate,
+        out.face_margin,
     ]
-    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()[:24]
 
 
-def _save_token(path: Path, tok: TrainingToken) -> None:
+def _audio_key(protocol, token, snr, settings) -> str:
+    n = protocol.noise
+    return _key(
+        _token_key(protocol, token),
+        "audio",
+        float(snr),
+        settings.n_draws,
+        settings.seed,
+        n.type,
+        n.snr_reference,
+        n.level_reference,
+        n.level_dbfs,
+        n.ramp_s,
+    )
+
+
+def _save_npz(path: Path, **arrays) -> None:
     from avhead._atomic import atomic_path
 
-    arrays = {"visual": tok.visual, "label": np.array(tok.label), "id": np.array(tok.id)}
-    for snr, draws in tok.audio.items():
-        for d, a in enumerate(draws):
-            arrays[f"audio_{snr:g}_{d}"] = a
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 
-def _load_token(path: Path, snrs, n_draws: int) -> TrainingToken | None:
+def _load_npz(path: Path) -> dict | None:
+    if not path.is_file():
+        return None
     try:
         with np.load(path, allow_pickle=False) as npz:
-            audio = {
-                float(s): [npz[f"audio_{float(s):g}_{d}"] for d in range(n_draws)] for s in snrs
-            }
-            return TrainingToken(str(npz["id"]), str(npz["label"]), npz["visual"], audio)
-    except (OSError, KeyError, ValueError):
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError):
         return None
 
 
 def prepare_training(
     protocol, stimulus_set, *, cache: Path, snrs: Sequence[float], settings: ObserverSettings
 ) -> list[TrainingToken]:
-    """Features of every training token (cached under ``cache/train/``)."""
+    """Features of every training token (cached under ``cache/train/``: tracking once per
+    token, noisy MFCCs once per token, SNR and draw count)."""
     from avhead._progress import progress
     from perceptual.noise import long_term_spectrum
-    from perceptual.tokens import load_token_audio
+    from perceptual.tokens import load_token_media
 
     tokens = training_tokens(protocol, stimulus_set)
     person = natural_person(tokens[0])
     pkey = person_digest(person)
     out = protocol.output
+    media: dict[str, object] = {}
+
+    def get_media(tok):
+        if tok.id not in media:
+            media[tok.id] = load_token_media(tok, fps=out.fps, sample_rate=out.sample_rate)
+        return media[tok.id]
+
+    vpaths = {
+        t.id: cache / "train" / "visual" / f"{_key(_token_key(protocol, t), pkey)}.npz"
+        for t in tokens
+    }
+    apaths = {
+        (t.id, float(s)): cache / "train" / "audio" / f"{_audio_key(protocol, t, s, settings)}.npz"
+        for t in tokens
+        for s in snrs
+    }
     spectrum = None
-    keys = {t.id: _training_key(protocol, t, snrs, settings, pkey) for t in tokens}
-    todo = [t for t in tokens if not (cache / "train" / f"{keys[t.id]}.npz").is_file()]
-    if todo and protocol.noise.type == "speech_shaped":
-        clean = [load_token_audio(t, fps=out.fps, sample_rate=out.sample_rate) for t in tokens]
+    if protocol.noise.type == "speech_shaped" and not all(p.is_file() for p in apaths.values()):
+        clean = [get_media(t).audio for t in tokens]
         spectrum = long_term_spectrum(clean, sample_rate=out.sample_rate)
     result = []
     for tok in progress(tokens, desc="observer training tokens", unit="token"):
-        path = cache / "train" / f"{keys[tok.id]}.npz"
-        loaded = _load_token(path, snrs, settings.n_draws) if path.is_file() else None
-        if loaded is None:
-            if spectrum is None and protocol.noise.type == "speech_shaped":
-                clean = [
-                    load_token_audio(t, fps=out.fps, sample_rate=out.sample_rate) for t in tokens
-                ]
-                spectrum = long_term_spectrum(clean, sample_rate=out.sample_rate)
-            loaded = _token_features(
-                protocol, tok, person=person, spectrum=spectrum, snrs=snrs, settings=settings
-            )
-            _save_token(path, loaded)
-        result.append(loaded)
+        found = _load_npz(vpaths[tok.id])
+        if found is None:
+            units = _token_visual(protocol, tok, get_media(tok), person=person)
+            _save_npz(vpaths[tok.id], units=units)
+        else:
+            units = found["units"]
+        audio = {}
+        for snr in snrs:
+            path = apaths[(tok.id, float(snr))]
+            found = _load_npz(path)
+            if found is None or len(found) != settings.n_draws:
+                draws = _token_audio(
+                    protocol,
+                    tok,
+                    get_media(tok).audio,
+                    snr=snr,
+                    spectrum=spectrum,
+                    settings=settings,
+                )
+                _save_npz(path, **{f"d{i}": a for i, a in enumerate(draws)})
+            else:
+                draws = [found[f"d{i}"] for i in range(settings.n_draws)]
+            audio[float(snr)] = draws
+        media.pop(tok.id, None)
+        result.append(TrainingToken(tok.id, tok.label, with_deltas(units), audio))
     return result
 
 

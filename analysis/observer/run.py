@@ -203,14 +203,15 @@ def visual_markdown(table: pd.DataFrame) -> str:
     lines = [
         f"{BANNER}: visual-only accuracy (label / viseme class), 95 % intervals over tokens",
         "",
-        "| condition | viseme | tokens | accuracy | viseme-class accuracy |",
-        "|:--|:--|--:|--:|--:|",
+        "| condition | viseme | tokens | accuracy | viseme-class accuracy | chance |",
+        "|:--|:--|--:|--:|--:|--:|",
     ]
     for _, r in table.iterrows():
         lines.append(
             f"| {r['condition']} | {r['viseme']} | {r['n_tokens']} | "
             f"{_fmt(r['accuracy'], r['accuracy_lo'], r['accuracy_hi'])} | "
-            f"{_fmt(r['viseme_accuracy'], r['viseme_accuracy_lo'], r['viseme_accuracy_hi'])} |"
+            f"{_fmt(r['viseme_accuracy'], r['viseme_accuracy_lo'], r['viseme_accuracy_hi'])} | "
+            f"{r['chance']:.3f} / {r['viseme_chance']:.3f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -249,7 +250,10 @@ def observe_stimuli(
     bad = [s for s in snrs if not np.isfinite(s)]
     if bad:
         raise AnalysisError(f"stimulus set {stimuli}: clean clips (SNR inf) are not supported")
-    tokens = prepare_training(protocol, stimulus_set, cache=cache, snrs=snrs, settings=settings)
+    train_snrs = sorted(set(snrs) | {float(s) for s in settings.curve_snrs})
+    tokens = prepare_training(
+        protocol, stimulus_set, cache=cache, snrs=train_snrs, settings=settings
+    )
     observer = fit_observer(tokens, protocol.response.labels, settings)
     person = natural_person(training_tokens(protocol, stimulus_set)[0])
     streams = measure_clips(stimulus_set, cache=cache, settings=settings, person_natural=person)
