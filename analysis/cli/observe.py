@@ -47,6 +47,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="extra SNRs where only the audio recogniser's cross-validated accuracy is measured "
         "(default 30,0,-5; empty for none)",
     )
+    parser.add_argument(
+        "--training",
+        choices=("auto", "held-out", "cross-validation"),
+        default="auto",
+        help="held-out: recognisers trained on natural tokens outside the set; "
+        "cross-validation: by token, on the protocol's own tokens (a lab's recordings); "
+        "auto: held-out when every label has 2 such tokens (default)",
+    )
     parser.add_argument("--no-report", action="store_true", help="skip the HTML report folder")
     parser.set_defaults(func=run)
     return parser
@@ -64,7 +72,11 @@ def run(args: argparse.Namespace) -> int:
             f"--audio-curve: expected comma-separated SNRs in dB, got {args.audio_curve!r}"
         ) from None
     settings = ObserverSettings(
-        n_draws=args.draws, n_folds=args.folds, seed=args.seed, curve_snrs=curve
+        n_draws=args.draws,
+        n_folds=args.folds,
+        seed=args.seed,
+        curve_snrs=curve,
+        training=args.training,
     )
     result = observe_stimuli(
         args.stimuli, args.output, cache=args.cache, settings=settings, report=not args.no_report

@@ -37,10 +37,14 @@ BASELINE_FORMAT = "avhead-stimulus-baseline"
 BASELINE_VERSION = 1
 
 
+def _num(value) -> float:
+    return math.nan if value is None else float(value)
+
+
 def _visual(summary: dict, condition: str, viseme: str, column: str) -> float:
     for row in summary["visual_only"]:
         if row["condition"] == condition and row["viseme"] == viseme:
-            return float(row[column])
+            return _num(row.get(column))
     return math.nan
 
 
@@ -52,7 +56,7 @@ def checked_metrics(summary: dict) -> dict[str, float]:
         )
     }
     for row in summary["table1"]:
-        out[f"cv_{row['snr_db']:g}dB"] = float(row.get("C_V", math.nan))
+        out[f"cv_{row['snr_db']:g}dB"] = _num(row.get("C_V"))
     return out
 
 
@@ -67,7 +71,7 @@ def shown_metrics(summary: dict) -> dict[str, float]:
     for row in summary["table1"]:
         for sym in ("C_A", "C_N", "C_S", "C_S_true"):
             if sym in row:
-                out[f"{sym}_{row['snr_db']:g}dB"] = float(row[sym])
+                out[f"{sym}_{row['snr_db']:g}dB"] = _num(row[sym])
     return out
 
 

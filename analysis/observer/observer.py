@@ -71,12 +71,21 @@ class ObserverSettings:
     seed: int = 0
     still_threshold: float = 0.01
     recognisers: tuple[str, ...] = ("hmm", "lda")
+    #: "auto": recognisers trained on tokens outside the set when every label has 2, else
+    #: cross-validation by token (the set's own tokens, each scored by recognisers that never
+    #: saw its utterance); "held-out" / "cross-validation" force one
+    training: str = "auto"
     #: extra SNRs (dB) at which only the audio recogniser's cross-validated accuracy is
     #: measured (its curve; +30 dB stands for quiet)
     curve_snrs: tuple[float, ...] = (30.0, 0.0, -5.0)
     lambdas: tuple[float, ...] = tuple(round(x, 2) for x in np.arange(0.0, 1.0001, 0.05))
 
     def __post_init__(self) -> None:
+        if self.training not in ("auto", "held-out", "cross-validation"):
+            raise AnalysisError(
+                f"observer settings: training must be auto, held-out or cross-validation, got "
+                f"{self.training!r}"
+            )
         if self.n_draws < 1 or self.n_folds < 2:
             raise AnalysisError(
                 f"observer settings: n_draws must be >= 1 and n_folds >= 2, got "
@@ -96,9 +105,9 @@ class TrainingToken:
 # training data
 
 
-def _source_stems(stimulus_set) -> set[str]:
+def _source_stems(clips) -> set[str]:
     stems = set()
-    for clip in stimulus_set.clips:
+    for clip in clips:
         source = clip.extra.get("source")
         if source:
             stems.add(Path(str(source)).stem)
@@ -106,8 +115,8 @@ def _source_stems(stimulus_set) -> set[str]:
     return stems
 
 
-def training_tokens(protocol, stimulus_set) -> list:
-    """The protocol's natural tokens whose utterance gave no clip of the set (sorted by id)."""
+def protocol_tokens(protocol) -> list:
+    """Every natural token of the protocol's token source (sorted by id)."""
     from avhead.errors import AvheadError
     from perceptual.tokens import tokens_from_protocol
 
@@ -115,22 +124,36 @@ def training_tokens(protocol, stimulus_set) -> list:
         tokens = tokens_from_protocol(protocol)
     except AvheadError as exc:
         raise AnalysisError(f"cannot list the training tokens of {protocol.name}: {exc}") from exc
-    used = _source_stems(stimulus_set)
-    ids = {c.token for c in stimulus_set.clips}
-    keep = [
+    return sorted(tokens, key=lambda t: t.id)
+
+
+def outside(tokens, clips) -> list:
+    """The tokens that share no utterance with any of ``clips``."""
+    used = _source_stems(clips)
+    ids = {c.token for c in clips}
+    return [
         t
         for t in tokens
         if t.id not in ids and t.utterance not in used and t.video.stem not in used
     ]
-    labels = protocol.response.labels
-    counts = {lab: sum(t.label == lab for t in keep) for lab in labels}
-    short = [f"{lab} ({n})" for lab, n in counts.items() if n < 2]
+
+
+def too_few(tokens, labels) -> list[str]:
+    """Labels with fewer than 2 tokens, as ``"label (n)"``."""
+    counts = {lab: sum(t.label == lab for t in tokens) for lab in labels}
+    return [f"{lab} ({n})" for lab, n in counts.items() if n < 2]
+
+
+def training_tokens(protocol, stimulus_set) -> list:
+    """The protocol's natural tokens whose utterance gave no clip of the set (sorted by id)."""
+    keep = outside(protocol_tokens(protocol), stimulus_set.clips)
+    short = too_few(keep, protocol.response.labels)
     if short:
         raise AnalysisError(
             f"protocol {protocol.name}: the model observer needs at least 2 natural training "
             f"tokens per label outside the stimulus set; found too few for {', '.join(short)}"
         )
-    return sorted(keep, key=lambda t: t.id)
+    return keep
 
 
 def natural_person(token):
@@ -260,7 +283,7 @@ def _load_npz(path: Path) -> dict | None:
 
 
 def prepare_training(
-    protocol, stimulus_set, *, cache: Path, snrs: Sequence[float], settings: ObserverSettings
+    protocol, tokens, *, cache: Path, snrs: Sequence[float], settings: ObserverSettings
 ) -> list[TrainingToken]:
     """Features of every training token (cached under ``cache/train/``: tracking once per
     token, noisy MFCCs once per token, SNR and draw count)."""
@@ -268,7 +291,6 @@ def prepare_training(
     from perceptual.noise import long_term_spectrum
     from perceptual.tokens import load_token_media
 
-    tokens = training_tokens(protocol, stimulus_set)
     person = natural_person(tokens[0])
     pkey = person_digest(person)
     out = protocol.output

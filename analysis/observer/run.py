@@ -230,10 +230,13 @@ def observe_stimuli(
         fit_observer,
         measure_clips,
         natural_person,
+        outside,
         prepare_training,
+        protocol_tokens,
         score_clips,
-        training_tokens,
+        too_few,
     )
+    from analysis.observer.recognisers import stratified_folds
     from avhead.errors import AvheadError
     from perceptual.stimulus_set import load_stimulus_set
 
@@ -251,15 +254,62 @@ def observe_stimuli(
     if bad:
         raise AnalysisError(f"stimulus set {stimuli}: clean clips (SNR inf) are not supported")
     train_snrs = sorted(set(snrs) | {float(s) for s in settings.curve_snrs})
-    tokens = prepare_training(
-        protocol, stimulus_set, cache=cache, snrs=train_snrs, settings=settings
-    )
-    observer = fit_observer(tokens, protocol.response.labels, settings)
-    person = natural_person(training_tokens(protocol, stimulus_set)[0])
-    streams = measure_clips(stimulus_set, cache=cache, settings=settings, person_natural=person)
-    trials = score_clips(observer, streams)
-    trials["correct"] = trials["decision"] == trials["label"]
     labels = tuple(protocol.response.labels)
+    pool = protocol_tokens(protocol)
+    held_out = outside(pool, stimulus_set.clips)
+    short = too_few(held_out, labels)
+    mode = settings.training
+    if mode == "auto":
+        mode = "cross-validation" if short else "held-out"
+    if mode == "held-out" and short:
+        raise AnalysisError(
+            f"protocol {protocol.name}: the model observer needs at least 2 natural training "
+            f"tokens per label outside the stimulus set; found too few for {', '.join(short)} "
+            "(cross-validation by token needs none)"
+        )
+    person = natural_person(pool[0])
+    streams = measure_clips(stimulus_set, cache=cache, settings=settings, person_natural=person)
+    if mode == "held-out":
+        tokens = prepare_training(
+            protocol, held_out, cache=cache, snrs=train_snrs, settings=settings
+        )
+        observer = fit_observer(tokens, labels, settings)
+        trials = score_clips(observer, streams)
+        recognisers = dict(observer.summary, training="held-out")
+        training_ids = [t.id for t in tokens]
+    else:
+        # cross-validation by token: each fold of the set's tokens is scored by recognisers
+        # trained on every token sharing no utterance with it (the other stimuli included)
+        features = prepare_training(protocol, pool, cache=cache, snrs=train_snrs, settings=settings)
+        by_id = {f.id: f for f in features}
+        set_tokens = sorted({c.token: c.label for c in stimulus_set.main}.items())
+        fold_of = dict(
+            zip(
+                [t for t, _ in set_tokens],
+                stratified_folds(
+                    [lab for _, lab in set_tokens], n_folds=settings.n_folds, seed=settings.seed
+                ),
+                strict=True,
+            )
+        )
+        parts, summaries = [], []
+        for fold in sorted(set(fold_of.values())):
+            clips = [c for c in stimulus_set.main if fold_of[c.token] == fold]
+            train = outside(pool, clips)
+            short = too_few(train, labels)
+            if short:
+                raise AnalysisError(
+                    f"protocol {protocol.name}: cross-validation by token leaves too few "
+                    f"training tokens for {', '.join(short)}"
+                )
+            observer = fit_observer([by_id[t.id] for t in train], labels, settings)
+            summaries.append(observer.summary)
+            ids = {c.id for c in clips}
+            parts.append(score_clips(observer, [s for s in streams if s.clip.id in ids]))
+        trials = pd.concat(parts, ignore_index=True)
+        recognisers = dict(summaries[0], training="cross-validation by token", folds=summaries)
+        training_ids = sorted(by_id)
+    trials["correct"] = trials["decision"] == trials["label"]
     t1 = bootstrap_table1(trials, seed=settings.seed)
     vis = visual_only_table(trials, labels, seed=settings.seed)
     aud = audio_table(trials, seed=settings.seed)
@@ -281,8 +331,8 @@ def observe_stimuli(
         "settings": {
             k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(settings).items()
         },
-        "recognisers": observer.summary,
-        "training_tokens": [t.id for t in tokens],
+        "recognisers": recognisers,
+        "training_tokens": training_ids,
         "table1": t1.to_dict(orient="records"),
         "visual_only": vis.to_dict(orient="records"),
         "audio": aud.to_dict(orient="records"),
@@ -311,7 +361,7 @@ def observe_stimuli(
     text = table1 + "\n" + visual_markdown(vis) + "\n" + recogniser_markdown(observer.summary, aud)
     atomic_write_text(out / "observer.md", text)
     atomic_write_text(
-        out / "summary.json", json.dumps(summary, indent=1, default=_json_default) + "\n"
+        out / "summary.json", json.dumps(_finite(summary), indent=1, default=_json_default) + "\n"
     )
     if report:
         _write_report(out, protocol, stimulus_set)
@@ -320,7 +370,8 @@ def observe_stimuli(
 
 def recogniser_markdown(summary: dict, audio: pd.DataFrame) -> str:
     lines = [
-        f"{BANNER}: recognisers (cross-validated on {summary['n_training_tokens']} natural "
+        f"{BANNER}: recognisers ({summary.get('training', 'held-out')} training; "
+        f"cross-validated on {summary['n_training_tokens']} natural "
         f"training tokens, {summary['n_folds']} folds)",
         "",
     ]
@@ -369,6 +420,19 @@ def recogniser_markdown(summary: dict, audio: pd.DataFrame) -> str:
             value = _fmt(r["accuracy"], r["accuracy_lo"], r["accuracy_hi"])
             lines.append(f"- {r['snr_db']:g} dB: {value}")
     return "\n".join(lines) + "\n"
+
+
+def _finite(value):
+    """NaN and infinities as null (strict JSON), recursively."""
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer | np.bool_):
+        return value.item()
+    return value
 
 
 def _json_default(value):
