@@ -130,3 +130,26 @@ def test_overlap_refused_when_not_excluding(project, monkeypatch):
     with pytest.raises(StimulusError, match=r"2 tokens come from 2 utterances .*: ba_01, da_01"):
         build_stimuli(project / "p-false.toml", project / "refused", jobs=1)
     assert not (project / "refused" / "manifest.json").exists()
+
+
+def test_a_frozen_synthesis_is_a_still_head_and_says_so(project, monkeypatch):
+    from avhead.video import read_video
+
+    monkeypatch.setenv("AVHEAD_CACHE", str(project / "cache"))
+    real = project / "set"
+    if not (real / "manifest.json").is_file():
+        build_stimuli(project / "p-true.toml", real, jobs=1)
+    out = project / "set-frozen"
+    build_stimuli(project / "p-true.toml", out, jobs=1, degrade="frozen")
+    a, b = load_stimulus_set(real), load_stimulus_set(out)
+    assert b.meta["degrade"] == "frozen" and "degrade" not in a.meta
+    ida, idb = ({c.condition: c.id for c in s.main if c.token == "ba_02"} for s in (a, b))
+    for cond in ("audio_only", "natural"):
+        assert ida[cond] == idb[cond]  # unchanged clips keep their ids
+    for cond in ("synthetic_audio", "synthetic_true"):
+        assert ida[cond] != idb[cond]
+        frames = read_video(b[idb[cond]].path)[0]
+        still = read_video(b[idb["audio_only"]].path)[0][0]
+        assert np.abs(frames.astype(int) - still).mean(axis=(1, 2, 3)).max() < 1.5
+    with pytest.raises(StimulusError, match="unknown degradation 'blur'"):
+        build_stimuli(project / "p-true.toml", project / "set-x", jobs=1, degrade="blur")
