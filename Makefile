@@ -12,7 +12,8 @@ DEMO_ARGS ?=
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against.
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
-	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6
+	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
+	chromium nodejs
 
 # The reference data: $(AVHEAD_DATA) if set, else ../shared/data beside a checkout when present
 # (else avhead falls back to its per-user cache and says what to set).
@@ -26,7 +27,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model check-stimuli lint format deps venv bench clean
+.PHONY: all demo test check-model check-stimuli lint format deps venv node bench clean docs
 
 all: test
 
@@ -37,10 +38,25 @@ $(STAMP): pyproject.toml | deps
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || { \
 	  echo "avhead: '$(PYTHON) -m venv' failed; on Debian: sudo apt-get install -y python3-venv" >&2; exit 1; }
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	@# The plain OpenCV builds share the cv2 package with the contrib build avhead uses: remove
+	@# them first (an environment made by an earlier version has opencv-python-headless).
+	$(PY) -m pip uninstall --quiet --yes opencv-python-headless opencv-python 2>/dev/null || true
+	$(PY) -m pip install --quiet -e '.[test,docs]'
 	@touch $@
 
 venv: $(STAMP)
+
+# three.js from the npm registry (package-lock.json) for the glTF viewer test: `npm ci` when
+# node_modules is missing or older than the lock file.
+NPM_STAMP := node_modules/.avhead-npm-installed
+$(NPM_STAMP): package.json package-lock.json | deps
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --no-audit --no-fund && touch $@; \
+	else \
+	  echo "avhead: npm is missing (Debian: sudo apt-get install -y npm): the three.js test will be skipped" >&2; \
+	fi
+
+node: $(NPM_STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
@@ -51,8 +67,9 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix .
 
 # Two test processes on two cores, one BLAS thread each (more only adds OpenBLAS hand-off stalls).
-test: lint
+test: lint node
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
+	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model
 	@$(MAKE) --no-print-directory check-stimuli
 
@@ -92,6 +109,12 @@ check-stimuli: $(STAMP)
 	if [ "$$code" != 1 ]; then \
 	  echo "FAIL: the stimulus check did not catch a frozen head (exit $$code, expected 1)"; exit 1; fi; \
 	echo "OK: the broken synthesis was caught"
+
+# The API reference (Sphinx + numpydoc), built with warnings as errors: build/docs/index.html.
+docs: $(STAMP)
+	rm -rf docs/api/generated
+	$(PY) -m sphinx -q -W --keep-going -b html docs/api build/docs
+	@echo "API reference: build/docs/index.html"
 
 demo: $(STAMP)
 	$(PY) -m avhead demo $(DEMO_ARGS)

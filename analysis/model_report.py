@@ -30,9 +30,9 @@ import pandas as pd
 
 from analysis import tables
 from analysis._folder import atomic_folder
+from analysis.errors import AnalysisError
 from avhead import __version__
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = [
     "MODEL_REPORT_FORMAT",
@@ -299,7 +299,8 @@ def write_model_report(
     utterances the model has seen (see :func:`training_overlap`).
     """
     from analysis.figures import save_figure
-    from analysis.report import _html_page, _img
+    from analysis.report_builder import embedded_image as _img
+    from analysis.report_builder import html_page as _html_page
     from avhead.corpus.format import Corpus
 
     if corpus is None:

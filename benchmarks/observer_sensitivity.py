@@ -148,12 +148,10 @@ def main(argv=None) -> int:
                 for k in ("C_S", "C_V", "C_S_true", "C_V_true")
             ]
             print(f"| {v} | {r['snr_db']:g} dB | " + " | ".join(cells) + " |")
-    print(
-        f"\nnatural - synthetic_audio visual accuracy: {iv(checks['natural_minus_synthetic_audio_visual'])}"
-    )
-    print(
-        f"audio-only visual accuracy {checks['audio_only_visual_accuracy']:.3f} (chance {checks['chance']:.3f})"
-    )
+    diff = iv(checks["natural_minus_synthetic_audio_visual"])
+    print(f"\nnatural - synthetic_audio visual accuracy: {diff}")
+    aud_v, chance = checks["audio_only_visual_accuracy"], checks["chance"]
+    print(f"audio-only visual accuracy {aud_v:.3f} (chance {chance:.3f})")
     print("audio recogniser, cross-validated accuracy by SNR:", checks["audio_cv_by_snr"])
     print(f"wrote {args.output} in {result['seconds']} s (load average {result['load_average']})")
     return 0

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avhead.errors import StimulusError
+from perceptual.errors import StimulusError
 
 __all__ = ["DEGRADATIONS", "degrade_parameters"]
 

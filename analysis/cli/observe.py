@@ -61,9 +61,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.errors import AnalysisError
     from analysis.observer.observer import ObserverSettings
     from analysis.observer.run import observe_stimuli
-    from avhead.errors import AnalysisError
 
     try:
         curve = tuple(float(s) for s in args.audio_curve.split(",") if s.strip())

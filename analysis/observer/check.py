@@ -20,8 +20,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from analysis.errors import AnalysisError
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = [
     "BASELINE_FORMAT",

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.errors import AnalysisError
 from analysis.observer.recognisers import (
     cross_validate,
     make_recogniser,
@@ -44,7 +45,6 @@ from analysis.observer.streams import (
     person_digest,
     track_clip_frames,
 )
-from avhead.errors import AnalysisError
 
 __all__ = [
     "ObserverSettings",

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avhead.errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = [
     "LabelHMMs",

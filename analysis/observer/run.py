@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from avhead._atomic import atomic_write_text
-from avhead.errors import AnalysisError
 
 __all__ = ["BANNER", "ObserveResult", "observe_stimuli", "bootstrap_table1", "visual_only_table"]
 

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.errors import AnalysisError
 from avhead._atomic import atomic_path
-from avhead.errors import AnalysisError
 
 __all__ = [
     "AUDIO_FPS",

@@ -6,6 +6,9 @@ import argparse
 
 __all__ = ["add_parser", "run"]
 
+# Position in 'avhead --help' (data-flow order; see avhead.cli).
+HELP_ORDER = 150
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from avhead.cli import common_options
@@ -92,6 +95,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="PATH",
         help="'avhead observe' output folder or its posteriors.csv (for --observer model)",
     )
+    p_sim.add_argument(
+        "--curve",
+        action="append",
+        default=[],
+        metavar="CONDITION=THRESHOLD,SPREAD",
+        help="the observers' logistic psychometric curve of a condition: 50 %% point and spread "
+        "in dB (repeatable; default: the fits to the paper's Table 1)",
+    )
+    p_sim.add_argument("--lapse", type=float, help="the observers' lapse rate (default 0.02)")
+    p_sim.add_argument(
+        "--threshold-sd",
+        type=float,
+        help="sd of the participants' threshold shifts in dB (default 1.5)",
+    )
     p_sim.set_defaults(func=run)
 
     p_exp = sub.add_parser(
@@ -128,14 +145,14 @@ def _open_store_for_participant(path, participant, resume):
         raise ConfigError("--resume needs --participant ID")
     path = Path(path)
     if resume and not path.exists():
-        from avhead.errors import StoreError
+        from perceptual.errors import StoreError
 
         raise StoreError(f"cannot resume: response store {path} does not exist")
     store = ResponseStore(path)
     try:
         if participant is not None:
             existing = store.find_session(participant)
-            from avhead.errors import StoreError
+            from perceptual.errors import StoreError
 
             if existing is None and resume:
                 raise StoreError(
@@ -195,7 +212,8 @@ def _simulate(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from avhead._atomic import atomic_path
-    from avhead.errors import ConfigError, StoreError
+    from avhead.errors import ConfigError
+    from perceptual.errors import StoreError
     from perceptual.experiment import load_experiment
     from perceptual.observer import simulate_experiment
     from perceptual.store import ResponseStore
@@ -211,6 +229,7 @@ def _simulate(args: argparse.Namespace) -> None:
         posteriors = load_posteriors(args.posteriors)
     elif args.posteriors:
         raise ConfigError("--posteriors is only used with --observer model")
+    model = _observer_model(args)
     exp = load_experiment(args.stimuli, args.protocol)
     out = Path(args.output)
     log = logging.getLogger("avhead.experiment")
@@ -220,7 +239,7 @@ def _simulate(args: argparse.Namespace) -> None:
         with ResponseStore(out, create=False) as store:
             ids = simulate_experiment(
                 store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
-                n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                n_participants=args.participants, seed=args.seed, prefix=args.prefix, model=model,
                 posteriors=posteriors,
             )  # fmt: skip
     else:
@@ -233,6 +252,7 @@ def _simulate(args: argparse.Namespace) -> None:
                 ids = simulate_experiment(
                     store, protocol=exp.protocol, stimulus_set=exp.stimulus_set,
                     n_participants=args.participants, seed=args.seed, prefix=args.prefix,
+                    model=model,
                     posteriors=posteriors,
                 )  # fmt: skip
     log.info("%d simulated participants written to %s", len(ids), out)
@@ -240,6 +260,35 @@ def _simulate(args: argparse.Namespace) -> None:
         with ResponseStore(out, create=False) as store:
             store.export_csv(args.csv)
     print(f"{len(ids)} simulated participants ({ids[0]} .. {ids[-1]}) -> {out}")
+
+
+def _observer_model(args: argparse.Namespace):
+    """The simulated observers' model from --curve / --lapse / --threshold-sd (None: default)."""
+    from avhead.errors import ConfigError
+    from perceptual.observer import ObserverModel, PsychometricCurve
+    from perceptual.protocol import CONDITIONS
+
+    if not args.curve and args.lapse is None and args.threshold_sd is None:
+        return None
+    default = ObserverModel()
+    curves = dict(default.curves)
+    for text in args.curve:
+        cond, _, values = text.partition("=")
+        parts = values.split(",")
+        if cond not in CONDITIONS or len(parts) != 2:
+            raise ConfigError(
+                f"--curve expects CONDITION=THRESHOLD,SPREAD with a condition of "
+                f"{', '.join(CONDITIONS)}, got {text!r}"
+            )
+        try:
+            curves[cond] = PsychometricCurve(float(parts[0]), float(parts[1]))
+        except ValueError as exc:
+            raise ConfigError(f"--curve {text!r}: {exc}") from None
+    return ObserverModel(
+        curves=curves,
+        lapse=default.lapse if args.lapse is None else args.lapse,
+        threshold_sd_db=default.threshold_sd_db if args.threshold_sd is None else args.threshold_sd,
+    )
 
 
 def _export(args: argparse.Namespace) -> None:

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from analysis.errors import AnalysisError
 from analysis.observer.check import (
     BASELINE_FORMAT,
     checked_metrics,
@@ -23,8 +24,9 @@ from analysis.observer.recognisers import (
 )
 from analysis.observer.run import bootstrap_table1, visual_only_table
 from avhead.cli import main
-from avhead.errors import AnalysisError, ConfigError, StimulusError
+from avhead.errors import ConfigError
 from perceptual.degrade import degrade_parameters
+from perceptual.errors import StimulusError
 from perceptual.observer import ObserverModel, PosteriorParticipant, load_posteriors
 
 LABELS = ("b", "d", "f")
