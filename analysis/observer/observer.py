@@ -403,7 +403,7 @@ def fit_observer(
     tokens: Sequence[TrainingToken], labels: Sequence[str], settings: ObserverSettings
 ) -> FittedObserver:
     """Choose recognisers and fusion weights by cross-validation, then fit on every token."""
-    from analysis.phonetics import LabelSet
+    from perceptual.phonetics import LabelSet
 
     labels = tuple(labels)
     y = [t.label for t in tokens]

@@ -97,7 +97,7 @@ def bootstrap_table1(
 
 
 def _viseme_of(labels) -> dict[str, str]:
-    from analysis.phonetics import LabelSet
+    from perceptual.phonetics import LabelSet
 
     ls = LabelSet.from_labels(labels)
     if not ls.splits:
