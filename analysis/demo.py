@@ -499,6 +499,7 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
         _cli(
             [
                 "report",
+                "responses",
                 observer_responses,
                 "--manifest",
                 stimuli / "manifest.json",

@@ -378,6 +378,9 @@ def write_response_report(
             report.add_title = lambda text=None: None  # the overview's title is already there
         for stem, cap, t1 in table1:
             report.files += _write_table_formats(tmp, stem, t1, caption=cap)
+            if banner:  # markdown tables carry no caption: the banner goes above
+                md = tmp / f"{stem}.md"
+                atomic_write_text(md, f"{banner}\n\n" + md.read_text(encoding="utf-8"))
         report.add_csvs(_data_tables(analysis))
         for section in SECTIONS:
             section(report, analysis, table1)
