@@ -51,6 +51,9 @@ class TokenContext:
         The head to render (synthetic conditions, still audio-only screen).
     info : dict, optional
         Per-condition notes for the manifest, filled in by the condition functions.
+    degrade : str
+        A deliberately broken synthesis (:mod:`perceptual.degrade`), empty for none.
+
     """
 
     protocol: Protocol

@@ -29,7 +29,24 @@ DELAY_S = 0.2
 def degrade_parameters(
     params: np.ndarray, *, kind: str, names: Sequence[str], fps: float
 ) -> np.ndarray:
-    """The damaged track ``kind`` of ``params`` (shape (n_frames, n_visual), columns ``names``)."""
+    """The damaged track ``kind`` of ``params`` (shape (n_frames, n_visual), columns ``names``).
+
+    Parameters
+    ----------
+    params : ndarray
+        Shape (n_frames, n_visual).
+    kind : str
+        One of :data:`DEGRADATIONS`.
+    names : sequence of str
+        The columns' unit names.
+    fps : float
+        Frame rate.
+
+    Returns
+    -------
+    ndarray
+        The damaged track, same shape.
+    """
     p = np.array(params, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != len(names):
         raise StimulusError(

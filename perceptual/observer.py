@@ -339,6 +339,23 @@ class PosteriorParticipant(SimulatedParticipant):
     ``temperature`` (``p ** (1 / temperature)``, renormalised) and mixed with the lapse rate
     (a uniform guess). Trials without a posterior (practice clips) are answered as by
     :class:`SimulatedParticipant`. So the simulated scores depend on the stimuli.
+
+    Parameters
+    ----------
+    participant : str
+        Id.
+    model : ObserverModel
+        Population parameters (lapse, reaction times).
+    shift_db : float
+        Threshold shift (practice trials).
+    speed : float
+        Speed factor.
+    rng : numpy.random.Generator
+        Random stream.
+    posteriors : mapping
+        Clip id -> label -> posterior.
+    temperature : float
+        Sharpening (< 1) or flattening (> 1) of the posteriors.
     """
 
     posteriors: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
@@ -367,6 +384,16 @@ def load_posteriors(path) -> dict[str, dict[str, float]]:
     """Per-clip posteriors from ``avhead observe``'s ``posteriors.csv`` (or its folder).
 
     Columns ``clip`` and ``p_<label>`` (the audio-visual posterior over the response set).
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder or its ``posteriors.csv``.
+
+    Returns
+    -------
+    dict
+        Clip id -> label -> posterior.
     """
     import csv
     from pathlib import Path
@@ -522,6 +549,8 @@ def simulate_experiment(
         Seed of the panel (default 0).
     prefix : str, optional
         Participant id prefix (default ``"sim-"``).
+    posteriors : mapping or None, optional
+        ``avhead observe``'s posteriors per clip.
 
     Returns
     -------

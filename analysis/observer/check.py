@@ -49,7 +49,18 @@ def _visual(summary: dict, condition: str, viseme: str, column: str) -> float:
 
 
 def checked_metrics(summary: dict) -> dict[str, float]:
-    """The figures the check compares (see the module docstring)."""
+    """The figures the check compares (see the module docstring).
+
+    Parameters
+    ----------
+    summary : dict
+        ``summary.json`` of ``avhead observe``.
+
+    Returns
+    -------
+    dict
+        Figure name -> value.
+    """
     out = {
         "visual_bilabial_synthetic_audio": _visual(
             summary, "synthetic_audio", "bilabial", "viseme_accuracy"
@@ -61,6 +72,18 @@ def checked_metrics(summary: dict) -> dict[str, float]:
 
 
 def shown_metrics(summary: dict) -> dict[str, float]:
+    """The figures the check prints but does not compare.
+
+    Parameters
+    ----------
+    summary : dict
+        ``summary.json`` of ``avhead observe``.
+
+    Returns
+    -------
+    dict
+        Figure name -> value.
+    """
     out = {}
     for cond in ("natural", "synthetic_true", "synthetic_audio"):
         out[f"visual_all_{cond}"] = _visual(summary, cond, "all", "accuracy")
@@ -77,6 +100,14 @@ def shown_metrics(summary: dict) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class StimulusComparison:
+    """The checked figures of a stimulus-level check against its baseline.
+
+    Parameters
+    ----------
+    rows : tuple
+        (name, baseline, current, status) per figure.
+    """
+
     rows: tuple[tuple[str, float, float, str], ...]  # name, baseline, current, status
 
     @property
@@ -97,7 +128,22 @@ class StimulusComparison:
 def compare_stimulus_metrics(
     baseline: dict[str, float], current: dict[str, float], *, tolerance: float
 ) -> StimulusComparison:
-    """Checked figures: ``REGRESSION`` when current < baseline − tolerance (or it vanished)."""
+    """Checked figures: ``REGRESSION`` when current < baseline − tolerance (or it vanished).
+
+    Parameters
+    ----------
+    baseline : dict
+        Figure name -> baseline value.
+    current : dict
+        Figure name -> current value.
+    tolerance : float
+        Allowed drop (absolute, >= 0).
+
+    Returns
+    -------
+    StimulusComparison
+        One row per figure.
+    """
     if not tolerance >= 0:
         raise AnalysisError(f"the tolerance must be >= 0, got {tolerance!r}")
     rows = []
@@ -119,6 +165,18 @@ def compare_stimulus_metrics(
 
 
 def load_stimulus_baseline(path: str | Path) -> dict:
+    """Read and check a stimulus-check baseline file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+
+    Returns
+    -------
+    dict
+        Its contents.
+    """
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -157,7 +215,38 @@ def run_stimulus_check(
     jobs: int | None = None,
     echo=print,
 ) -> int:
-    """Build, observe, compare; returns the exit code (0 ok / baseline written, 1 regression)."""
+    """Build, observe, compare; returns the exit code (0 ok / baseline written, 1 regression).
+
+    Parameters
+    ----------
+    protocol : str or Path
+        The protocol of the small set.
+    model : str or Path
+        The AV-HMM.
+    baseline : str or Path
+        The baseline JSON.
+    work : str or Path
+        Folder of the set, the observer's cache and output.
+    tolerance : float, optional
+        Allowed drop of each checked figure (default 0.1).
+    update : bool, optional
+        Write the baseline instead of comparing.
+    head : str or None, optional
+        Head override.
+    degrade : str or None, optional
+        A deliberately broken synthesis (:mod:`perceptual.degrade`).
+    settings : ObserverSettings or None, optional
+        Observer settings (default 3 noise draws, no audio curve).
+    jobs : int or None, optional
+        Build workers.
+    echo : callable, optional
+        Where the lines go (default print).
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok or baseline written, 1 regression.
+    """
     from analysis.observer.observer import ObserverSettings
     from analysis.observer.run import observe_stimuli
     from perceptual.protocol import load_protocol

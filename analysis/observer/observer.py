@@ -64,7 +64,27 @@ TRAIN_VERSION = 1
 
 @dataclass(frozen=True)
 class ObserverSettings:
-    """Settings of the model observer (all recorded in its output)."""
+    """Settings of the model observer (all recorded in its output).
+
+    Parameters
+    ----------
+    n_draws : int
+        Noise samples per training token and SNR.
+    n_folds : int
+        Cross-validation folds.
+    seed : int
+        Seed of the noise and folds.
+    still_threshold : float
+        Unit standard deviation below which a mouth is still.
+    recognisers : tuple of str
+        The classifiers compared by cross-validation.
+    training : str
+        ``auto``, ``held-out`` or ``cross-validation``.
+    curve_snrs : tuple of float
+        Extra SNRs of the audio recogniser's accuracy curve.
+    lambdas : tuple of float
+        The fusion weights tried.
+    """
 
     n_draws: int = 6
     n_folds: int = 5
@@ -95,6 +115,20 @@ class ObserverSettings:
 
 @dataclass(frozen=True)
 class TrainingToken:
+    """The observations of one natural training token.
+
+    Parameters
+    ----------
+    id : str
+        Token id.
+    label : str
+        Its response label.
+    visual : ndarray
+        Tracked units and deltas, shape (T, 8).
+    audio : dict
+        SNR -> noisy MFCC arrays, one per draw.
+    """
+
     id: str
     label: str
     visual: np.ndarray  # (T, 8): units and deltas
@@ -145,7 +179,20 @@ def too_few(tokens, labels) -> list[str]:
 
 
 def training_tokens(protocol, stimulus_set) -> list:
-    """The protocol's natural tokens whose utterance gave no clip of the set (sorted by id)."""
+    """The protocol's natural tokens whose utterance gave no clip of the set (sorted by id).
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The set's protocol.
+    stimulus_set : StimulusSet
+        The set.
+
+    Returns
+    -------
+    list of Token
+        Sorted by id.
+    """
     keep = outside(protocol_tokens(protocol), stimulus_set.clips)
     short = too_few(keep, protocol.response.labels)
     if short:
@@ -286,7 +333,26 @@ def prepare_training(
     protocol, tokens, *, cache: Path, snrs: Sequence[float], settings: ObserverSettings
 ) -> list[TrainingToken]:
     """Features of every training token (cached under ``cache/train/``: tracking once per
-    token, noisy MFCCs once per token, SNR and draw count)."""
+    token, noisy MFCCs once per token, SNR and draw count).
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The set's protocol.
+    tokens : list of Token
+        The training tokens.
+    cache : Path
+        The observer's cache folder.
+    snrs : sequence of float
+        SNRs to mix at.
+    settings : ObserverSettings
+        Settings.
+
+    Returns
+    -------
+    list of TrainingToken
+        In the order of ``tokens``.
+    """
     from avhead._progress import progress
     from perceptual.noise import long_term_spectrum
     from perceptual.tokens import load_token_media
@@ -376,7 +442,23 @@ def _cv_audio(kind, toks, labels, folds, snr):
 
 @dataclass
 class FittedObserver:
-    """The trained recognisers and fusion weights, with their cross-validated accuracies."""
+    """The trained recognisers and fusion weights, with their cross-validated accuracies.
+
+    Parameters
+    ----------
+    labels : tuple of str
+        The response labels (sorted).
+    visual : recogniser
+        The visual recogniser.
+    audio : dict
+        SNR -> audio recogniser.
+    lambdas : dict
+        SNR -> fusion weight.
+    settings : ObserverSettings
+        Settings.
+    summary : dict
+        Cross-validated accuracies and choices.
+    """
 
     labels: tuple[str, ...]
     visual: object
@@ -402,7 +484,22 @@ class FittedObserver:
 def fit_observer(
     tokens: Sequence[TrainingToken], labels: Sequence[str], settings: ObserverSettings
 ) -> FittedObserver:
-    """Choose recognisers and fusion weights by cross-validation, then fit on every token."""
+    """Choose recognisers and fusion weights by cross-validation, then fit on every token.
+
+    Parameters
+    ----------
+    tokens : sequence of TrainingToken
+        Training data.
+    labels : sequence of str
+        The response labels.
+    settings : ObserverSettings
+        Settings.
+
+    Returns
+    -------
+    FittedObserver
+        Trained on every token.
+    """
     from perceptual.phonetics import LabelSet
 
     labels = tuple(labels)
@@ -510,6 +607,24 @@ def _class_order(classes) -> list[str]:
 
 @dataclass(frozen=True)
 class ClipStreams:
+    """The two streams of one clip.
+
+    Parameters
+    ----------
+    clip : Clip
+        The manifest entry.
+    units : ndarray
+        Tracked units over the token, (T, 4).
+    visual : ndarray
+        Units and deltas, (T, 8).
+    audio : ndarray
+        MFCCs and deltas, (T_a, 22).
+    face : bool
+        A face was found.
+    still : bool
+        The mouth does not move.
+    """
+
     clip: object
     units: np.ndarray  # (token_frames, 4)
     visual: np.ndarray  # (token_frames, 8)
@@ -536,7 +651,24 @@ def _head_person(stimulus_set, cache: VisualCache):
 
 
 def measure_clips(stimulus_set, *, cache: Path, settings: ObserverSettings, person_natural=None):
-    """The visual and audio streams of every main clip (visual results cached)."""
+    """The visual and audio streams of every main clip (visual results cached).
+
+    Parameters
+    ----------
+    stimulus_set : StimulusSet
+        The set.
+    cache : Path
+        The observer's cache folder.
+    settings : ObserverSettings
+        Settings.
+    person_natural : PersonModel or None, optional
+        The talker's person model.
+
+    Returns
+    -------
+    list of ClipStreams
+        One per main clip.
+    """
     from avhead._progress import progress
     from avhead.errors import AvheadError
     from avhead.video import read_audio
@@ -574,7 +706,20 @@ def _fps(clip) -> float:
 
 
 def score_clips(observer: FittedObserver, streams: Sequence[ClipStreams]):
-    """Per-trial rows: posteriors (fused, visual-only, audio-only) and decisions."""
+    """Per-trial rows: posteriors (fused, visual-only, audio-only) and decisions.
+
+    Parameters
+    ----------
+    observer : FittedObserver
+        The trained observer.
+    streams : sequence of ClipStreams
+        The clips.
+
+    Returns
+    -------
+    DataFrame
+        One row per clip.
+    """
     import pandas as pd
 
     rows = []

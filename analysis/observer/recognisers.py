@@ -35,7 +35,18 @@ __all__ = [
 
 
 def with_deltas(x: np.ndarray) -> np.ndarray:
-    """Features and their first differences (central, edges repeated): shape (T, 2 D)."""
+    """Features and their first differences (central, edges repeated): shape (T, 2 D).
+
+    Parameters
+    ----------
+    x : ndarray
+        Features, shape (T, D).
+
+    Returns
+    -------
+    ndarray
+        Shape (T, 2 D).
+    """
     x = np.asarray(x, dtype=np.float64)
     if x.shape[0] < 2:
         return np.concatenate([x, np.zeros_like(x)], axis=1)
@@ -52,7 +63,17 @@ def _check(tokens: Sequence[np.ndarray], labels: Sequence[str]) -> None:
 
 
 class LabelHMMs:
-    """One left-to-right diagonal-Gaussian HMM per label (see the module docstring)."""
+    """One left-to-right diagonal-Gaussian HMM per label (see the module docstring).
+
+    Parameters
+    ----------
+    n_states : int, optional
+        States per label (default 3).
+    covariance_floor : float, optional
+        Variance floor relative to the data variance.
+    n_iter : int, optional
+        EM iterations.
+    """
 
     name = "hmm"
 
@@ -113,7 +134,13 @@ class LabelHMMs:
 
 
 class TemplateLDA:
-    """Fixed-length templates classified by shrinkage LDA (see the module docstring)."""
+    """Fixed-length templates classified by shrinkage LDA (see the module docstring).
+
+    Parameters
+    ----------
+    n_points : int, optional
+        Resampled points per token (default 8).
+    """
 
     name = "lda"
 
@@ -157,6 +184,20 @@ RECOGNISERS = {"hmm": LabelHMMs, "lda": TemplateLDA}
 
 
 def make_recogniser(name: str, **kwargs):
+    """A recogniser by name (``hmm`` or ``lda``).
+
+    Parameters
+    ----------
+    name : str
+        The name.
+    **kwargs
+        Its hyper-parameters.
+
+    Returns
+    -------
+    LabelHMMs or TemplateLDA
+        Unfitted.
+    """
     try:
         return RECOGNISERS[name](**kwargs)
     except KeyError:
@@ -166,7 +207,22 @@ def make_recogniser(name: str, **kwargs):
 
 
 def stratified_folds(labels: Sequence[str], *, n_folds: int, seed: int = 0) -> np.ndarray:
-    """Fold index per token: each label's tokens dealt round-robin over the folds (seeded)."""
+    """Fold index per token: each label's tokens dealt round-robin over the folds (seeded).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        Label per token.
+    n_folds : int
+        Number of folds.
+    seed : int, optional
+        Seed.
+
+    Returns
+    -------
+    ndarray
+        Fold index per token.
+    """
     labels = np.asarray(labels)
     rng = np.random.default_rng(seed)
     fold = np.empty(labels.size, dtype=int)
@@ -180,7 +236,24 @@ def stratified_folds(labels: Sequence[str], *, n_folds: int, seed: int = 0) -> n
 def cross_validate(
     make, tokens: Sequence[np.ndarray], labels: Sequence[str], folds: np.ndarray
 ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Held-out scores of every token (trained on the other folds): (n_tokens, n_labels)."""
+    """Held-out scores of every token (trained on the other folds): (n_tokens, n_labels).
+
+    Parameters
+    ----------
+    make : callable
+        Makes an unfitted recogniser.
+    tokens : sequence of ndarray
+        The tokens.
+    labels : sequence of str
+        Their labels.
+    folds : ndarray
+        Fold per token.
+
+    Returns
+    -------
+    tuple
+        (scores (n_tokens, n_labels), label names).
+    """
     labels = list(labels)
     names = tuple(sorted(set(labels)))
     out = np.full((len(tokens), len(names)), np.nan)

@@ -36,6 +36,18 @@ SUMMARY_FORMAT = "avhead-observer-summary"
 
 @dataclass(frozen=True)
 class ObserveResult:
+    """What ``avhead observe`` wrote.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The output folder.
+    trials : DataFrame
+        Per-clip rows.
+    summary : dict
+        ``summary.json``.
+    """
+
     out_dir: Path
     trials: pd.DataFrame
     summary: dict
@@ -48,7 +60,24 @@ def _cv(c_a: float, c_n: float, c_s: float) -> float:
 def bootstrap_table1(
     trials: pd.DataFrame, *, n_resamples: int = 2000, seed: int = 0, confidence: float = 0.95
 ) -> pd.DataFrame:
-    """C_A, C_N, C_S (both variants), C_V per SNR, percentile bootstrap over tokens (paired)."""
+    """C_A, C_N, C_S (both variants), C_V per SNR, percentile bootstrap over tokens (paired).
+
+    Parameters
+    ----------
+    trials : DataFrame
+        Per-clip rows with ``correct``.
+    n_resamples : int, optional
+        Bootstrap resamples.
+    seed : int, optional
+        Seed.
+    confidence : float, optional
+        Interval level.
+
+    Returns
+    -------
+    DataFrame
+        One row per SNR.
+    """
     tokens = sorted(trials["token"].unique())
     tindex = {t: i for i, t in enumerate(tokens)}
     rng = np.random.default_rng(seed)
@@ -115,6 +144,22 @@ def visual_only_table(
     per condition. ``accuracy``: the visual decision is the label; ``viseme_accuracy``: it is
     in the stimulus's viseme class (labels tied for best share the credit, so a still mouth
     scores chance). Percentile bootstrap intervals over tokens.
+
+    Parameters
+    ----------
+    trials : DataFrame
+        Per-clip rows.
+    labels : sequence of str
+        The response labels.
+    n_resamples : int, optional
+        Bootstrap resamples.
+    seed : int, optional
+        Seed.
+
+    Returns
+    -------
+    DataFrame
+        One row per condition and viseme class.
     """
     from analysis.observer.observer import _class_order
 
@@ -224,7 +269,26 @@ def observe_stimuli(
     settings=None,
     report: bool = True,
 ) -> ObserveResult:
-    """Train the model observer for a stimulus set, score every main clip, write ``out_dir``."""
+    """Train the model observer for a stimulus set, score every main clip, write ``out_dir``.
+
+    Parameters
+    ----------
+    stimuli : str or Path
+        The stimulus set.
+    out_dir : str or Path
+        Output folder.
+    cache : str, Path or None, optional
+        Cache folder (default STIMULI/observer-cache).
+    settings : ObserverSettings or None, optional
+        Settings.
+    report : bool, optional
+        Also write the report folder.
+
+    Returns
+    -------
+    ObserveResult
+        What was written.
+    """
     from analysis.observer.observer import (
         ObserverSettings,
         fit_observer,

@@ -48,7 +48,20 @@ VISUAL_VERSION = 1
 
 
 def audio_stream(y: np.ndarray, *, sample_rate: float) -> np.ndarray:
-    """MFCC frames (11 coefficients + deltas) of a mono waveform: shape (T, 22)."""
+    """MFCC frames (11 coefficients + deltas) of a mono waveform: shape (T, 22).
+
+    Parameters
+    ----------
+    y : ndarray
+        Mono waveform.
+    sample_rate : float
+        Its rate.
+
+    Returns
+    -------
+    ndarray
+        Shape (T, 22).
+    """
     from analysis.observer.recognisers import with_deltas
     from avhead.features import FeatureConfig, audio_features
 
@@ -59,7 +72,18 @@ def audio_stream(y: np.ndarray, *, sample_rate: float) -> np.ndarray:
 
 
 def person_digest(person) -> str:
-    """A short digest of a person model (its shape and neutral texture)."""
+    """A short digest of a person model (its shape and neutral texture).
+
+    Parameters
+    ----------
+    person : PersonModel or None
+        The person model.
+
+    Returns
+    -------
+    str
+        16 hex digits, or ``none``.
+    """
     if person is None:
         return "none"
     h = hashlib.sha256(np.asarray(person.shape_params, np.float64).tobytes())
@@ -74,7 +98,22 @@ def _frames_digest(frames: np.ndarray) -> str:
 
 
 def track_clip_frames(frames: np.ndarray, *, fps: float, person=None) -> dict[str, np.ndarray]:
-    """Track the mouth units through ``frames``; a clip without a face gives a still mouth."""
+    """Track the mouth units through ``frames``; a clip without a face gives a still mouth.
+
+    Parameters
+    ----------
+    frames : ndarray
+        RGB frames (n, h, w, 3).
+    fps : float
+        Their rate.
+    person : PersonModel or None, optional
+        The face's person model.
+
+    Returns
+    -------
+    dict
+        ``units``, ``lost``, ``face`` (and ``person``).
+    """
     import cv2
 
     from avhead.tracking import FaceNotFoundError, TrackingError, track_video
@@ -99,7 +138,13 @@ def track_clip_frames(frames: np.ndarray, *, fps: float, person=None) -> dict[st
 
 
 class VisualCache:
-    """Tracked mouth units of clips, on disk under ``folder/visual/<sha256>.npz``."""
+    """Tracked mouth units of clips, on disk under ``folder/visual/<sha256>.npz``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The cache folder.
+    """
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder) / "visual"
