@@ -8,14 +8,23 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.avhead-installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
+# The demo folder the command benchmark runs the real commands on (made by 'avhead demo').
+BENCH_DEMO ?= .cache/bench-demo
 
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against;
 # the online experiment: npm (jsPsych from the npm registry), espeak-ng (the sound-check words),
-# chromium + chromium-driver (its browser tests, through Selenium).
+# chromium + chromium-driver (its browser tests, through Selenium). Qt's xcb platform plugin
+# (real windows): every library `ldd` lists for PySide6/Qt/plugins/platforms/libqxcb.so and
+# libQt6XcbQpa.so; the real-window tests start their own Xvfb server and a private PulseAudio
+# daemon (recorded with parec).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
 	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
-	nodejs npm espeak-ng chromium chromium-driver
+	nodejs npm espeak-ng chromium chromium-driver \
+	libxkbcommon-x11-0 libxcb1 libx11-6 libx11-xcb1 libxcb-icccm4 libxcb-util1 libxcb-image0 \
+	libxcb-keysyms1 libxcb-randr0 libxcb-render0 libxcb-render-util0 libxcb-shm0 libxcb-sync1 \
+	libxcb-xfixes0 libxcb-shape0 libxcb-xkb1 libglx0 libfreetype6 \
+	xvfb pulseaudio pulseaudio-utils
 # jsPsych 8 and its plugins, pinned by perceptual/web/package-lock.json (node_modules is not
 # committed; `avhead experiment web` also runs npm ci itself when they are missing).
 WEB_MODULES := perceptual/web/node_modules/.package-lock.json
@@ -138,6 +147,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_render.py
 	rm -rf .cache/bench-corpus && $(PY) benchmarks/bench_corpus_build.py --output .cache/bench-corpus
 	$(PY) benchmarks/report_speed.py
+	$(PY) -m avhead demo -o $(BENCH_DEMO) && $(PY) benchmarks/bench_commands.py --demo $(BENCH_DEMO)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info

@@ -114,7 +114,7 @@ OUTPUT_KEYS = (
     "background",
     "face_margin",
 )
-HEAD_KEYS = ("name", "calibration", "fill", "drive")
+HEAD_KEYS = ("name", "calibration", "fill", "drive", "texture")
 TOKEN_KEYS = (
     "source",
     "path",
@@ -202,6 +202,7 @@ def build_protocol(
     head = HeadSpec(
         name=v.get(head_t, "name", "head", "str", ""),
         calibration=v.get(head_t, "calibration", "head", "str", ""),
+        texture=v.get(head_t, "texture", "head", "str", ""),
         fill=v.get(head_t, "fill", "head", "float", HeadSpec().fill, minimum=0.1, maximum=3.0),
         drive=v.get(head_t, "drive", "head", "str", "", choices=("retarget", "blendshapes")),
     )

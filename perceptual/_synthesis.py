@@ -242,6 +242,11 @@ def head_fingerprint(protocol, head_name: str) -> str:
         parts.append(f"drive={protocol.head.drive}")
     if options.get("texture"):
         parts.append(sha256_file(options["texture"]))
+    if protocol.head.texture:
+        texture = protocol.resolve_path(protocol.head.texture)
+        if not texture.is_file():
+            raise StimulusError(f"head texture {texture} does not exist ([head] texture)")
+        parts.append("texture=" + sha256_file(texture))
     if protocol.head.calibration:
         cal = protocol.resolve_path(protocol.head.calibration)
         if not cal.is_file():
@@ -258,11 +263,16 @@ def talking_head(ctx):
 
     cal = ctx.protocol.head.calibration
     fill = ctx.protocol.head.fill
+    tex = ctx.protocol.head.texture
     drive = ctx.protocol.head.drive or None
-    key = (ctx.head, cal, ctx.size, fill, drive)
+    key = (ctx.head, cal, ctx.size, fill, drive, tex)
     if key not in _HEADS:
         try:
-            rig = get_rig(ctx.head, calibration=ctx.protocol.resolve_path(cal) if cal else None)
+            rig = get_rig(
+                ctx.head,
+                calibration=ctx.protocol.resolve_path(cal) if cal else None,
+                texture=ctx.protocol.resolve_path(tex) if tex else None,
+            )
             w, h = ctx.size
             camera = face_camera(rig.calibration, rig.candide, aspect=w / h, fill=fill)
             _HEADS[key] = TalkingHead(rig, size=ctx.size, camera=camera, drive=drive)
