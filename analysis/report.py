@@ -394,6 +394,7 @@ def write_response_report(
     out_dir: str | os.PathLike[str],
     *,
     input_path: str | os.PathLike[str] | None = None,
+    banner: str | None = None,
 ) -> Path:
     """Write the report folder ``out_dir`` (atomically: all of it or none of it).
 
@@ -408,6 +409,9 @@ def write_response_report(
         The report folder, created or replaced (only a folder this function wrote).
     input_path : str, os.PathLike or None, optional
         The responses file, recorded (with its sha256) in ``report.json``.
+    banner : str or None, optional
+        E.g. ``"MODEL OBSERVER"``: heads the page, every table caption and every figure, so a
+        report of answers that did not come from people says so in every file.
 
     Returns
     -------
@@ -421,10 +425,38 @@ def write_response_report(
     """
     out_dir = Path(out_dir)
     with atomic_folder(out_dir, marker=MARKER) as tmp:
-        report = ReportBuilder(tmp, title="Intelligibility report")
+        title = f"{banner}: intelligibility report" if banner else "Intelligibility report"
+        report = ReportBuilder(tmp, title=title)
         table1 = _table1_variants(analysis)
+        if banner:
+            table1 = [(stem, f"{banner}: {cap}", t1) for stem, cap, t1 in table1]
+            add_figure = report.add_figure
+
+            def marked(fig, stem, **kwargs):
+                fig.text(
+                    0.005,
+                    0.005,
+                    banner,
+                    ha="left",
+                    va="bottom",
+                    fontsize=9,
+                    color="#a00",
+                    weight="bold",
+                )
+                return add_figure(fig, stem, **kwargs)
+
+            report.add_figure = marked
+            report.add_title()
+            report.add_banner(
+                f"{banner}: these answers come from a recogniser, not from people; they are no "
+                "estimate of human intelligibility."
+            )
+            report.add_title = lambda text=None: None  # the overview's title is already there
         for stem, cap, t1 in table1:
             report.files += _write_table_formats(tmp, stem, t1, caption=cap)
+            if banner:  # markdown tables carry no caption: the banner goes above
+                md = tmp / f"{stem}.md"
+                atomic_write_text(md, f"{banner}\n\n" + md.read_text(encoding="utf-8"))
         report.add_csvs(_data_tables(analysis))
         for section in SECTIONS:
             section(report, analysis, table1)
@@ -434,6 +466,7 @@ def write_response_report(
             f"Files: {', '.join(html.escape(f) for f in report.files)}.</p>"
         )
         summary = _summary(analysis, table1, created=created, input_path=input_path)
+        summary["banner"] = banner
         summary["files"] = sorted([*report.files, MARKER])
         atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return out_dir

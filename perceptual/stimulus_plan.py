@@ -243,6 +243,7 @@ def plan_build(
     *,
     model: str | Path | None = None,
     head: str | None = None,
+    degrade: str = "",
 ) -> BuildPlan:
     """Plan a stimulus set: tokens, clip ids, seeds, levels and the common gain.
 
@@ -253,6 +254,9 @@ def plan_build(
         Overrides ``[model] path`` of the protocol.
     head : str, optional
         Overrides ``[head] name``.
+    degrade : str
+        A deliberately broken synthesis (:mod:`perceptual.degrade`): part of the synthetic
+        clips' ids.
 
     Returns
     -------
@@ -352,6 +356,9 @@ def plan_build(
         # the tracked parameters come from [tokens] corpus or the model's corpus
         "synthetic_true": f"{head_sha}|{model_sha}|{_corpus_digest(protocol)}",
     }
+    if degrade:
+        for cond in ("synthetic_audio", "synthetic_true"):
+            fingerprints[cond] += f"|degrade={degrade}"
     from avhead import __version__
 
     # the avhead version is an input too: another version may render other pixels
