@@ -307,8 +307,6 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
     AvheadError
         If a stage fails.
     """
-    from avhead.data import DATA_ENV, data_dir
-
     out = Path(config.output).resolve()
     out.mkdir(parents=True, exist_ok=True)
     if not config.protocol.is_file():
@@ -316,23 +314,82 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
             f"demo protocol {config.protocol} not found (run the demo from a "
             f"source checkout of avhead, or pass --protocol)"
         )
-    stages = _Stages(out, 12, echo)
-    corpus, model = out / "corpus", out / "model.avhmm"
-    stimuli, responses = out / "stimuli", out / "responses.sqlite"
-    reports = {
-        "model": out / "report-model",
-        "responses": out / "report",
-        "observer": out / "observer",
-        "observer responses": out / "report-observer-participants",
-    }
     global _QUIET
     _QUIET = bool(config.extra.get("quiet"))
+    run = _Run(config=config, out=out, stages=_Stages(out, 12, echo), echo=echo)
+    for stage in STAGES:
+        stage(run)
+    where = {
+        "corpus": run.corpus,
+        "model": run.model,
+        "talking heads": run.videos,
+        "stimuli": run.stimuli,
+        "responses": run.responses,
+        "model report": run.reports["model"] / "report.html",
+        "Table-1 report": run.reports["responses"] / "report.html",
+    }
+    if run.observer_ok:
+        where["MODEL OBSERVER"] = run.reports["observer"] / "table1.md"
+        where["MODEL OBSERVER participants"] = run.reports["observer responses"] / "report.html"
+    _summary(where, run.reports, echo)
+    return {k: [str(p) for p in v] if isinstance(v, list) else str(v) for k, v in where.items()}
 
-    # 1. Reference data: present (AVHEAD_DATA) or fetched; offline and absent, one clear error.
+
+@dataclass
+class _Run:
+    """One demo run: its configuration, its stages and where its outputs go."""
+
+    config: DemoConfig
+    out: Path
+    stages: _Stages
+    echo: Callable[[str], None]
+    grid_root: Path | None = None
+    protocol: Path | None = None
+    videos: list[Path] = field(default_factory=list)
+
+    @property
+    def corpus(self) -> Path:
+        return self.out / "corpus"
+
+    @property
+    def model(self) -> Path:
+        return self.out / "model.avhmm"
+
+    @property
+    def stimuli(self) -> Path:
+        return self.out / "stimuli"
+
+    @property
+    def responses(self) -> Path:
+        return self.out / "responses.sqlite"
+
+    @property
+    def observer_responses(self) -> Path:
+        return self.out / "responses-observer.sqlite"
+
+    @property
+    def reports(self) -> dict[str, Path]:
+        return {
+            "model": self.out / "report-model",
+            "responses": self.out / "report",
+            "observer": self.out / "observer",
+            "observer responses": self.out / "report-observer-participants",
+        }
+
+    @property
+    def observer_ok(self) -> bool:
+        # A reduced demo has too few natural training tokens outside its stimulus set.
+        return self.config.clips is None
+
+
+def _stage_data(run: _Run) -> None:
+    """1. Reference data: present (AVHEAD_DATA) or fetched; offline and absent, one error."""
+    from avhead.data import DATA_ENV, data_dir
+
     def check_data() -> None:
-        datasets = ["candide3", "grid-s1", *config.heads]
+        datasets = ["candide3", "grid-s1", *run.config.heads]
         if _cli(["data", "check", *datasets], ok=(0, 1)) != 0:
-            echo(f"    reference data incomplete in {data_dir()}: fetching")
+            run.echo(f"    reference data incomplete in {data_dir()}: fetching")
             try:
                 _cli(["data", "fetch", *datasets])
             except AvheadError as exc:
@@ -341,82 +398,73 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
                     f"set {DATA_ENV} to a folder laid out like shared/data"
                 ) from exc
 
-    stages.run("data", f"reference data in {data_dir()}", [str(data_dir())], [], check_data)
+    run.stages.run("data", f"reference data in {data_dir()}", [str(data_dir())], [], check_data)
 
-    # 2. Corpus (tracking); a reduced run links a subset of the clips.
-    grid_root = _grid_subset(config.clips, out / "grid-subset") if config.clips else None
+
+def _stage_corpus(run: _Run) -> None:
+    """2. Corpus (tracking); a reduced run links a subset of the clips."""
+    config = run.config
+    run.grid_root = _grid_subset(config.clips, run.out / "grid-subset") if config.clips else None
     test_list = config.test_list
     if config.clips:
-        test_list = out / "test-list.txt"
+        test_list = run.out / "test-list.txt"
         held_out = [c for c in config.extra.get("test", ()) if c in config.clips]
         atomic_write_text(test_list, "\n".join(held_out) + "\n")
-    corpus_args = [
-        "corpus",
-        "build",
-        "grid",
-        "--speaker",
-        "s1",
-        "-o",
-        corpus,
-        "--jobs",
-        config.jobs,
-    ]
-    if grid_root is not None:
-        corpus_args += ["--grid-root", grid_root]
+    corpus_args = ["corpus", "build", "grid", "--speaker", "s1", "-o", run.corpus]
+    corpus_args += ["--jobs", config.jobs]
+    if run.grid_root is not None:
+        corpus_args += ["--grid-root", run.grid_root]
     if test_list is not None:
         corpus_args += ["--test-list", test_list]
-    stages.run(
+    run.stages.run(
         "corpus",
         "build the GRID s1 corpus (face tracking of every clip)",
         ["s1", config.clips, _file_digest(test_list) if test_list else None],
-        [corpus / "corpus.json"],
+        [run.corpus / "corpus.json"],
         lambda: _cli(corpus_args),
     )
 
-    # 3. Training.
-    train_args = [
-        "train",
-        "--corpus",
-        corpus,
-        "--states",
-        config.states,
-        "--mixtures",
-        config.mixtures,
-        "--context",
-        config.context,
-        "-o",
-        model,
-    ]
+
+def _stage_train(run: _Run) -> None:
+    """3. Training."""
+    config = run.config
+    train_args = ["train", "--corpus", run.corpus, "--states", config.states]
+    train_args += ["--mixtures", config.mixtures, "--context", config.context, "-o", run.model]
     if config.iterations:
         train_args += ["--iterations", config.iterations]
-    stages.run(
+    run.stages.run(
         "train",
         f"train the AV-HMM (N={config.states}, M={config.mixtures}, "
         f"t_c={config.context}, full covariances)",
-        [train_args, _file_digest(corpus / "corpus.json")],
-        [model],
+        [train_args, _file_digest(run.corpus / "corpus.json")],
+        [run.model],
         lambda: _cli(train_args),
     )
 
-    # 4. Evaluation (always printed: it is the headline).
-    stages.index += 1
-    echo(f"[{stages.index}/{stages.n_stages}] AMSE / ACC on the held-out split")
-    _cli(["evaluate", "--model", model, "--corpus", corpus, "--split", "test"])
 
-    # 5. Talking heads from a held-out sentence.
+def _stage_evaluate(run: _Run) -> None:
+    """4. Evaluation (always printed: it is the headline)."""
+    run.stages.index += 1
+    run.echo(f"[{run.stages.index}/{run.stages.n_stages}] AMSE / ACC on the held-out split")
+    _cli(["evaluate", "--model", run.model, "--corpus", run.corpus, "--split", "test"])
+
+
+def _stage_animate(run: _Run) -> None:
+    """5. Talking heads from a held-out sentence."""
     from avhead.corpus import Corpus
 
-    held_out = Corpus.open(corpus).split("test")[0]
-    videos = [out / f"talk-{head}.mp4" for head in config.heads]
+    config = run.config
+    held_out = Corpus.open(run.corpus).split("test")[0]
+    run.videos = [run.out / f"talk-{head}.mp4" for head in config.heads]
 
     def animate() -> None:
-        for head, video in zip(config.heads, videos, strict=True):
+        for head, video in zip(config.heads, run.videos, strict=True):
             _cli(
                 [
                     "animate",
                     held_out.audio_path,
                     "--model",
-                    model,
+                    run.model,
                     "--head",
                     head,
                     "-o",
@@ -426,189 +474,189 @@ def run_demo(config: DemoConfig, *, echo: Callable[[str], None] = print) -> dict
                 ]
             )
 
-    stages.run(
+    run.stages.run(
         "animate",
         f"animate {', '.join(config.heads)} from held-out {held_out.id}",
-        [_file_digest(model), held_out.id, config.heads, config.animation_size],
-        videos,
+        [_file_digest(run.model), held_out.id, config.heads, config.animation_size],
+        run.videos,
         animate,
     )
 
-    # 6. Stimuli.
-    protocol = _reduced_protocol(config, grid_root, out / "protocol.toml", model)
-    stimuli_args = [
+
+def _stage_stimuli(run: _Run) -> None:
+    """6. Stimuli."""
+    run.protocol = _reduced_protocol(
+        run.config, run.grid_root, run.out / "protocol.toml", run.model
+    )
+    stimuli_args = ["stimuli", "build", run.protocol, "--model", run.model, "-o", run.stimuli]
+    stimuli_args += ["--jobs", run.config.jobs]
+    run.stages.run(
         "stimuli",
-        "build",
-        protocol,
-        "--model",
-        model,
-        "-o",
-        stimuli,
-        "--jobs",
-        config.jobs,
-    ]
-    stages.run(
-        "stimuli",
-        f"build the stimulus set of {config.protocol.name}",
-        [_file_digest(protocol), _file_digest(model)],
-        [stimuli / "manifest.json"],
+        f"build the stimulus set of {run.config.protocol.name}",
+        [_file_digest(run.protocol), _file_digest(run.model)],
+        [run.stimuli / "manifest.json"],
         lambda: _cli(stimuli_args),
     )
 
-    # 7. Simulated participants through the real trial logic and store.
-    def simulate() -> None:
-        if responses.exists():
-            responses.unlink()
+
+def _simulate(run: _Run, store: Path, *extra) -> None:
+    if store.exists():
+        store.unlink()
+    _cli(
+        [
+            "experiment",
+            "simulate",
+            run.stimuli,
+            "--protocol",
+            run.protocol,
+            "--participants",
+            run.config.participants,
+            *extra,
+            "-o",
+            store,
+        ]
+    )
+
+
+def _report_responses(store: Path, manifest: Path, folder: Path, *extra) -> None:
+    shutil.rmtree(folder, ignore_errors=True)
+    _cli(
+        [
+            "report",
+            "responses",
+            store,
+            "--manifest",
+            manifest,
+            "--kind",
+            "simulated",
+            *extra,
+            "-o",
+            folder,
+        ]
+    )
+
+
+def _stage_simulate(run: _Run) -> None:
+    """7. Simulated participants through the real trial logic and store."""
+    run.stages.run(
+        "simulate",
+        f"run {run.config.participants} simulated participants",
+        [_file_digest(run.stimuli / "manifest.json"), run.config.participants],
+        [run.responses],
+        lambda: _simulate(run, run.responses),
+    )
+
+
+def _stage_reports(run: _Run) -> None:
+    """8-9. The model report and the Table-1 report."""
+    reports = run.reports
+
+    def report_model() -> None:
+        shutil.rmtree(reports["model"], ignore_errors=True)
         _cli(
             [
-                "experiment",
-                "simulate",
-                stimuli,
-                "--protocol",
-                protocol,
-                "--participants",
-                config.participants,
+                "report",
+                "model",
+                "--model",
+                run.model,
+                "--corpus",
+                run.corpus,
                 "-o",
-                responses,
+                reports["model"],
             ]
         )
 
-    stages.run(
-        "simulate",
-        f"run {config.participants} simulated participants",
-        [_file_digest(stimuli / "manifest.json"), config.participants],
-        [responses],
-        simulate,
-    )
-
-    # 8-9. Reports.
-    def report_model() -> None:
-        shutil.rmtree(reports["model"], ignore_errors=True)
-        _cli(["report", "model", "--model", model, "--corpus", corpus, "-o", reports["model"]])
-
-    stages.run(
+    run.stages.run(
         "report-model",
         "model report (AMSE/ACC, Fig. 5)",
-        [_file_digest(model)],
+        [_file_digest(run.model)],
         [reports["model"] / "report.html"],
         report_model,
     )
-
-    def report_responses() -> None:
-        shutil.rmtree(reports["responses"], ignore_errors=True)
-        _cli(
-            [
-                "report",
-                "responses",
-                responses,
-                "--manifest",
-                stimuli / "manifest.json",
-                "--kind",
-                "simulated",
-                "-o",
-                reports["responses"],
-            ]
-        )
-
-    stages.run(
+    run.stages.run(
         "report",
         "Table-1 report (C_A, C_N, C_S, C_V, Fig. 6)",
-        [_file_digest(responses)],
+        [_file_digest(run.responses)],
         [reports["responses"] / "report.html"],
-        report_responses,
+        lambda: _report_responses(
+            run.responses, run.stimuli / "manifest.json", reports["responses"]
+        ),
     )
 
-    # 10-12. The model observer: objective scores from the clips, participants that look.
-    observer_ok = config.clips is None
-    observer_responses = out / "responses-observer.sqlite"
+
+def _stage_observer(run: _Run) -> None:
+    """10-12. The model observer: objective scores from the clips, participants that look."""
+    reports = run.reports
+    if not run.observer_ok:
+        run.stages.index += 3
+        run.echo(
+            f"[{run.stages.index}/{run.stages.n_stages}] model observer: not run in a reduced "
+            "demo (too few natural training tokens outside the stimulus set)"
+        )
+        return
 
     def observe() -> None:
         shutil.rmtree(reports["observer"], ignore_errors=True)
-        _cli(["observe", stimuli, "-o", reports["observer"], "--cache", out / "observer-cache"])
-
-    def simulate_observer() -> None:
-        if observer_responses.exists():
-            observer_responses.unlink()
         _cli(
             [
-                "experiment",
-                "simulate",
-                stimuli,
-                "--protocol",
-                protocol,
-                "--participants",
-                config.participants,
-                "--observer",
-                "model",
-                "--posteriors",
+                "observe",
+                run.stimuli,
+                "-o",
                 reports["observer"],
-                "-o",
-                observer_responses,
+                "--cache",
+                run.out / "observer-cache",
             ]
         )
 
-    def report_observer() -> None:
-        shutil.rmtree(reports["observer responses"], ignore_errors=True)
-        _cli(
-            [
-                "report",
-                "responses",
-                observer_responses,
-                "--manifest",
-                stimuli / "manifest.json",
-                "--kind",
-                "simulated",
-                "--banner",
-                "MODEL OBSERVER",
-                "-o",
-                reports["observer responses"],
-            ]
-        )
+    run.stages.run(
+        "observe",
+        "MODEL OBSERVER: objective Table 1 from the clips (avhead observe)",
+        [_file_digest(run.stimuli / "manifest.json"), "observer-1"],
+        [reports["observer"] / "summary.json"],
+        observe,
+    )
+    run.stages.run(
+        "simulate-observer",
+        f"run {run.config.participants} simulated participants answering from the MODEL "
+        "OBSERVER's posteriors",
+        [_file_digest(reports["observer"] / "posteriors.csv"), run.config.participants],
+        [run.observer_responses],
+        lambda: _simulate(
+            run,
+            run.observer_responses,
+            "--observer",
+            "model",
+            "--posteriors",
+            reports["observer"],
+        ),
+    )
+    run.stages.run(
+        "report-observer",
+        "MODEL OBSERVER Table-1 report of those participants",
+        [_file_digest(run.observer_responses)],
+        [reports["observer responses"] / "report.html"],
+        lambda: _report_responses(
+            run.observer_responses,
+            run.stimuli / "manifest.json",
+            reports["observer responses"],
+            "--banner",
+            "MODEL OBSERVER",
+        ),
+    )
 
-    if observer_ok:
-        stages.run(
-            "observe",
-            "MODEL OBSERVER: objective Table 1 from the clips (avhead observe)",
-            [_file_digest(stimuli / "manifest.json"), "observer-1"],
-            [reports["observer"] / "summary.json"],
-            observe,
-        )
-        stages.run(
-            "simulate-observer",
-            f"run {config.participants} simulated participants answering from the MODEL "
-            "OBSERVER's posteriors",
-            [_file_digest(reports["observer"] / "posteriors.csv"), config.participants],
-            [observer_responses],
-            simulate_observer,
-        )
-        stages.run(
-            "report-observer",
-            "MODEL OBSERVER Table-1 report of those participants",
-            [_file_digest(observer_responses)],
-            [reports["observer responses"] / "report.html"],
-            report_observer,
-        )
-    else:
-        stages.index += 3
-        echo(
-            f"[{stages.index}/{stages.n_stages}] model observer: not run in a reduced demo "
-            "(too few natural training tokens outside the stimulus set)"
-        )
 
-    where = {
-        "corpus": corpus,
-        "model": model,
-        "talking heads": videos,
-        "stimuli": stimuli,
-        "responses": responses,
-        "model report": reports["model"] / "report.html",
-        "Table-1 report": reports["responses"] / "report.html",
-    }
-    if observer_ok:
-        where["MODEL OBSERVER"] = reports["observer"] / "table1.md"
-        where["MODEL OBSERVER participants"] = reports["observer responses"] / "report.html"
-    _summary(where, reports, echo)
-    return {k: [str(p) for p in v] if isinstance(v, list) else str(v) for k, v in where.items()}
+#: The demo's stages, in order (each skips itself when its inputs have not changed).
+STAGES = (
+    _stage_data,
+    _stage_corpus,
+    _stage_train,
+    _stage_evaluate,
+    _stage_animate,
+    _stage_stimuli,
+    _stage_simulate,
+    _stage_reports,
+    _stage_observer,
+)
 
 
 def _summary(where: dict, reports: dict, echo: Callable[[str], None]) -> None:
