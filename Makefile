@@ -8,14 +8,23 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.avhead-installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
+# The demo folder the command benchmark runs the real commands on (made by 'avhead demo').
+BENCH_DEMO ?= .cache/bench-demo
 
 # Qt (offscreen) + QtMultimedia, pyrender on EGL (Mesa), and what the wheels link against;
 # the online experiment: npm (jsPsych from the npm registry), espeak-ng (the sound-check words),
-# chromium + chromium-driver (its browser tests, through Selenium).
+# chromium + chromium-driver (its browser tests, through Selenium). Qt's xcb platform plugin
+# (real windows): every library `ldd` lists for PySide6/Qt/plugins/platforms/libqxcb.so and
+# libQt6XcbQpa.so; the real-window tests start their own Xvfb server and a private PulseAudio
+# daemon (recorded with parec).
 DEBIAN_PACKAGES := python3-venv libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri libgles2 \
 	libxkbcommon0 libfontconfig1 libglib2.0-0 libdbus-1-3 libva-drm2 libpulse0 \
 	libgssapi-krb5-2 libxrandr2 libxcb-cursor0 libsm6 libice6 \
-	nodejs npm espeak-ng chromium chromium-driver
+	nodejs npm espeak-ng chromium chromium-driver \
+	libxkbcommon-x11-0 libxcb1 libx11-6 libx11-xcb1 libxcb-icccm4 libxcb-util1 libxcb-image0 \
+	libxcb-keysyms1 libxcb-randr0 libxcb-render0 libxcb-render-util0 libxcb-shm0 libxcb-sync1 \
+	libxcb-xfixes0 libxcb-shape0 libxcb-xkb1 libglx0 libfreetype6 \
+	xvfb pulseaudio pulseaudio-utils
 # jsPsych 8 and its plugins, pinned by perceptual/web/package-lock.json (node_modules is not
 # committed; `avhead experiment web` also runs npm ci itself when they are missing).
 WEB_MODULES := perceptual/web/node_modules/.package-lock.json
@@ -32,7 +41,7 @@ export QT_QPA_PLATFORM ?= offscreen
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
 
-.PHONY: all demo test check-model lint format deps venv node web-deps bench clean docs
+.PHONY: all demo test check-model check-stimuli lint format deps venv node web-deps bench clean docs
 
 all: test
 
@@ -81,6 +90,7 @@ test: lint node $(WEB_MODULES)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory docs
 	@$(MAKE) --no-print-directory check-model
+	@$(MAKE) --no-print-directory check-stimuli
 
 # The model-quality regression check on GRID s1 (needs the reference data): build the corpus
 # (face tracking), train the README's model (N=28, M=5, t_c=3) and compare its held-out AMSE/ACC
@@ -97,6 +107,27 @@ check-model: $(STAMP)
 	$(PY) -m avhead -q train --corpus $(CHECK_DIR)/corpus -o $(CHECK_DIR)/model.avhmm; \
 	$(PY) -m avhead check --model $(CHECK_DIR)/model.avhmm --corpus $(CHECK_DIR)/corpus \
 	  --baseline $(BASELINE)
+
+# The perceptual regression check (needs check-model's model): a small grid-letters set built
+# with that model and head, scored by the model observer, compared with the committed baseline
+# (visual-only bilabial accuracy of the speech-driven head, objective C_V); then the same check
+# on a deliberately broken synthesis (the head frozen at rest), which must fail with exit 1.
+STIMULUS_BASELINE ?= benchmarks/results/stimulus_baseline.json
+check-stimuli: $(STAMP)
+	@if [ -z "$$AVHEAD_DATA" ]; then \
+	  echo "stimulus regression check skipped: AVHEAD_DATA is not set (the GRID s1 data is needed)"; \
+	  exit 0; fi; \
+	set -e; \
+	echo "stimulus regression check (MODEL OBSERVER): protocols/grid-letters-check.toml, against $(STIMULUS_BASELINE)"; \
+	$(PY) -m avhead -q check --stimuli protocols/grid-letters-check.toml \
+	  --model $(CHECK_DIR)/model.avhmm --baseline $(STIMULUS_BASELINE) --work $(CHECK_DIR)/stimuli; \
+	echo "the same check on a deliberately broken synthesis (head frozen at rest) must fail:"; \
+	code=0; $(PY) -m avhead -q check --stimuli protocols/grid-letters-check.toml \
+	  --model $(CHECK_DIR)/model.avhmm --baseline $(STIMULUS_BASELINE) --work $(CHECK_DIR)/stimuli \
+	  --degrade frozen || code=$$?; \
+	if [ "$$code" != 1 ]; then \
+	  echo "FAIL: the stimulus check did not catch a frozen head (exit $$code, expected 1)"; exit 1; fi; \
+	echo "OK: the broken synthesis was caught"
 
 # The API reference (Sphinx + numpydoc), built with warnings as errors: build/docs/index.html.
 docs: $(STAMP)
@@ -116,6 +147,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_render.py
 	rm -rf .cache/bench-corpus && $(PY) benchmarks/bench_corpus_build.py --output .cache/bench-corpus
 	$(PY) benchmarks/report_speed.py
+	$(PY) -m avhead demo -o $(BENCH_DEMO) && $(PY) benchmarks/bench_commands.py --demo $(BENCH_DEMO)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info

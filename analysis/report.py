@@ -389,6 +389,7 @@ def write_response_report(
     out_dir: str | os.PathLike[str],
     *,
     input_path: str | os.PathLike[str] | None = None,
+    banner: str | None = None,
 ) -> Path:
     """Write the report folder ``out_dir`` (atomically: all of it or none of it).
 
@@ -403,6 +404,9 @@ def write_response_report(
         The report folder, created or replaced (only a folder this function wrote).
     input_path : str, os.PathLike or None, optional
         The responses file, recorded (with its sha256) in ``report.json``.
+    banner : str or None, optional
+        E.g. ``"MODEL OBSERVER"``: heads the page, every table caption and every figure, so a
+        report of answers that did not come from people says so in every file.
 
     Returns
     -------
@@ -416,10 +420,38 @@ def write_response_report(
     """
     out_dir = Path(out_dir)
     with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
-        report = ReportBuilder(tmp, title=_title(analysis.responses))
+        title = f"{banner}: intelligibility report" if banner else _title(analysis.responses)
+        report = ReportBuilder(tmp, title=title)
         table1 = _table1_variants(analysis)
+        if banner:
+            table1 = [(stem, f"{banner}: {cap}", t1) for stem, cap, t1 in table1]
+            add_figure = report.add_figure
+
+            def marked(fig, stem, **kwargs):
+                fig.text(
+                    0.005,
+                    0.005,
+                    banner,
+                    ha="left",
+                    va="bottom",
+                    fontsize=9,
+                    color="#a00",
+                    weight="bold",
+                )
+                return add_figure(fig, stem, **kwargs)
+
+            report.add_figure = marked
+            report.add_title()
+            report.add_banner(
+                f"{banner}: these answers come from a recogniser, not from people; they are no "
+                "estimate of human intelligibility."
+            )
+            report.add_title = lambda text=None: None  # the overview's title is already there
         for stem, cap, t1 in table1:
             report.files += _write_table_formats(tmp, stem, t1, caption=cap)
+            if banner:  # markdown tables carry no caption: the banner goes above
+                md = tmp / f"{stem}.md"
+                atomic_write_text(md, f"{banner}\n\n" + md.read_text(encoding="utf-8"))
         report.add_csvs(_data_tables(analysis))
         for section in SECTIONS:
             section(report, analysis, table1)
@@ -429,6 +461,7 @@ def write_response_report(
             f"Files: {', '.join(html.escape(f) for f in report.files)}.</p>"
         )
         summary = _summary(analysis, table1, created=created, input_path=input_path)
+        summary["banner"] = banner
         summary["files"] = sorted([*report.files, MARKER])
         atomic_write_text(tmp / MARKER, json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return out_dir
@@ -533,6 +566,23 @@ def _section_overview(report: ReportBuilder, analysis: ResponseAnalysis, _table1
         + (", with the small-sample expansion" if main.expanded else "")
         + "), paired (a participant's conditions are resampled together)."
     )
+
+
+def _section_presentation(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -> None:
+    """The methods table of how the sessions were presented (stores of the GUI only)."""
+    from analysis.store import presentation_rows, read_presentation
+
+    path = Path(analysis.responses.source)
+    if path.suffix.lower() not in (".sqlite", ".db") or not path.is_file():
+        return
+    frame = presentation_rows(read_presentation(path))
+    if frame.empty:
+        report.add_note("Presentation: not recorded (level not calibrated).")
+        return
+    report.add_section("Methods: presentation")
+    if frame["audio output"].str.startswith("SILENT").any():
+        report.add_note("<b>Some sessions were silent</b> (no audio device).")
+    report.add_table(frame, caption="Audio output, presentation level and A/V offset per session")
 
 
 def _section_table1(report: ReportBuilder, analysis: ResponseAnalysis, table1) -> None:
@@ -676,6 +726,7 @@ def _section_notes(report: ReportBuilder, analysis: ResponseAnalysis, _table1) -
 #: The sections of the responses report, in page order: ``section(report, analysis, table1)``.
 SECTIONS = (
     _section_overview,
+    _section_presentation,
     _section_table1,
     _section_scores,
     _section_thresholds,

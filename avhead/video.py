@@ -25,6 +25,8 @@ __all__ = [
     "Clip",
     "probe",
     "iter_frames",
+    "decode_frames",
+    "frame_array",
     "read_video",
     "read_audio",
     "read_clip",
@@ -173,6 +175,94 @@ def probe(path: str | Path) -> VideoInfo:
         )
 
 
+def decode_frames(
+    path: str | Path, *, max_frames: int | None = None, skip_loop_filter: bool = False
+) -> Iterator[tuple[float, object]]:
+    """Yield ``(time_s, av.VideoFrame)`` for each decoded frame, time from the first frame.
+
+    The frames stay in the decoder's pixel format (e.g. yuv420p): convert them with
+    :func:`frame_array`, at full or reduced size. Decoding uses FFmpeg's threads (as many as
+    the process may use cores).
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+    max_frames : int, optional
+        Decode at most this many frames; default all.
+    skip_loop_filter : bool
+        Skip H.264/HEVC's in-loop deblocking filter (20-40 % faster decoding; slightly
+        blockier frames, invisible once they are reduced a few times).
+
+    Yields
+    ------
+    time_s : float
+        Seconds from the first frame.
+    frame : av.VideoFrame
+        The decoded frame.
+
+    Raises
+    ------
+    VideoError
+        If the file cannot be opened, has no video stream, or decodes to no frames.
+    """
+    import av
+
+    path = Path(path)
+    with _open(path) as container:
+        if not container.streams.video:
+            raise VideoError(f"{path}: expected a video stream, found none")
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        if skip_loop_filter:
+            stream.codec_context.options = {"skip_loop_filter": "all"}
+        origin = None
+        count = 0
+        try:
+            for frame in container.decode(stream):
+                t = (
+                    float(frame.time)
+                    if frame.time is not None
+                    else count / float(stream.average_rate or 25)
+                )
+                origin = t if origin is None else origin
+                yield t - origin, frame
+                count += 1
+                if max_frames is not None and count >= max_frames:
+                    return
+        except av.error.FFmpegError as exc:
+            raise VideoError(f"{path}: decoding failed after {count} frames: {exc}") from exc
+        if count == 0:
+            raise VideoError(f"{path}: the video stream decoded to no frames")
+
+
+def frame_array(frame, *, size: tuple[int, int] | None = None, format: str = "rgb24") -> np.ndarray:
+    """A decoded frame as a uint8 array: ``"rgb24"`` (h, w, 3) or ``"gray"`` (h, w).
+
+    With ``size`` libswscale scales it while converting (area averaging when reducing), which
+    costs about what the colour conversion alone does.
+
+    Parameters
+    ----------
+    frame : av.VideoFrame
+        A frame from :func:`decode_frames`.
+    size : tuple of int, optional
+        ``(width, height)`` of the result; default the frame's own.
+    format : {"rgb24", "gray"}
+        RGB, or the luma alone.
+
+    Returns
+    -------
+    ndarray of uint8
+        Shape (height, width, 3) for ``"rgb24"``, (height, width) for ``"gray"``.
+    """
+    if size is None or (int(size[0]), int(size[1])) == (frame.width, frame.height):
+        return frame.to_ndarray(format=format)
+    return frame.to_ndarray(
+        width=int(size[0]), height=int(size[1]), format=format, interpolation="AREA"
+    )
+
+
 def iter_frames(
     path: str | Path, *, max_frames: int | None = None
 ) -> Iterator[tuple[float, np.ndarray]]:
@@ -197,32 +287,8 @@ def iter_frames(
     VideoError
         If the file cannot be opened, has no video stream, or decodes to no frames.
     """
-    import av
-
-    path = Path(path)
-    with _open(path) as container:
-        if not container.streams.video:
-            raise VideoError(f"{path}: expected a video stream, found none")
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        origin = None
-        count = 0
-        try:
-            for frame in container.decode(stream):
-                t = (
-                    float(frame.time)
-                    if frame.time is not None
-                    else count / float(stream.average_rate or 25)
-                )
-                origin = t if origin is None else origin
-                yield t - origin, frame.to_ndarray(format="rgb24")
-                count += 1
-                if max_frames is not None and count >= max_frames:
-                    return
-        except av.error.FFmpegError as exc:
-            raise VideoError(f"{path}: decoding failed after {count} frames: {exc}") from exc
-        if count == 0:
-            raise VideoError(f"{path}: the video stream decoded to no frames")
+    for t, frame in decode_frames(path, max_frames=max_frames):
+        yield t, frame.to_ndarray(format="rgb24")
 
 
 def read_video(

@@ -28,7 +28,9 @@ from perceptual.protocol_spec import (
     RANDOMISATIONS,
     SNR_RANGE_DB,
     SNR_REFERENCES,
+    TOKEN_CHOICE,
     TOKEN_SOURCES,
+    TOKEN_TRIM,
     FieldSpec,
     HeadSpec,
     ModelSpec,
@@ -114,7 +116,7 @@ OUTPUT_KEYS = (
     "background",
     "face_margin",
 )
-HEAD_KEYS = ("name", "calibration", "fill", "drive")
+HEAD_KEYS = ("name", "calibration", "fill", "drive", "texture")
 TOKEN_KEYS = (
     "source",
     "path",
@@ -129,6 +131,11 @@ TOKEN_KEYS = (
     "extensions",
     "corpus",
     "exclude_training",
+    "trim",
+    "trim_before_s",
+    "trim_after_s",
+    "trim_length_s",
+    "choose",
 )
 MODEL_KEYS = ("path",)
 
@@ -205,6 +212,7 @@ def build_protocol(
     head = HeadSpec(
         name=v.get(head_t, "name", "head", "str", ""),
         calibration=v.get(head_t, "calibration", "head", "str", ""),
+        texture=v.get(head_t, "texture", "head", "str", ""),
         fill=v.get(head_t, "fill", "head", "float", HeadSpec().fill, minimum=0.1, maximum=3.0),
         drive=v.get(head_t, "drive", "head", "str", "", choices=("retarget", "blendshapes")),
     )
@@ -504,6 +512,15 @@ def _tokens(value: Any, v: Validator, response: ResponseSet) -> TokenSpec | None
         extensions=tuple(e.lower() if e.startswith(".") else "." + e.lower() for e in extensions),
         corpus=v.get(t, "corpus", s, "str", ""),
         exclude_training=v.get(t, "exclude_training", s, "bool", d.exclude_training),
+        trim=v.get(t, "trim", s, "str", d.trim, choices=TOKEN_TRIM),
+        trim_before_s=v.get(
+            t, "trim_before_s", s, "float", d.trim_before_s, minimum=0.0, maximum=2.0
+        ),
+        trim_after_s=v.get(t, "trim_after_s", s, "float", d.trim_after_s, minimum=0.0, maximum=2.0),
+        trim_length_s=v.get(
+            t, "trim_length_s", s, "float", d.trim_length_s, minimum=0.0, maximum=10.0
+        ),
+        choose=v.get(t, "choose", s, "str", d.choose, choices=TOKEN_CHOICE),
     )
 
 

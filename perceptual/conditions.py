@@ -51,6 +51,9 @@ class TokenContext:
         The head to render (synthetic conditions, still audio-only screen).
     info : dict, optional
         Per-condition notes for the manifest, filled in by the condition functions.
+    degrade : str
+        A deliberately broken synthesis (:mod:`perceptual.degrade`), empty for none.
+
     """
 
     protocol: Protocol
@@ -58,6 +61,7 @@ class TokenContext:
     media: TokenMedia
     model_path: Path | None = None
     head: str = ""
+    degrade: str = ""  # a deliberately broken synthesis (perceptual.degrade), "" for none
     info: dict[str, Any] = field(default_factory=dict)  # per-condition notes for the manifest
 
     @property

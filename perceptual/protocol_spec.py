@@ -30,6 +30,8 @@ __all__ = [
     "AUDIO_ONLY_SHOWS",
     "TOKEN_SOURCES",
     "FOLDER_LABELLING",
+    "TOKEN_TRIM",
+    "TOKEN_CHOICE",
     "PROCEDURES",
     "ResponseSet",
     "FieldSpec",
@@ -53,6 +55,8 @@ LEVEL_REFERENCES = ("noise", "speech", "mixture")
 AUDIO_ONLY_SHOWS = ("still_head", "blank")
 TOKEN_SOURCES = ("grid", "folder")
 FOLDER_LABELLING = ("filename", "csv")
+TOKEN_TRIM = ("none", "energy", "vad")
+TOKEN_CHOICE = ("random", "first", "snr")
 PROCEDURES = ("fixed", "adaptive")
 
 
@@ -201,6 +205,8 @@ class HeadSpec:
         Calibration/rig file for that head; empty: the automatic calibration.
     fill : float, optional
         Fraction of the image height the Candide-3 face spans (default 0.9).
+    texture : str, optional
+        Colour image for a head file whose texture is a separate file; empty: none.
     drive : str, optional
         ``"retarget"`` (the paper's rule), ``"blendshapes"`` (the head's own ARKit morph
         targets), or empty (the calibration's drive option, retarget by default).
@@ -209,6 +215,7 @@ class HeadSpec:
     name: str = ""
     calibration: str = ""
     fill: float = 0.9  # fraction of the image height the Candide-3 face spans
+    texture: str = ""  # colour image for a head file whose texture is a separate file
     # "retarget" (the paper's rule), "blendshapes" (the head's own ARKit morph targets), or ""
     # (the calibration's drive option, retarget by default)
     drive: str = ""
@@ -248,6 +255,14 @@ class TokenSpec:
         The AV-HMM's training corpus folder; empty: the one the model records.
     exclude_training : bool, optional
         Drop tokens from training utterances (default True); otherwise refuse to build.
+    trim : {"none", "energy", "vad"}, optional
+        Cut each token to its speech (:func:`perceptual.tokens.trim_tokens`); default none.
+    trim_before_s, trim_after_s : float, optional
+        With ``trim``: seconds kept before the speech onset and after its offset (0.1).
+    trim_length_s : float, optional
+        With ``trim``: every token this long (0: to the offset plus ``trim_after_s``).
+    choose : {"random", "first", "snr"}, optional
+        Which takes of a label ``max_per_label`` keeps (default a seeded random choice).
     """
 
     source: str
@@ -263,6 +278,15 @@ class TokenSpec:
     extensions: tuple[str, ...] = (".mp4", ".mov", ".mkv", ".avi", ".mpg", ".webm")
     corpus: str = ""
     exclude_training: bool = True
+    trim: str = "none"
+    trim_before_s: float = 0.1
+    trim_after_s: float = 0.1
+    trim_length_s: float = 0.0
+    choose: str = "random"
+
+    @property
+    def trimmed(self) -> bool:
+        return self.trim != "none"
 
 
 @dataclass(frozen=True)

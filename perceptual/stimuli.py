@@ -80,6 +80,7 @@ class _TokenJob:
     out_dir: str
     model_path: str | None
     head: str
+    degrade: str = ""
 
 
 def _worker_init() -> None:
@@ -114,6 +115,7 @@ def _render_token(job: _TokenJob) -> dict[str, dict[str, Any]]:
         media=media,
         model_path=Path(job.model_path) if job.model_path else None,
         head=job.head,
+        degrade=job.degrade,
     )
     frames_by_condition: dict[str, np.ndarray] = {}
     audio_by_seed: dict[tuple[float, int], np.ndarray] = {}
@@ -183,6 +185,7 @@ def build_stimuli(
     model: str | Path | None = None,
     head: str | None = None,
     jobs: int | None = None,
+    degrade: str | None = None,
 ) -> BuildResult:
     """Build (or complete) the stimulus set of ``protocol`` in ``out_dir``.
 
@@ -196,6 +199,9 @@ def build_stimuli(
         Override the protocol's ``[model] path`` and ``[head] name``.
     jobs : int, optional
         Worker processes (default: the number of cores; 1 renders in this process).
+    degrade : str, optional
+        Render the synthetic conditions from a deliberately broken parameter track
+        (:mod:`perceptual.degrade`; diagnostics only, recorded in the manifest).
 
     Returns
     -------
@@ -216,7 +222,14 @@ def build_stimuli(
         protocol = load_protocol(protocol)
     root = Path(out_dir)
     previous_state = _check_folder(root, protocol)
-    plan = plan_build(protocol, model=model, head=head)
+    if degrade:
+        from perceptual.degrade import DEGRADATIONS
+
+        if degrade not in DEGRADATIONS:
+            raise StimulusError(
+                f"unknown degradation {degrade!r}; expected one of {', '.join(DEGRADATIONS)}"
+            )
+    plan = plan_build(protocol, model=model, head=head, degrade=degrade or "")
     model_path = None
     if protocol.needs_model:
         model_path = str(
@@ -287,6 +300,7 @@ def build_stimuli(
             out_dir=str(root),
             model_path=model_path,
             head=plan.head,
+            degrade=degrade or "",
         )
         for tid, clips in sorted(todo.items())
     ]
@@ -341,10 +355,21 @@ def build_stimuli(
             "source": str(clip.token.video.name),
             "source_start_s": clip.token.start_s,
             "source_end_s": clip.token.end_s,
+            "take": clip.token.take,
             "lead_frames": tp.lead_frames,
             "token_frames": tp.token_frames,
             "lag_frames": tp.lag_frames,
         }
+        if clip.token.speech_start_s is not None:  # trimmed: where the speech is
+            row["speech_start_s"] = clip.token.speech_start_s
+            row["speech_end_s"] = clip.token.speech_end_s
+            row["take_snr_db"] = clip.token.snr_db
+            row["speech_onset_in_clip_s"] = round(
+                tp.lead_frames / protocol.output.fps
+                + clip.token.speech_start_s
+                - (clip.token.start_s or 0.0),
+                6,
+            )
         row.update(sorted(notes.get(clip.id, {}).items()))
         rows.append(row)
     per_label: dict[str, int] = {}
@@ -355,6 +380,7 @@ def build_stimuli(
         "model_sha256": plan.model_sha256,
         "head": plan.head,
         "head_sha256": plan.head_sha256,
+        **({"degrade": degrade} if degrade else {}),
         "seeds": {
             "protocol": protocol.seed,
             "noise": "sha256('avhead-noise|seed|token|snr')[:8] per (token, SNR), see noise_seed",
@@ -375,6 +401,18 @@ def build_stimuli(
             "max_peak_dbfs": plan.max_peak_dbfs,
             "training_check": plan.training_origin or "no model used",
             "dropped_training_tokens": plan.dropped_training_tokens,
+            "takes_per_label": dict(plan.takes),
+            "token_choice": protocol.tokens.choose if protocol.tokens else "random",
+            "trim": (
+                {
+                    "method": protocol.tokens.trim,
+                    "before_s": protocol.tokens.trim_before_s,
+                    "after_s": protocol.tokens.trim_after_s,
+                    "length_s": protocol.tokens.trim_length_s,
+                }
+                if protocol.tokens is not None and protocol.tokens.trimmed
+                else None
+            ),
             "noise": {
                 "type": protocol.noise.type,
                 "snr_reference": protocol.noise.snr_reference,

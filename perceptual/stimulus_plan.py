@@ -127,6 +127,8 @@ class BuildPlan:
         Where the training-utterance list came from (empty when none).
     dropped_training_tokens : int, optional
         Tokens dropped because their utterance was used in training.
+    takes : tuple of (str, int), optional
+        Per label, the takes available after the training check.
     """
 
     protocol: Protocol
@@ -140,6 +142,7 @@ class BuildPlan:
     head_sha256: str = ""
     training_origin: str = ""
     dropped_training_tokens: int = 0
+    takes: tuple[tuple[str, int], ...] = ()  # (label, takes available) after the training check
 
     @property
     def n_main(self) -> int:
@@ -240,6 +243,7 @@ def plan_build(
     *,
     model: str | Path | None = None,
     head: str | None = None,
+    degrade: str = "",
 ) -> BuildPlan:
     """Plan a stimulus set: tokens, clip ids, seeds, levels and the common gain.
 
@@ -250,6 +254,9 @@ def plan_build(
         Overrides ``[model] path`` of the protocol.
     head : str, optional
         Overrides ``[head] name``.
+    degrade : str
+        A deliberately broken synthesis (:mod:`perceptual.degrade`): part of the synthetic
+        clips' ids.
 
     Returns
     -------
@@ -263,7 +270,12 @@ def plan_build(
         used, the synthesis dependencies or head are unavailable, or the tokens fall short.
     """
     from perceptual.noise import long_term_spectrum, noise_seed
-    from perceptual.tokens import load_token_audio, select_per_label, tokens_from_protocol
+    from perceptual.tokens import (
+        count_takes,
+        load_token_audio,
+        select_per_label,
+        tokens_from_protocol,
+    )
 
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
@@ -313,6 +325,7 @@ def plan_build(
         labels=protocol.response.labels,
         max_per_label=spec.max_per_label if spec is not None else 0,
         seed=protocol.seed,
+        choose=spec.choose if spec is not None else "random",
     )
     practice = _pick_practice(protocol, spare, main)
 
@@ -343,6 +356,9 @@ def plan_build(
         # the tracked parameters come from [tokens] corpus or the model's corpus
         "synthetic_true": f"{head_sha}|{model_sha}|{_corpus_digest(protocol)}",
     }
+    if degrade:
+        for cond in ("synthetic_audio", "synthetic_true"):
+            fingerprints[cond] += f"|degrade={degrade}"
     from avhead import __version__
 
     # the avhead version is an input too: another version may render other pixels
@@ -418,4 +434,5 @@ def plan_build(
         head_sha256=head_sha,
         training_origin=training.origin if training is not None else "",
         dropped_training_tokens=n_before - len(all_tokens),
+        takes=tuple(count_takes(all_tokens, protocol.response.labels).items()),
     )

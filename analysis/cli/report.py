@@ -123,6 +123,12 @@ def _add_responses(actions) -> None:
         action="store_false",
         help="plain BCa intervals, without the small-sample expansion (see docs/analysis.md)",
     )
+    parser.add_argument(
+        "--banner",
+        metavar="TEXT",
+        help="head the page, every table caption and figure with TEXT (e.g. 'MODEL OBSERVER' "
+        "for simulated participants answering from the model observer's posteriors)",
+    )
     parser.set_defaults(func=run_responses)
 
 
@@ -219,10 +225,13 @@ def run_responses(args: argparse.Namespace) -> int:
         n_boot=args.boot,
         engine=args.psychometric_engine,
     )
-    out = write_response_report(analysis, args.output, input_path=args.responses)
+    banner = getattr(args, "banner", None)
+    out = write_response_report(analysis, args.output, input_path=args.responses, banner=banner)
     table = analysis.scores["syllable"].table1()
+    prefix = f"{banner}: " if banner else ""
+    n_p, n_t = len(responses.participants), len(responses.trials)
     who = "SIMULATED participants" if responses.simulated else "participants"
-    print(f"Table 1 ({len(responses.participants)} {who}, {len(responses.trials)} trials)")
+    print(f"{prefix}Table 1 ({n_p} {who}, {n_t} trials)")
     print(f"{'SNR':>10} {'C_A':>7} {'C_N':>7} {'C_S':>7} {'C_V':>7}")
     for snr, row in table.iterrows():
         cells = " ".join(f"{row[c]:7.4f}" for c in ("C_A", "C_N", "C_S", "C_V"))

@@ -40,7 +40,7 @@ from avhead.hmm.baum_welch import mixture_posteriors
 from avhead.hmm.emissions import LOG_2PI, Frame, GaussianEmissions, QuadraticForms
 from avhead.hmm.forward_backward import forward_backward, viterbi
 from avhead.hmm.params import HMMParams
-from avhead.validation import check_int, check_number
+from avhead.validation import check_int
 
 __all__ = [
     "invert_visual",
@@ -392,9 +392,10 @@ def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
     -------
     ndarray, shape (n_frames, n_visual)
     """
-    from scipy.ndimage import gaussian_filter1d
-
-    check_number("smoothing", sigma, minimum=0)
+    if isinstance(sigma, bool) or not isinstance(sigma, int | float | np.number):
+        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise ConfigError(f"smoothing must be a number of frames >= 0, got {sigma!r}")
     o_v = np.asarray(o_v, dtype=np.float64)
     if o_v.ndim != 2 or o_v.shape[0] == 0:
         raise ConfigError(
@@ -402,4 +403,6 @@ def smooth_trajectory(o_v, *, sigma: float) -> np.ndarray:
         )
     if sigma == 0:
         return o_v.copy()
+    from scipy.ndimage import gaussian_filter1d  # only when smoothing: 0.2 s to import
+
     return gaussian_filter1d(o_v, float(sigma), axis=0, mode="nearest")

@@ -8,11 +8,41 @@ import sys
 from typing import Any
 
 from avhead.errors import ConfigError
+from perceptual.qt_messages import route_qt_messages
 from perceptual.store import ResponseStore
 
-__all__ = ["run", "ensure_application", "check_display"]
+__all__ = ["run", "ensure_application", "check_display", "FIRST_SCREEN_ENV"]
 
 _log = logging.getLogger(__name__)
+
+#: Set to a PNG file name, ``avhead experiment run`` saves its first painted screen there,
+#: prints ``first screen painted: FILE`` on stderr and quits: how the start-up benchmark
+#: (``benchmarks/bench_commands.py``) knows when the participant would see the window.
+FIRST_SCREEN_ENV = "AVHEAD_FIRST_SCREEN"
+
+
+def _quit_after_first_paint(app, window, png: str) -> None:
+    """Once ``window`` has been painted (its first paint event handled), save what it shows to
+    ``png``, say so on stderr and quit the event loop."""
+    from PySide6.QtCore import QEvent, QObject, QTimer
+
+    class _FirstPaint(QObject):
+        done = False
+
+        def eventFilter(self, obj, event):  # Qt's name
+            if event.type() == QEvent.Type.Paint and not self.done:
+                self.done = True
+                QTimer.singleShot(0, finish)  # after this paint event has been handled
+            return False
+
+    def finish() -> None:
+        window.grab().save(png)
+        print(f"first screen painted: {png}", file=sys.stderr, flush=True)
+        app.quit()
+
+    watcher = _FirstPaint(window)
+    window.installEventFilter(watcher)
+    window._first_paint_watcher = watcher  # kept alive with the window
 
 
 def check_display() -> None:
@@ -33,6 +63,7 @@ def ensure_application():
 
     app = QApplication.instance()
     if app is None:
+        route_qt_messages()
         app = QApplication([sys.argv[0] if sys.argv else "avhead"])
         app.setApplicationName("avhead experiment")
     return app
@@ -50,8 +81,15 @@ def run(
     experimenter_screen: bool = True,
     size: tuple[int, int] = (1280, 720),
     resume_hint: str = "",
+    audio_device: Any = None,
+    silent: bool = False,
+    meter: Any = None,
 ) -> int:
-    """Show the window and run until it is closed; returns Qt's exit code."""
+    """Show the window and run until it is closed.
+
+    Returns 0 when the session was completed (or never started), 3 when it was interrupted
+    (Quit, or the window closed): then the exact resume command is printed on stderr.
+    """
     app = ensure_application()
     from perceptual.gui.window import ExperimentWindow
 
@@ -64,16 +102,34 @@ def run(
         timing=timing,
         experimenter_screen=experimenter_screen,
         resume_hint=resume_hint,
+        audio_device=audio_device,
+        silent=silent,
+        meter=meter,
     )
     window.resize(*size)
+    first_screen = os.environ.get(FIRST_SCREEN_ENV)
+    if first_screen:
+        _quit_after_first_paint(app, window, first_screen)
     if fullscreen:
         window.showFullScreen()
     else:
         window.show()
+    window.raise_()
+    window.activateWindow()  # keyboard focus from the start (also without a window manager)
     code = app.exec()
-    if window.session is not None:
-        done, total = window.session.progress()
-        _log.info(
-            "participant %s: %d of %d trials answered", window.session.participant, done, total
-        )
+    session = window.session
+    if session is not None:
+        done, total = session.progress()
+        _log.info("participant %s: %d of %d trials answered", session.participant, done, total)
+        if meter is not None:
+            summary = meter.summary()
+            store.set_presentation(session.session_id, "monitor_sync", summary)
+            _log.info("measured through the monitor: %s", summary)
+        if not session.finished:
+            print(
+                f"avhead: session of {session.participant} interrupted after {done} of {total} "
+                f"trials; resume it with:\n  {window.resume_command()}",
+                file=sys.stderr,
+            )
+            return 3
     return int(code)
