@@ -232,9 +232,9 @@ def test_smoothing_a_trajectory(rng):
 @pytest.mark.parametrize(
     ("x", "sigma", "match"),
     [
-        (np.zeros((5, 2)), -1.0, "smoothing must be a number >= 0, got -1.0"),
-        (np.zeros((5, 2)), float("nan"), "smoothing must be a number >= 0"),
-        (np.zeros((5, 2)), "2", "smoothing must be a number >= 0, got '2'"),
+        (np.zeros((5, 2)), -1.0, "smoothing must be a number of frames >= 0, got -1.0"),
+        (np.zeros((5, 2)), float("nan"), "smoothing must be a number of frames >= 0"),
+        (np.zeros((5, 2)), "2", "smoothing must be a number of frames >= 0, got '2'"),
         (np.zeros((5, 2)), True, "smoothing must be a number"),
         (np.zeros(5), 1.0, r"expected visual trajectories of shape \(n_frames >= 1, n_visual\)"),
         (np.zeros((0, 2)), 1.0, "expected visual trajectories"),
