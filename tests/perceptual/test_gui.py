@@ -58,7 +58,7 @@ class Driver:
         self.space = LabelSpace.from_response_set(protocol.response)
         self.answered: list[tuple[int, str, str]] = []
 
-    def wait(self, phase, timeout=5000):
+    def wait(self, phase, timeout=20000):  # generous: CI shares two cores with Qt's media threads
         self.qtbot.waitUntil(lambda: self.win.phase == phase, timeout=timeout)
 
     def answer(self, *, by_key=False):

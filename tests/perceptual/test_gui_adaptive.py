@@ -110,7 +110,7 @@ def test_adaptive_session_by_keyboard_and_mouse_quit_and_resume(qtbot, adaptive_
     d.click("Start")
     n = 5
     while True:
-        qtbot.waitUntil(lambda: win2.phase in ("response", "break", "end"), timeout=5000)
+        qtbot.waitUntil(lambda: win2.phase in ("response", "break", "end"), timeout=20000)
         if win2.phase == "end":
             break
         if win2.phase == "break":

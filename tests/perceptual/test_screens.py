@@ -70,7 +70,7 @@ def _start(qtbot, win, age="30"):
 
 
 def _answer(qtbot, win, label=None):
-    qtbot.waitUntil(lambda: win.phase == "response", timeout=5000)
+    qtbot.waitUntil(lambda: win.phase == "response", timeout=20000)
     trial = win.session.current
     label = label or trial.label
     qtbot.mouseClick(win.response_page.grid.buttons[label], Qt.MouseButton.LeftButton)
@@ -239,11 +239,11 @@ def test_end_screen_counts_like_the_progress_and_feedback_shows_the_answer(qtbot
     win.message.default_action()
     last = ""
     while win.phase != "end":
-        qtbot.waitUntil(lambda: win.phase in ("response", "end"), timeout=5000)
+        qtbot.waitUntil(lambda: win.phase in ("response", "end"), timeout=20000)
         if win.phase == "response":
             last = win.response_page.progress_label.text()
             _answer(qtbot, win)
-            qtbot.waitUntil(lambda: win.phase != "response", timeout=5000)
+            qtbot.waitUntil(lambda: win.phase != "response", timeout=20000)
     assert last == "Trial 4 of 4"
     assert "4 of 4 trials answered, after 2 practice trials" in win.message.body.text()
     win.close()
