@@ -39,7 +39,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -408,8 +408,6 @@ def build_corpus(
     BuildReport
         What the run did (see :meth:`BuildReport.summary`).
     """
-    from avhead._progress import progress
-
     tic = time.perf_counter()
     check_sources(sources)
     split = split if split is not None else SplitSpec()
@@ -420,61 +418,18 @@ def build_corpus(
     if sample_rate is not None:
         check_int("sample_rate", sample_rate, minimum=1000)
     root = Path(root)
-    if root.exists() and not root.is_dir():
-        raise CorpusError(f"output {root} exists and is not a folder")
-    created = not root.exists()
-    resuming = (root / MANIFEST_NAME).is_file()
-    if root.is_dir() and not resuming and any(root.iterdir()):
-        raise CorpusError(
-            f"output folder {root} is not empty and holds no corpus ({MANIFEST_NAME}): "
-            "choose a new or empty folder"
-        )
+    created, resuming = _output_folder(root)
     if tracker is None:
         tracker, tracker_config = _default_tracker(visual_names, tracker_config)
-    if isinstance(person, str) and person != "auto":
-        raise ConfigError(f"person must be 'auto', None or a person model, got {person!r}")
-    if person_clip is not None and person != "auto":
-        raise ConfigError("person_clip names the reference clip of person='auto' only")
-    if person_clip is not None and person_clip not in {s.id for s in sources}:
-        raise CorpusError(f"person clip {person_clip!r} is not among the {len(sources)} clips")
-    if person is None:
-        person_record: dict[str, Any] | None = None
-    elif isinstance(person, str):
-        person_record = {"mode": "auto", "clip": person_clip}
-    else:
-        person_record = {"mode": "given", "source": str(getattr(person, "source", ""))}
-    settings = {
-        **(description or {}),
-        "tracker": {"function": _tracker_name(tracker), "config": _config_record(tracker_config)},
-        "person": person_record,
-        "sample_rate": sample_rate,
-    }
-    try:
-        settings = json.loads(json.dumps(settings, allow_nan=False))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"the corpus description must hold JSON values only ({exc})") from exc
-
-    existing_fps = None
-    stored_person: dict[str, Any] = {}
-    done: set[str] = set()
-    previous_failed: dict[str, dict[str, str]] = {}
-    if resuming:
-        from avhead.corpus.format import Corpus
-
-        corpus = Corpus.open(root)
-        _check_resumable(root, corpus.meta.get("source", {}), settings)
-        stored_person = corpus.meta.get("source", {}).get("person") or {}
-        existing_fps = corpus.fps
-        done = {u.id for u in corpus.utterances if _readable(u)}
-        previous_failed = {
-            f["id"]: {"source": f.get("source", ""), "error": f.get("error", "")}
-            for f in corpus.meta.get("failed", [])
-            if isinstance(f, dict) and "id" in f
-        }
-    todo = [s for s in sources if s.id not in done]
+    settings = _settings(
+        description, tracker, tracker_config, _person_record(person, person_clip, sources)
+    )
+    settings["sample_rate"] = sample_rate
+    previous = _Previous.read(root, settings) if resuming else _Previous()
+    todo = [s for s in sources if s.id not in previous.done]
     failed: dict[str, dict[str, str]] = {}
     rates = _probe_rates(todo, failed)
-    fps = _common_fps(rates, existing_fps)
+    fps = _common_fps(rates, previous.fps)
     if fps is None:
         raise CorpusError(
             f"none of the {len(todo)} clips could be opened: "
@@ -486,12 +441,12 @@ def build_corpus(
     person_model = None if isinstance(person, str) else person
     if person == "auto" and runnable:
         # a continued build re-makes the person model of the clip it was first made from
-        clip = person_clip or stored_person.get("reference")
+        clip = person_clip or previous.person.get("reference")
         person_model, reference = _derive_person(sources, clip, tracker, tracker_config)
         settings["person"]["reference"] = reference
         _log.info("person model from clip %s (saved as %s)", reference, PERSON_FILE)
-    elif "reference" in stored_person:
-        settings["person"]["reference"] = stored_person["reference"]
+    elif "reference" in previous.person:
+        settings["person"]["reference"] = previous.person["reference"]
     writer = CorpusWriter(
         root,
         fps=fps,
@@ -501,8 +456,8 @@ def build_corpus(
     )
     known = {s.id for s in sources}
     # over every input clip (built or not) and every utterance already in the corpus
-    assigned = split.assign_all(known | done)
-    stale = sorted(done - known)
+    assigned = split.assign_all(known | previous.done)
+    stale = sorted(previous.done - known)
     if stale:
         _log.warning(
             "%d utterance(s) of %s are not among the inputs and are kept: %s",
@@ -510,13 +465,10 @@ def build_corpus(
             root,
             ", ".join(stale[:5]),
         )
-    failed_record = {k: v for k, v in previous_failed.items() if k in known and k not in rates}
-    failed_record.update(failed)
-
-    def record_failures() -> None:
-        writer.update_meta(failed=[{"id": k, **failed_record[k]} for k in sorted(failed_record)])
-
-    record_failures()
+    # earlier failures of clips that are inputs again and cannot be read now, and today's
+    kept = {k: v for k, v in previous.failed.items() if k in known and k not in rates}
+    failures = _Failures(writer, {**kept, **failed})
+    failures.save()
     if person_model is not None and hasattr(person_model, "save"):
         person_model.save(root / PERSON_FILE)
     n_workers = min(jobs, max(1, len(runnable)))
@@ -526,7 +478,7 @@ def build_corpus(
         "%s: %d clips to track (%d already done, %d unreadable) with %d job(s)",
         root,
         len(runnable),
-        len(done),
+        len(previous.done),
         len(failed),
         n_workers,
     )
@@ -538,19 +490,142 @@ def build_corpus(
         "visual_names": tuple(visual_names),
         "person": person_model,
     }
+    tracked = _track(
+        runnable, kwargs, writer, failures, assigned, max_lost, client, n_workers, root
+    )
+    if not writer.ids:
+        _remove_empty(root, created=created, resuming=resuming)
+        raise CorpusError(
+            f"no utterance could be built into {root}: every clip failed ("
+            + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failures.record.items())[:3])
+            + ")"
+        )
+    counts = _apply_splits(writer, assigned, max_lost)
+    _warn_empty_test(split, counts, assigned, known, failures.record, root)
+    writer.update_meta(split={**split.describe(), "max_lost": max_lost, "counts": counts})
+    n_lost = n_total = 0
+    for utt_id in writer.ids:
+        entry = writer.entry(utt_id)
+        n_total += entry["n_frames"]
+        n_lost += entry.get("info", {}).get("n_lost", 0)
+    return BuildReport(
+        root=root,
+        n_utterances=len(writer.ids),
+        n_new=tracked.n_new,
+        n_skipped=len(previous.done),
+        failed={k: v["error"] for k, v in failures.record.items()},
+        counts=counts,
+        elapsed_s=time.perf_counter() - tic,
+        n_new_frames=tracked.n_new_frames,
+        lost_fraction=n_lost / n_total if n_total else math.nan,
+        jobs=tracked.n_workers,
+    )
+
+
+def _output_folder(root: Path) -> tuple[bool, bool]:
+    """(created, resuming) for the corpus folder ``root``; refuses a folder of other things."""
+    if root.exists() and not root.is_dir():
+        raise CorpusError(f"output {root} exists and is not a folder")
+    created = not root.exists()
+    resuming = (root / MANIFEST_NAME).is_file()
+    if root.is_dir() and not resuming and any(root.iterdir()):
+        raise CorpusError(
+            f"output folder {root} is not empty and holds no corpus ({MANIFEST_NAME}): "
+            "choose a new or empty folder"
+        )
+    return created, resuming
+
+
+def _person_record(person, person_clip, sources) -> dict[str, Any] | None:
+    """The manifest's record of the person model (checked against the arguments)."""
+    if isinstance(person, str) and person != "auto":
+        raise ConfigError(f"person must be 'auto', None or a person model, got {person!r}")
+    if person_clip is not None and person != "auto":
+        raise ConfigError("person_clip names the reference clip of person='auto' only")
+    if person_clip is not None and person_clip not in {s.id for s in sources}:
+        raise CorpusError(f"person clip {person_clip!r} is not among the {len(sources)} clips")
+    if person is None:
+        return None
+    if isinstance(person, str):
+        return {"mode": "auto", "clip": person_clip}
+    return {"mode": "given", "source": str(getattr(person, "source", ""))}
+
+
+def _settings(description, tracker, tracker_config, person_record) -> dict[str, Any]:
+    """The build settings a continued build must share (the manifest's ``source``)."""
+    settings = {
+        **(description or {}),
+        "tracker": {"function": _tracker_name(tracker), "config": _config_record(tracker_config)},
+        "person": person_record,
+    }
+    try:
+        return json.loads(json.dumps(settings, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"the corpus description must hold JSON values only ({exc})") from exc
+
+
+@dataclass
+class _Previous:
+    """What an interrupted or finished build left: its fps, person, utterances and failures."""
+
+    fps: float | None = None
+    person: dict[str, Any] = field(default_factory=dict)
+    done: set[str] = field(default_factory=set)
+    failed: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @classmethod
+    def read(cls, root: Path, settings: dict[str, Any]) -> _Previous:
+        from avhead.corpus.format import Corpus
+
+        corpus = Corpus.open(root)
+        _check_resumable(root, corpus.meta.get("source", {}), settings)
+        return cls(
+            fps=corpus.fps,
+            person=corpus.meta.get("source", {}).get("person") or {},
+            done={u.id for u in corpus.utterances if _readable(u)},
+            failed={
+                f["id"]: {"source": f.get("source", ""), "error": f.get("error", "")}
+                for f in corpus.meta.get("failed", [])
+                if isinstance(f, dict) and "id" in f
+            },
+        )
+
+
+@dataclass
+class _Failures:
+    """The clips that failed, kept in the manifest as the build goes."""
+
+    writer: CorpusWriter
+    record: dict[str, dict[str, str]]
+
+    def save(self) -> None:
+        self.writer.update_meta(failed=[{"id": k, **self.record[k]} for k in sorted(self.record)])
+
+
+@dataclass(frozen=True)
+class _Tracked:
+    n_new: int
+    n_new_frames: int
+    n_workers: int
+
+
+def _track(runnable, kwargs, writer, failures, assigned, max_lost, client, n_workers, root):
+    """Track ``runnable`` (in this process, a local pool or on a cluster), storing each clip
+    as its result arrives; returns what was done."""
+    from avhead._progress import progress
+
     by_id = {s.id: s for s in runnable}
-    n_new = n_new_frames = 0
+    counts = {"n_new": 0, "n_new_frames": 0}
     bar = progress(total=len(runnable), desc="tracking", unit="clip")
 
     def handle(out: dict[str, Any]) -> None:
-        nonlocal n_new, n_new_frames
         source = by_id[out["id"]]
         changed = True
         if out["ok"]:
             _store(writer, source, out, assigned[source.id], max_lost)
-            changed = failed_record.pop(source.id, None) is not None
-            n_new += 1
-            n_new_frames += out["n_frames"]
+            changed = failures.record.pop(source.id, None) is not None
+            counts["n_new"] += 1
+            counts["n_new_frames"] += out["n_frames"]
             _log.debug(
                 "%s: %d frames, %d lost, %.2f s",
                 source.id,
@@ -559,12 +634,12 @@ def build_corpus(
                 out["seconds"],
             )
         else:
-            failed_record[source.id] = {"source": str(source.path), "error": out["error"]}
+            failures.record[source.id] = {"source": str(source.path), "error": out["error"]}
             _log.warning("skipping %s: %s", source.path, out["error"])
         if changed or writer.flush_interval_s <= 0:
-            record_failures()
+            failures.save()
         bar.update(1)
-        bar.set_postfix(failed=len(failed_record), refresh=False)
+        bar.set_postfix(failed=len(failures.record), refresh=False)
 
     try:
         if client is not None:
@@ -580,45 +655,29 @@ def build_corpus(
         bar.close()
         if writer.pending:  # what arrived since the last manifest rewrite (also after ^C)
             writer.flush()
-    if not writer.ids:
-        if not resuming:  # leave no empty corpus behind
-            (root / MANIFEST_NAME).unlink(missing_ok=True)
-            (root / PERSON_FILE).unlink(missing_ok=True)
-            if created and not any(root.iterdir()):
-                root.rmdir()
-        raise CorpusError(
-            f"no utterance could be built into {root}: every clip failed ("
-            + "; ".join(f"{k}: {v['error']}" for k, v in sorted(failed_record.items())[:3])
-            + ")"
-        )
-    counts = _apply_splits(writer, assigned, max_lost)
+    return _Tracked(counts["n_new"], counts["n_new_frames"], n_workers)
+
+
+def _remove_empty(root: Path, *, created: bool, resuming: bool) -> None:
+    """Leave no empty corpus behind a build in which every clip failed."""
+    if resuming:
+        return
+    (root / MANIFEST_NAME).unlink(missing_ok=True)
+    (root / PERSON_FILE).unlink(missing_ok=True)
+    if created and not any(root.iterdir()):
+        root.rmdir()
+
+
+def _warn_empty_test(split, counts, assigned, known, failed, root) -> None:
     wants_test = split.test_ids is not None or split.test_fraction > 0
     if wants_test and not counts.get("test") and any(assigned.get(k) == "test" for k in known):
-        lost_test = sorted(k for k in failed_record if assigned.get(k) == "test")
+        lost_test = sorted(k for k in failed if assigned.get(k) == "test")
         _log.warning(
             "the test split of %s is empty: its clip(s) %s failed; train on it only with care "
             "(no held-out utterance to evaluate on)",
             root,
             ", ".join(lost_test[:5]) or "(none built)",
         )
-    writer.update_meta(split={**split.describe(), "max_lost": max_lost, "counts": counts})
-    n_lost = n_total = 0
-    for utt_id in writer.ids:
-        entry = writer.entry(utt_id)
-        n_total += entry["n_frames"]
-        n_lost += entry.get("info", {}).get("n_lost", 0)
-    return BuildReport(
-        root=root,
-        n_utterances=len(writer.ids),
-        n_new=n_new,
-        n_skipped=len(done),
-        failed={k: v["error"] for k, v in failed_record.items()},
-        counts=counts,
-        elapsed_s=time.perf_counter() - tic,
-        n_new_frames=n_new_frames,
-        lost_fraction=n_lost / n_total if n_total else math.nan,
-        jobs=n_workers,
-    )
 
 
 def _run_pool(
