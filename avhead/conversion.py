@@ -9,11 +9,11 @@ one option group (:func:`avhead.cli.options.add_conversion_options`).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 
 from avhead.errors import ConfigError
+from avhead.validation import check_int, check_number, check_option
 
 __all__ = ["Conversion", "METHODS", "INIT_METHODS"]
 
@@ -52,19 +52,12 @@ class Conversion:
     smoothing: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.init not in INIT_METHODS:
-            raise ConfigError(f"init must be one of {INIT_METHODS}, got {self.init!r}")
-        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int) or self.n_iter < 1:
-            raise ConfigError(f"n_iter must be an integer >= 1, got {self.n_iter!r}")
-        for name, what in (("tol", "a finite number"), ("smoothing", "a number of frames")):
-            value = getattr(self, name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"{name} must be {what} >= 0, got {value!r}")
-        if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
-            raise ConfigError(f"random_state must be an integer, got {self.random_state!r}")
+        check_option("method", self.method, METHODS)
+        check_option("init", self.init, INIT_METHODS)
+        check_int("n_iter", self.n_iter, minimum=1)
+        check_number("tol", self.tol, minimum=0)
+        check_number("smoothing (frames)", self.smoothing, minimum=0)
+        check_int("random_state", self.random_state)
 
     def to_dict(self) -> dict:
         """JSON-compatible form (for baselines, manifests and results)."""

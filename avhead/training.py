@@ -22,6 +22,7 @@ from avhead.errors import ConfigError, CorpusError
 from avhead.features import FeatureConfig, Standardization, audio_features
 from avhead.hmm import AVHMM
 from avhead.model import SpeechModel
+from avhead.validation import check_int, check_number, check_option
 
 __all__ = [
     "TrainingSettings",
@@ -79,25 +80,12 @@ class TrainingSettings:
 
     def __post_init__(self) -> None:
         for name in ("n_states", "n_mixtures", "n_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.covariance not in ("full", "diag"):
-            raise ConfigError(f"covariance must be 'full' or 'diag', got {self.covariance!r}")
-        for name, low_open in (
-            ("tol", False),
-            ("covariance_floor", True),
-            ("transition_floor", False),
-        ):
-            value = getattr(self, name)
-            number = isinstance(value, int | float) and not isinstance(value, bool)
-            if not number or not np.isfinite(value) or value < 0 or (low_open and value == 0):
-                bound = "a positive number" if low_open else "a finite number >= 0"
-                raise ConfigError(f"{name} must be {bound}, got {value!r}")
-        if self.transition_floor >= 1:
-            raise ConfigError(f"transition_floor must be < 1, got {self.transition_floor!r}")
-        if isinstance(self.random_state, bool) or not isinstance(self.random_state, int):
-            raise ConfigError(f"random_state must be an integer, got {self.random_state!r}")
+            check_int(name, getattr(self, name), minimum=1)
+        check_option("covariance", self.covariance, ("full", "diag"))
+        check_number("tol", self.tol, minimum=0)
+        check_number("covariance_floor", self.covariance_floor, above=0)
+        check_number("transition_floor", self.transition_floor, minimum=0, below=1)
+        check_int("random_state", self.random_state)
 
     def to_dict(self) -> dict:
         """JSON-compatible form (stored in the model's metadata)."""

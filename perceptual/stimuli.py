@@ -214,10 +214,6 @@ def build_stimuli(
         If ``out_dir`` is not a folder or holds something else, or planning fails (see
         :func:`perceptual.stimulus_plan.plan_build`).
     """
-    from avhead import __version__
-    from avhead._atomic import atomic_write_text
-    from avhead._progress import progress
-
     if not isinstance(protocol, Protocol):
         protocol = load_protocol(protocol)
     root = Path(out_dir)
@@ -235,17 +231,76 @@ def build_stimuli(
         model_path = str(
             Path(model) if model is not None else protocol.resolve_path(protocol.model.path)
         )
-    clips_dir = root / CLIPS_DIR
-    clips_dir.mkdir(parents=True, exist_ok=True)
     # the time the set was first built (or SOURCE_DATE_EPOCH): a re-run writes the same manifest
     created = _created(previous_state, protocol)
-    atomic_write_text(
-        root / BUILD_STATE,
-        json.dumps(
-            {"protocol": protocol.name, "protocol_sha256": protocol.sha256, "created": created}
+    (root / CLIPS_DIR).mkdir(parents=True, exist_ok=True)
+    _write_state(root, protocol, created)
+    notes = _prepare_folder(root, plan)
+    todo: dict[str, list[ClipPlan]] = {}
+    for clip in plan.clips:
+        if not (root / clip.file).is_file():
+            todo.setdefault(clip.token.id, []).append(clip)
+    n_todo = sum(len(v) for v in todo.values())
+    n_skip = len(plan.clips) - n_todo
+    if n_skip:
+        _log.info("%d of %d clips already built: skipped", n_skip, len(plan.clips))
+    tplans = {tp.token.id: tp for tp in plan.tokens}
+    job_list = [
+        _TokenJob(
+            protocol_path=str(protocol.path) if protocol.path else None,
+            protocol_text=protocol.text,
+            protocol_sha256=protocol.sha256,
+            tplan=tplans[tid],
+            clips=tuple(sorted(clips, key=lambda c: (c.condition, c.snr_db, c.id))),
+            spectrum=plan.spectrum,
+            gain_db=plan.gain_db,
+            out_dir=str(root),
+            model_path=model_path,
+            head=plan.head,
+            degrade=degrade or "",
         )
-        + "\n",
+        for tid, clips in sorted(todo.items())
+    ]
+    notes = {k: v for k, v in notes.items() if (root / f"{CLIPS_DIR}/{k}.mp4").is_file()}
+    _save_notes(root, notes)
+    _render(job_list, jobs or os.cpu_count() or 1, root, notes, n_todo)
+
+    ref = _write_reference_noise(plan, root)
+    rows = [
+        _manifest_row(root, clip, tplans[clip.token.id], plan, protocol, notes.get(clip.id, {}))
+        for clip in plan.clips
+    ]
+    header = _manifest_header(plan, protocol, degrade=degrade, created=created, reference=ref)
+    StimulusSetWriter(root, header).write(rows)
+    _write_state(root, protocol, created, complete=True)
+    with contextlib.suppress(FileNotFoundError):
+        (root / BUILD_NOTES).unlink()
+    return BuildResult(
+        root=root,
+        n_clips=len(plan.clips),
+        n_rendered=n_todo,
+        n_skipped=n_skip,
+        gain_db=plan.gain_db,
     )
+
+
+def _write_state(root: Path, protocol: Protocol, created: str, *, complete: bool = False) -> None:
+    """The build state beside the clips: which protocol, since when, and whether finished."""
+    from avhead._atomic import atomic_write_text
+
+    state = {"protocol": protocol.name, "protocol_sha256": protocol.sha256, "created": created}
+    if complete:
+        state["complete"] = True
+    atomic_write_text(root / BUILD_STATE, json.dumps(state) + "\n")
+
+
+def _prepare_folder(root: Path, plan) -> dict[str, dict[str, Any]]:
+    """Clear what does not belong to ``plan`` and return the notes of the clips kept.
+
+    Left-overs of a killed build and clips of an earlier plan go; a clip whose bytes changed
+    since the last manifest is rendered again; the manifest goes until the set is complete.
+    """
+    clips_dir = root / CLIPS_DIR
     planned = {c.id for c in plan.clips}
     for stale in sorted(clips_dir.iterdir()):
         # left-overs: temporary files of a killed build, clips of an earlier plan
@@ -278,35 +333,13 @@ def build_stimuli(
     for name in (MANIFEST_JSON, MANIFEST_CSV):
         with contextlib.suppress(FileNotFoundError):
             (root / name).unlink()
+    return notes
 
-    todo: dict[str, list[ClipPlan]] = {}
-    for clip in plan.clips:
-        if not (root / clip.file).is_file():
-            todo.setdefault(clip.token.id, []).append(clip)
-    n_todo = sum(len(v) for v in todo.values())
-    n_skip = len(plan.clips) - n_todo
-    if n_skip:
-        _log.info("%d of %d clips already built: skipped", n_skip, len(plan.clips))
-    tplans = {tp.token.id: tp for tp in plan.tokens}
-    job_list = [
-        _TokenJob(
-            protocol_path=str(protocol.path) if protocol.path else None,
-            protocol_text=protocol.text,
-            protocol_sha256=protocol.sha256,
-            tplan=tplans[tid],
-            clips=tuple(sorted(clips, key=lambda c: (c.condition, c.snr_db, c.id))),
-            spectrum=plan.spectrum,
-            gain_db=plan.gain_db,
-            out_dir=str(root),
-            model_path=model_path,
-            head=plan.head,
-            degrade=degrade or "",
-        )
-        for tid, clips in sorted(todo.items())
-    ]
-    jobs = jobs or os.cpu_count() or 1
-    notes = {k: v for k, v in notes.items() if (root / f"{CLIPS_DIR}/{k}.mp4").is_file()}
-    _save_notes(root, notes)
+
+def _render(job_list, jobs: int, root: Path, notes: dict, n_todo: int) -> None:
+    """Render every token's clips (in this process, or in ``jobs`` worker processes)."""
+    from avhead._progress import progress
+
     bar = progress(total=n_todo, desc="rendering clips", unit="clip")
     try:
         if jobs == 1 or len(job_list) <= 1:
@@ -329,53 +362,63 @@ def build_stimuli(
     finally:
         bar.close()
 
-    ref = _write_reference_noise(plan, root)
-    rows = []
-    for clip in plan.clips:
-        path = root / clip.file
-        tp = tplans[clip.token.id]
-        row = {
-            "id": clip.id,
-            "file": clip.file,
-            "sha256": sha256_file(path),
-            "size_bytes": path.stat().st_size,
-            "duration_s": round(tp.n_frames / protocol.output.fps, 6),
-            "n_frames": tp.n_frames,
-            "role": clip.role,
-            "condition": clip.condition,
-            "snr_db": clip.snr_db,
-            "label": clip.token.label,
-            "token": clip.token.id,
-            "measured_snr_db": round(clip.measured_snr_db, 4),
-            "whole_clip_snr_db": round(clip.whole_clip_snr_db, 4),
-            "speech_level_dbfs": round(clip.speech_level_dbfs, 4),
-            "noise_level_dbfs": round(clip.noise_level_dbfs, 4),
-            "gain_db": round(plan.gain_db, 4),
-            "noise_seed": clip.noise_seed,
-            "source": str(clip.token.video.name),
-            "source_start_s": clip.token.start_s,
-            "source_end_s": clip.token.end_s,
-            "take": clip.token.take,
-            "lead_frames": tp.lead_frames,
-            "token_frames": tp.token_frames,
-            "lag_frames": tp.lag_frames,
-        }
-        if clip.token.speech_start_s is not None:  # trimmed: where the speech is
-            row["speech_start_s"] = clip.token.speech_start_s
-            row["speech_end_s"] = clip.token.speech_end_s
-            row["take_snr_db"] = clip.token.snr_db
-            row["speech_onset_in_clip_s"] = round(
-                tp.lead_frames / protocol.output.fps
-                + clip.token.speech_start_s
-                - (clip.token.start_s or 0.0),
-                6,
-            )
-        row.update(sorted(notes.get(clip.id, {}).items()))
-        rows.append(row)
+
+def _manifest_row(
+    root: Path, clip, tp, plan, protocol: Protocol, notes: dict[str, Any]
+) -> dict[str, Any]:
+    """The manifest entry of one rendered clip (with what its worker noted, sorted)."""
+    path = root / clip.file
+    row = {
+        "id": clip.id,
+        "file": clip.file,
+        "sha256": sha256_file(path),
+        "size_bytes": path.stat().st_size,
+        "duration_s": round(tp.n_frames / protocol.output.fps, 6),
+        "n_frames": tp.n_frames,
+        "role": clip.role,
+        "condition": clip.condition,
+        "snr_db": clip.snr_db,
+        "label": clip.token.label,
+        "token": clip.token.id,
+        "measured_snr_db": round(clip.measured_snr_db, 4),
+        "whole_clip_snr_db": round(clip.whole_clip_snr_db, 4),
+        "speech_level_dbfs": round(clip.speech_level_dbfs, 4),
+        "noise_level_dbfs": round(clip.noise_level_dbfs, 4),
+        "gain_db": round(plan.gain_db, 4),
+        "noise_seed": clip.noise_seed,
+        "source": str(clip.token.video.name),
+        "source_start_s": clip.token.start_s,
+        "source_end_s": clip.token.end_s,
+        "take": clip.token.take,
+        "lead_frames": tp.lead_frames,
+        "token_frames": tp.token_frames,
+        "lag_frames": tp.lag_frames,
+    }
+    if clip.token.speech_start_s is not None:  # trimmed: where the speech is
+        row["speech_start_s"] = clip.token.speech_start_s
+        row["speech_end_s"] = clip.token.speech_end_s
+        row["take_snr_db"] = clip.token.snr_db
+        row["speech_onset_in_clip_s"] = round(
+            tp.lead_frames / protocol.output.fps
+            + clip.token.speech_start_s
+            - (clip.token.start_s or 0.0),
+            6,
+        )
+    row.update(sorted(notes.items()))
+    return row
+
+
+def _manifest_header(
+    plan, protocol: Protocol, *, degrade: str | None, created: str, reference
+) -> dict[str, Any]:
+    """The manifest's top-level fields: provenance, seeds and the plan it was built to."""
+    from avhead import __version__
+
     per_label: dict[str, int] = {}
     for tok in {c.token.id: c.token for c in plan.clips if c.role == "main"}.values():
         per_label[tok.label] = per_label.get(tok.label, 0) + 1
-    header = {
+    tokens = protocol.tokens
+    return {
         "protocol": {"name": protocol.name, "sha256": protocol.sha256, "text": protocol.text},
         "model_sha256": plan.model_sha256,
         "head": plan.head,
@@ -389,7 +432,7 @@ def build_stimuli(
         },
         "created": created,
         "avhead_version": __version__,
-        "reference_noise": ref,
+        "reference_noise": reference,
         "plan": {
             "n_main": plan.n_main,
             "n_practice": plan.n_practice,
@@ -402,15 +445,15 @@ def build_stimuli(
             "training_check": plan.training_origin or "no model used",
             "dropped_training_tokens": plan.dropped_training_tokens,
             "takes_per_label": dict(plan.takes),
-            "token_choice": protocol.tokens.choose if protocol.tokens else "random",
+            "token_choice": tokens.choose if tokens else "random",
             "trim": (
                 {
-                    "method": protocol.tokens.trim,
-                    "before_s": protocol.tokens.trim_before_s,
-                    "after_s": protocol.tokens.trim_after_s,
-                    "length_s": protocol.tokens.trim_length_s,
+                    "method": tokens.trim,
+                    "before_s": tokens.trim_before_s,
+                    "after_s": tokens.trim_after_s,
+                    "length_s": tokens.trim_length_s,
                 }
-                if protocol.tokens is not None and protocol.tokens.trimmed
+                if tokens is not None and tokens.trimmed
                 else None
             ),
             "noise": {
@@ -421,28 +464,6 @@ def build_stimuli(
             },
         },
     }
-    StimulusSetWriter(root, header).write(rows)
-    atomic_write_text(
-        root / BUILD_STATE,
-        json.dumps(
-            {
-                "protocol": protocol.name,
-                "protocol_sha256": protocol.sha256,
-                "created": created,
-                "complete": True,
-            }
-        )
-        + "\n",
-    )
-    with contextlib.suppress(FileNotFoundError):
-        (root / BUILD_NOTES).unlink()
-    return BuildResult(
-        root=root,
-        n_clips=len(plan.clips),
-        n_rendered=n_todo,
-        n_skipped=n_skip,
-        gain_db=plan.gain_db,
-    )
 
 
 def _check_folder(root: Path, protocol: Protocol) -> dict[str, Any]:

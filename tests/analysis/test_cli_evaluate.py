@@ -43,7 +43,7 @@ def test_evaluate_smoothed(synthetic_model_file, synthetic_corpus, tmp_path, cap
         ("missing_model", "does not exist"),
         ("other_version", "expected avhead model format version 1, found 7"),
         ("bad_split", "no utterance in split 'dev'"),
-        ("bad_smoothing", "smoothing must be a number of frames >= 0, got -1.0"),
+        ("bad_smoothing", "smoothing (frames) must be a number >= 0, got -1.0"),
     ],
 )
 def test_evaluate_bad_input(

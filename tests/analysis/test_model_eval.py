@@ -128,5 +128,5 @@ def test_evaluate_features_bad_input(synthetic_model, synthetic_corpus):
         evaluate_features(synthetic_model, bad, fps=25.0)
     with pytest.raises(AnalysisError, match="conversion must be a Conversion"):
         evaluate_features(synthetic_model, feats, fps=25.0, conversion={"method": "oracle"})
-    with pytest.raises(ConfigError, match="smoothing must be a number of frames >= 0"):
+    with pytest.raises(ConfigError, match=r"smoothing \(frames\) must be a number >= 0"):
         evaluate_features(synthetic_model, feats, fps=25.0, conversion=Conversion(smoothing=-1.0))

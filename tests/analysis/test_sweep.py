@@ -74,7 +74,7 @@ def test_sweep_grid():
         SweepSettings(methods=("hmmi", "best"))
     with pytest.raises(ConfigError, match="init must be one of"):
         SweepSettings(init="zeros")
-    with pytest.raises(ConfigError, match="covariance_floor must be a positive number, got 0"):
+    with pytest.raises(ConfigError, match="covariance_floor must be a number > 0, got 0"):
         SweepSettings(covariance_floor=0)
     assert SweepSettings().covariance_floor == DEFAULT_COVARIANCE_FLOOR
 

@@ -69,7 +69,7 @@ def test_train_reports_progress_per_iteration(synthetic_corpus, tmp_path, capsys
         ),
         (
             ["--corpus", "{corpus}", "--covariance-floor", "0"],
-            ["covariance_floor must be a positive"],
+            ["covariance_floor must be a number > 0"],
         ),
         (
             ["--corpus", "{corpus}", "--states", "4", "--transition-floor", "0.5"],
@@ -159,7 +159,7 @@ def make_version_2(model_file, target):
         ("not_audio", ["not.wav"]),
         ("empty_audio", ["empty (0 bytes)"]),
         ("bad_fps", ["--fps must be a number > 0"]),
-        ("bad_smoothing", ["smoothing must be a number of frames >= 0, got -0.5"]),
+        ("bad_smoothing", ["smoothing (frames) must be a number >= 0, got -0.5"]),
     ],
 )
 def test_invert_bad_input(

@@ -20,9 +20,9 @@ def test_defaults_are_the_readme_conversion():
         ({"init": "zeros"}, "init must be one of"),
         ({"n_iter": 0}, "n_iter must be an integer >= 1, got 0"),
         ({"n_iter": 2.5}, "n_iter must be an integer >= 1, got 2.5"),
-        ({"tol": -1.0}, "tol must be a finite number >= 0, got -1.0"),
-        ({"smoothing": -2}, "smoothing must be a number of frames >= 0, got -2"),
-        ({"smoothing": float("nan")}, "smoothing must be a number of frames >= 0"),
+        ({"tol": -1.0}, "tol must be a number >= 0, got -1.0"),
+        ({"smoothing": -2}, r"smoothing \(frames\) must be a number >= 0, got -2"),
+        ({"smoothing": float("nan")}, r"smoothing \(frames\) must be a number >= 0"),
         ({"random_state": "x"}, "random_state must be an integer"),
     ],
 )
@@ -62,7 +62,7 @@ def test_unset_options_fall_back_on_stored_settings():
 
 
 def test_a_bad_option_value_is_a_config_error():
-    with pytest.raises(ConfigError, match=r"smoothing must be a number of frames >= 0, got -1\.0"):
+    with pytest.raises(ConfigError, match=r"smoothing \(frames\) must be a number >= 0, got -1\.0"):
         options.conversion_from_args(_parse(["--smooth", "-1"]))
     with pytest.raises(SystemExit):
         _parse(["--iterations", "0"])
@@ -77,5 +77,5 @@ def test_training_options_fill_training_settings():
     assert options.training_from_args(args) == TrainingSettings(
         n_states=4, covariance="diag", covariance_floor=0.5
     )
-    with pytest.raises(ConfigError, match="covariance_floor must be a positive number"):
+    with pytest.raises(ConfigError, match="covariance_floor must be a number > 0"):
         options.training_from_args(parser.parse_args(["--covariance-floor", "0"]))

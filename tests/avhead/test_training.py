@@ -166,11 +166,11 @@ def test_default_floor_regularises_an_oversized_model(synthetic_corpus):
 def test_training_settings_check_every_field():
     with pytest.raises(ConfigError, match="n_states must be an integer >= 1, got 0"):
         TrainingSettings(n_states=0)
-    with pytest.raises(ConfigError, match="covariance must be 'full' or 'diag', got 'tied'"):
+    with pytest.raises(ConfigError, match="covariance must be one of full, diag, got 'tied'"):
         TrainingSettings(covariance="tied")
-    with pytest.raises(ConfigError, match=r"covariance_floor must be a positive number, got 0"):
+    with pytest.raises(ConfigError, match=r"covariance_floor must be a number > 0, got 0"):
         TrainingSettings(covariance_floor=0)
-    with pytest.raises(ConfigError, match="transition_floor must be < 1"):
+    with pytest.raises(ConfigError, match=r"transition_floor must be a number in \[0, 1\)"):
         TrainingSettings(transition_floor=1.0)
     with pytest.raises(ConfigError, match="random_state must be an integer, got None"):
         TrainingSettings(random_state=None)
