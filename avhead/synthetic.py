@@ -27,6 +27,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from avhead.corpus.format import DEFAULT_VISUAL_NAMES, Corpus, CorpusWriter
 from avhead.errors import ConfigError
+from avhead.validation import check_int, check_number
 
 __all__ = ["VISEMES", "visual_trajectory", "speech_from_visual", "make_synthetic_corpus"]
 
@@ -72,8 +73,7 @@ def visual_trajectory(
     ConfigError
         If ``n_frames < 1``.
     """
-    if n_frames < 1:
-        raise ConfigError(f"n_frames must be >= 1, got {n_frames}")
+    check_int("n_frames", n_frames, minimum=1)
     segments, t = [], 0
     lead = int(rng.integers(3, 8))
     segments.append((0, min(lead, n_frames), "rest"))
@@ -213,10 +213,8 @@ def make_synthetic_corpus(
     ConfigError
         If ``n_utterances``, ``test_fraction`` or ``duration_s`` is out of range.
     """
-    if not isinstance(n_utterances, int) or n_utterances < 2:
-        raise ConfigError(f"n_utterances must be an integer >= 2, got {n_utterances!r}")
-    if not 0 < test_fraction < 1:
-        raise ConfigError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
+    check_int("n_utterances", n_utterances, minimum=2)
+    check_number("test_fraction", test_fraction, above=0, below=1)
     lo, hi = duration_s
     if not 0 < lo <= hi:
         raise ConfigError(f"duration_s must be (min, max) with 0 < min <= max, got {duration_s}")

@@ -25,6 +25,7 @@ import numpy as np
 
 from avhead.candide import MOUTH_UNITS
 from avhead.errors import CalibrationError, ConfigError
+from avhead.validation import check_int, check_number
 
 __all__ = [
     "DEFAULT_SIZE",
@@ -232,8 +233,8 @@ def _check_size(size) -> tuple[int, int]:
         width, height = (int(size[0]), int(size[1]))
     except (TypeError, ValueError, IndexError):
         raise ConfigError(f"size must be (width, height), got {size!r}") from None
-    if width < 16 or height < 16:
-        raise ConfigError(f"size must be at least 16x16 pixels, got {width}x{height}")
+    check_int("size width (pixels)", width, minimum=16)
+    check_int("size height (pixels)", height, minimum=16)
     return width, height
 
 
@@ -466,8 +467,7 @@ def animate_params(
         video writer's sake).
     size : (width, height)
     """
-    if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"fps must be a positive number, got {fps!r}")
+    check_number("fps", fps, above=0)
     arr = check_params(params, names)
     talking = TalkingHead(rig, size=size, names=names)
     try:
@@ -531,8 +531,7 @@ def write_talking_head(
     """
     from avhead.video import VideoWriter
 
-    if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"fps must be a positive number, got {fps!r}")
+    check_number("fps", fps, above=0)
     size = _check_size(size)
     if size[0] % 2 or size[1] % 2:
         raise ConfigError(f"video size must be even (yuv420p), got {size[0]}x{size[1]}")

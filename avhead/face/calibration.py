@@ -35,7 +35,7 @@ from avhead._atomic import atomic_write_text
 from avhead.candide import Candide, Pose, load_candide, rotation_matrix
 from avhead.errors import CalibrationError
 from avhead.face.head import ROLES, Head
-from avhead.validation import check_format
+from avhead.validation import check_format, check_int, check_number, check_option
 
 __all__ = [
     "FORMAT",
@@ -92,28 +92,16 @@ def _check_options(options: Mapping[str, object], where: str) -> dict[str, objec
             raise CalibrationError(
                 f"{where}: unknown option {key!r} (expected one of {', '.join(DEFAULT_OPTIONS)})"
             )
+        name = f"{where}: option {key!r}"
         if key in _OPTION_CHOICES:
-            if value not in _OPTION_CHOICES[key]:
-                raise CalibrationError(
-                    f"{where}: option {key!r} must be one of "
-                    f"{', '.join(_OPTION_CHOICES[key])}, got {value!r}"
-                )
+            check_option(name, value, _OPTION_CHOICES[key], error=CalibrationError)
         elif key == "rigid_compensation":
             if not isinstance(value, bool):
-                raise CalibrationError(
-                    f"{where}: option 'rigid_compensation' must be true or false, got {value!r}"
-                )
+                raise CalibrationError(f"{name} must be true or false, got {value!r}")
         elif key == "candidates":
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise CalibrationError(
-                    f"{where}: option 'candidates' must be a positive integer, got {value!r}"
-                )
+            check_int(name, value, minimum=1, error=CalibrationError)
         else:
-            if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
-                raise CalibrationError(
-                    f"{where}: option {key!r} must be a positive number, got {value!r}"
-                )
-            value = float(value)
+            value = check_number(name, value, above=0, finite=False, error=CalibrationError)
         out[key] = value
     return out
 

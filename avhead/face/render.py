@@ -36,6 +36,7 @@ import numpy as np
 
 from avhead.errors import RenderError
 from avhead.face.head import Head
+from avhead.validation import check_int, check_option
 
 __all__ = [
     "Camera",
@@ -359,10 +360,9 @@ class HeadRenderer:
         dynamic: np.ndarray | None = None,
     ):
         width, height = (int(size[0]), int(size[1]))
-        if width <= 0 or height <= 0:
-            raise RenderError(f"render size must be positive, got {width}x{height}")
-        if antialias not in (0, 2, 4, 8):
-            raise RenderError(f"antialias must be 0, 2, 4 or 8 samples, got {antialias!r}")
+        check_int("render width", width, minimum=1, error=RenderError)
+        check_int("render height", height, minimum=1, error=RenderError)
+        check_option("antialias (samples)", antialias, (0, 2, 4, 8), error=RenderError)
         self.antialias = int(antialias)
         pyrender = _import_pyrender()
         from avhead.face.head import warn_if_untextured

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
 from avhead.errors import ConfigError
+from avhead.validation import check_int, check_number
 
 __all__ = ["FeatureConfig"]
 
@@ -61,23 +61,23 @@ class FeatureConfig:
     log_floor: float = 1e-10
 
     def __post_init__(self) -> None:
-        _check_int("sample_rate", self.sample_rate, minimum=1000)
-        _check_int("n_mfcc", self.n_mfcc, minimum=1)
-        _check_int("context", self.context, minimum=0)
-        _check_int("n_mels", self.n_mels, minimum=2)
+        check_int("FeatureConfig.sample_rate", self.sample_rate, minimum=1000)
+        check_int("FeatureConfig.n_mfcc", self.n_mfcc, minimum=1)
+        check_int("FeatureConfig.context", self.context, minimum=0)
+        check_int("FeatureConfig.n_mels", self.n_mels, minimum=2)
         if self.n_mfcc + 1 > self.n_mels:
             raise ConfigError(
                 f"FeatureConfig.n_mfcc + 1 (c0 is dropped) must be <= n_mels={self.n_mels}, "
                 f"got n_mfcc={self.n_mfcc}"
             )
-        _check_float("window_s", self.window_s, low=0.0)
+        check_number("FeatureConfig.window_s", self.window_s, above=0)
         if self.window_samples < 16:
             raise ConfigError(
                 f"FeatureConfig.window_s={self.window_s} s is {self.window_samples} samples at "
                 f"{self.sample_rate} Hz; expected at least 16"
             )
         if self.n_fft is not None:
-            _check_int("n_fft", self.n_fft, minimum=16)
+            check_int("FeatureConfig.n_fft", self.n_fft, minimum=16)
             if self.n_fft < self.window_samples:
                 raise ConfigError(
                     f"FeatureConfig.n_fft={self.n_fft} is shorter than the window "
@@ -85,10 +85,10 @@ class FeatureConfig:
                 )
         if not isinstance(self.window, str) or not self.window:
             raise ConfigError(f"FeatureConfig.window must be a window name, got {self.window!r}")
-        _check_float("fmin", self.fmin, low=0.0, allow_low=True)
+        check_number("FeatureConfig.fmin", self.fmin, minimum=0)
         nyquist = self.sample_rate / 2
         if self.fmax is not None:
-            _check_float("fmax", self.fmax, low=0.0)
+            check_number("FeatureConfig.fmax", self.fmax, above=0)
             if self.fmax > nyquist:
                 raise ConfigError(
                     f"FeatureConfig.fmax={self.fmax} Hz exceeds the Nyquist frequency "
@@ -101,13 +101,9 @@ class FeatureConfig:
             )
         if not isinstance(self.htk, bool):
             raise ConfigError(f"FeatureConfig.htk must be true or false, got {self.htk!r}")
-        _check_float("preemphasis", self.preemphasis, low=0.0, allow_low=True)
-        if self.preemphasis >= 1.0:
-            raise ConfigError(
-                f"FeatureConfig.preemphasis must be in [0, 1), got {self.preemphasis}"
-            )
-        _check_float("lifter", self.lifter, low=0.0, allow_low=True)
-        _check_float("log_floor", self.log_floor, low=0.0)
+        check_number("FeatureConfig.preemphasis", self.preemphasis, minimum=0, below=1)
+        check_number("FeatureConfig.lifter", self.lifter, minimum=0)
+        check_number("FeatureConfig.log_floor", self.log_floor, above=0)
         try:
             self.window_function(self.window_samples)
         except (ValueError, TypeError) as exc:
@@ -170,20 +166,3 @@ class FeatureConfig:
                 f"expected some of {', '.join(sorted(names))}"
             )
         return cls(**d)
-
-
-def _check_int(name: str, value: Any, *, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"FeatureConfig.{name} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_float(name: str, value: Any, *, low: float, allow_low: bool = False) -> None:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, int | float)
-        and math.isfinite(value)
-        and (value >= low if allow_low else value > low)
-    )
-    if not ok:
-        bound = f">= {low}" if allow_low else f"> {low}"
-        raise ConfigError(f"FeatureConfig.{name} must be a finite number {bound}, got {value!r}")

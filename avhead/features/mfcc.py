@@ -18,6 +18,7 @@ from avhead.errors import AudioError, ConfigError
 from avhead.features import _dsp
 from avhead.features.config import FeatureConfig
 from avhead.features.io import resample, validate_waveform
+from avhead.validation import check_int, check_number
 
 __all__ = [
     "n_video_frames",
@@ -33,12 +34,7 @@ _CHUNK_FRAMES = 2048  # frames per batch: bounds memory to ~chunk * n_fft floats
 
 
 def _check_rate(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.number):
-        raise ConfigError(f"{name} must be a positive number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
-        raise ConfigError(f"{name} must be a positive number, got {value!r}")
-    return value
+    return check_number(name, value, above=0)
 
 
 def _check_config(config) -> None:
@@ -135,9 +131,7 @@ def _check_n_frames(n_frames, y: np.ndarray, sr: float, fps: float) -> int:
                 f"whole video frame at {fps:g} fps: expected at least {1 / fps:.4f} s"
             )
         return n
-    if isinstance(n_frames, bool) or not isinstance(n_frames, int | np.integer) or n_frames < 1:
-        raise ConfigError(f"n_frames must be a positive integer or None, got {n_frames!r}")
-    return int(n_frames)
+    return check_int("n_frames (or None)", n_frames, minimum=1)
 
 
 def mfcc_frames(
@@ -229,9 +223,7 @@ def stack_context(a: np.ndarray, *, context: int) -> np.ndarray:
     a = np.asarray(a)
     if a.ndim != 2 or a.shape[0] == 0:
         raise ConfigError(f"expected a of shape (n_frames >= 1, n_coef), got shape {a.shape}")
-    if isinstance(context, bool) or not isinstance(context, int | np.integer) or context < 0:
-        raise ConfigError(f"context must be a non-negative integer, got {context!r}")
-    context = int(context)
+    context = check_int("context", context, minimum=0)
     if context == 0:
         return a.copy()
     padded = np.pad(a, ((context, context), (0, 0)), mode="edge")

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from avhead.errors import ConfigError
+from avhead.validation import check_number
 
 __all__ = ["Standardization"]
 
@@ -65,8 +66,7 @@ class Standardization:
             Training features, all utterances concatenated.
         """
         X = _as_matrix(X, "X")
-        if not 0 <= rel_floor < 1:
-            raise ConfigError(f"rel_floor must be in [0, 1), got {rel_floor!r}")
+        check_number("rel_floor", rel_floor, minimum=0, below=1)
         mean = X.mean(axis=0)
         std = X.std(axis=0)
         tiny = max(float(std.max()) * rel_floor, np.finfo(np.float64).tiny)

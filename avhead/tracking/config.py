@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 from avhead.candide import MOUTH_UNITS
 from avhead.errors import TrackerConfigError
 from avhead.tracking.appearance import ROBUST_LOSSES
+from avhead.validation import check_int, check_number, check_option
 
 __all__ = ["TrackerConfig", "CHANNELS"]
 
@@ -117,64 +117,52 @@ class TrackerConfig:
         object.__setattr__(self, "units", tuple(units))
         if len(set(self.units)) != len(self.units):
             raise TrackerConfigError(f"TrackerConfig.units has duplicates: {self.units}")
-        if self.channels not in CHANNELS:
-            raise TrackerConfigError(
-                f"TrackerConfig.channels must be one of {CHANNELS}, got {self.channels!r}"
-            )
-        if self.loss not in ROBUST_LOSSES:
-            raise TrackerConfigError(
-                f"TrackerConfig.loss must be one of {ROBUST_LOSSES}, got {self.loss!r}"
-            )
+        check_option("TrackerConfig.channels", self.channels, CHANNELS, error=TrackerConfigError)
+        check_option("TrackerConfig.loss", self.loss, ROBUST_LOSSES, error=TrackerConfigError)
         ints = {"texture_width": (16, 512), "max_iterations": (1, 200), "init_frames": (1, 10000)}
         for name, (lo, hi) in ints.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise TrackerConfigError(
-                    f"TrackerConfig.{name} must be an integer in [{lo}, {hi}], got {value!r}"
-                )
-        positive = (
-            "tolerance",
-            "loss_scale",
-            "unit_prior",
-            "learning_rate",
-            "variance_init",
-            "variance_floor",
-            "min_face",
-            "lost_residual",
-            "max_rotation",
+            check_int(
+                f"TrackerConfig.{name}",
+                getattr(self, name),
+                minimum=lo,
+                maximum=hi,
+                error=TrackerConfigError,
+            )
+        positive = {
+            "tolerance": None,
+            "loss_scale": None,
+            "unit_prior": None,
+            "learning_rate": 1.0,
+            "variance_init": None,
+            "variance_floor": None,
+            "min_face": None,
+            "lost_residual": None,
+            "max_rotation": None,
+        }
+        for name, maximum in positive.items():
+            check_number(
+                f"TrackerConfig.{name}",
+                getattr(self, name),
+                above=0,
+                maximum=maximum,
+                below=1 if name == "min_face" else None,
+                error=TrackerConfigError,
+            )
+        if self.texture_top is not None:
+            check_number(
+                "TrackerConfig.texture_top (a Candide-3 height, or None)",
+                self.texture_top,
+                above=-0.8,
+                finite=False,
+                error=TrackerConfigError,
+            )
+        check_number(
+            "TrackerConfig.smoothing (pixels)",
+            self.smoothing,
+            minimum=0,
+            maximum=10,
+            error=TrackerConfigError,
         )
-        for name in positive:
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-                or value <= 0
-            ):
-                raise TrackerConfigError(
-                    f"TrackerConfig.{name} must be a positive number, got {value!r}"
-                )
-        if self.texture_top is not None and (
-            isinstance(self.texture_top, bool)
-            or not isinstance(self.texture_top, int | float)
-            or self.texture_top <= -0.8
-        ):
-            raise TrackerConfigError(
-                f"TrackerConfig.texture_top must be None or a Candide-3 height above -0.8, "
-                f"got {self.texture_top!r}"
-            )
-        if not isinstance(self.smoothing, int | float) or not 0 <= self.smoothing <= 10:
-            raise TrackerConfigError(
-                f"TrackerConfig.smoothing must be in [0, 10] pixels, got {self.smoothing!r}"
-            )
-        if self.learning_rate > 1:
-            raise TrackerConfigError(
-                f"TrackerConfig.learning_rate must be in (0, 1], got {self.learning_rate!r}"
-            )
-        if self.min_face >= 1:
-            raise TrackerConfigError(
-                f"TrackerConfig.min_face must be a fraction in (0, 1), got {self.min_face!r}"
-            )
         for name in ("unit_bounds", "scale_range"):
             value = getattr(self, name)
             try:
@@ -188,24 +176,25 @@ class TrackerConfig:
                     f"TrackerConfig.{name} must have low < high, got {value!r}"
                 )
             object.__setattr__(self, name, (lo, hi))
-        if self.working_scale is not None and (
-            isinstance(self.working_scale, bool)
-            or not isinstance(self.working_scale, int | float)
-            or not 20 <= self.working_scale <= 1000
-        ):
-            raise TrackerConfigError(
-                "TrackerConfig.working_scale must be None or a face size in [20, 1000] pixels "
-                f"per Candide-3 unit, got {self.working_scale!r}"
+        if self.working_scale is not None:
+            check_number(
+                "TrackerConfig.working_scale (a face size in pixels per Candide-3 unit, or None)",
+                self.working_scale,
+                minimum=20,
+                maximum=1000,
+                error=TrackerConfigError,
             )
         if not isinstance(self.skip_loop_filter, bool):
             raise TrackerConfigError(
                 f"TrackerConfig.skip_loop_filter must be true or false, got "
                 f"{self.skip_loop_filter!r}"
             )
-        if self.scale_range[0] <= 0:
-            raise TrackerConfigError(
-                f"TrackerConfig.scale_range must be positive, got {self.scale_range!r}"
-            )
+        check_number(
+            "TrackerConfig.scale_range low",
+            self.scale_range[0],
+            above=0,
+            error=TrackerConfigError,
+        )
 
     def to_dict(self) -> dict:
         """The parameters as plain Python values (for JSON provenance records)."""

@@ -173,9 +173,9 @@ def test_stack_context_order_and_edge_repetition():
 
 
 def test_stack_context_bad_input():
-    with pytest.raises(ConfigError, match=r"context must be a non-negative integer, got -1"):
+    with pytest.raises(ConfigError, match=r"context must be an integer >= 0, got -1"):
         stack_context(np.zeros((3, 2)), context=-1)
-    with pytest.raises(ConfigError, match=r"context must be a non-negative integer, got 1.5"):
+    with pytest.raises(ConfigError, match=r"context must be an integer >= 0, got 1.5"):
         stack_context(np.zeros((3, 2)), context=1.5)
     with pytest.raises(ConfigError, match=r"expected a of shape \(n_frames >= 1, n_coef\)"):
         stack_context(np.zeros(3), context=1)
@@ -225,10 +225,10 @@ def test_silence_gives_finite_features():
             r"found 2 NaN or infinite value\(s\), the first at sample 1",
         ),
         ({"y": np.array(["a", "b"])}, AudioError, r"must be real numbers, got dtype <U1"),
-        ({"sr": 0}, ConfigError, r"sr must be a positive number, got 0"),
-        ({"fps": -25}, ConfigError, r"fps must be a positive number, got -25"),
-        ({"fps": float("nan")}, ConfigError, r"fps must be a positive number, got nan"),
-        ({"n_frames": 0}, ConfigError, r"n_frames must be a positive integer or None, got 0"),
+        ({"sr": 0}, ConfigError, r"sr must be a number > 0, got 0"),
+        ({"fps": -25}, ConfigError, r"fps must be a number > 0, got -25"),
+        ({"fps": float("nan")}, ConfigError, r"fps must be a number > 0, got nan"),
+        ({"n_frames": 0}, ConfigError, r"n_frames \(or None\) must be an integer >= 1, got 0"),
         ({"n_frames": 2.5}, ConfigError, r"got 2.5"),
         (
             {"y": np.zeros(100)},

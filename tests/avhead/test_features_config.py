@@ -50,17 +50,17 @@ def test_from_dict_fills_defaults_and_rejects_unknown_fields():
         ({"context": True}, r"context must be an integer >= 0, got True"),
         ({"sample_rate": 0}, r"sample_rate must be an integer >= 1000, got 0"),
         ({"n_mfcc": 26, "n_mels": 26}, r"n_mfcc \+ 1 .* must be <= n_mels=26, got n_mfcc=26"),
-        ({"window_s": 0.0}, r"window_s must be a finite number > 0.0, got 0.0"),
+        ({"window_s": 0.0}, r"window_s must be a number > 0, got 0.0"),
         ({"window_s": 0.001}, r"window_s=0.001 s is 11 samples at 11025 Hz; expected at least 16"),
-        ({"window_s": float("nan")}, r"window_s must be a finite number"),
+        ({"window_s": float("nan")}, r"window_s must be a number > 0, got nan"),
         ({"n_fft": 256}, r"n_fft=256 is shorter than the window \(441 samples\)"),
         ({"window": "nope"}, r"window='nope' is not a window scipy knows"),
         ({"fmax": 6000.0}, r"fmax=6000.0 Hz exceeds the Nyquist frequency 5512.5 Hz"),
         ({"fmin": 3000.0, "fmax": 2000.0}, r"fmin=3000.0 Hz must be below fmax \(2000.0 Hz\)"),
-        ({"preemphasis": 1.0}, r"preemphasis must be in \[0, 1\), got 1.0"),
-        ({"preemphasis": -0.5}, r"preemphasis must be a finite number >= 0.0, got -0.5"),
+        ({"preemphasis": 1.0}, r"preemphasis must be a number in \[0, 1\), got 1.0"),
+        ({"preemphasis": -0.5}, r"preemphasis must be a number in \[0, 1\), got -0.5"),
         ({"htk": "yes"}, r"htk must be true or false, got 'yes'"),
-        ({"log_floor": 0}, r"log_floor must be a finite number > 0.0, got 0"),
+        ({"log_floor": 0}, r"log_floor must be a number > 0, got 0"),
     ],
 )
 def test_invalid_configurations_are_named(fields, message):
@@ -152,5 +152,5 @@ def test_standardization_bad_data(rng):
     X[4, 1] = np.nan
     with pytest.raises(ConfigError, match="X holds 1 NaN or infinite value"):
         Standardization.fit(X)
-    with pytest.raises(ConfigError, match=r"rel_floor must be in \[0, 1\), got 2"):
+    with pytest.raises(ConfigError, match=r"rel_floor must be a number in \[0, 1\), got 2"):
         Standardization.fit(rng.normal(size=(10, 3)), rel_floor=2)

@@ -55,7 +55,7 @@ def test_audio_follows_the_mouth(rng):
     ("kwargs", "match"),
     [
         ({"n_utterances": 1}, "n_utterances must be an integer >= 2"),
-        ({"test_fraction": 1.0}, r"test_fraction must be in \(0, 1\)"),
+        ({"test_fraction": 1.0}, r"test_fraction must be a number in \(0, 1\), got 1.0"),
         ({"duration_s": (3.0, 2.0)}, "duration_s must be"),
     ],
 )
@@ -66,5 +66,5 @@ def test_bad_arguments(tmp_path, kwargs, match):
 
 
 def test_bad_trajectory_length(rng):
-    with pytest.raises(ConfigError, match="n_frames must be >= 1"):
+    with pytest.raises(ConfigError, match="n_frames must be an integer >= 1, got 0"):
         visual_trajectory(0, fps=25.0, rng=rng)

@@ -77,8 +77,12 @@ def test_write_talking_head_with_speech(rig, tmp_path):
         (np.zeros((0, 4)), {}, "has no frames"),
         (np.full((3, 4), np.nan), {}, "frame 0 holds NaN"),
         (np.zeros((3, 4)), {"size": (81, 60)}, "video size must be even"),
-        (np.zeros((3, 4)), {"size": (8, 60)}, "at least 16x16"),
-        (np.zeros((3, 4)), {"fps": 0}, "fps must be a positive number"),
+        (
+            np.zeros((3, 4)),
+            {"size": (8, 60)},
+            r"size width \(pixels\) must be an integer >= 16, got 8",
+        ),
+        (np.zeros((3, 4)), {"fps": 0}, "fps must be a number > 0, got 0"),
         (np.zeros((3, 4)), {"audio": np.zeros(100)}, "sample_rate must be given"),
     ],
 )

@@ -67,8 +67,11 @@ def test_json_round_trip_is_identical(tmp_path):
         (lambda d: d["shape_units"].update(x=float("nan")), "must be finite"),
         (lambda d: d["options"].update(colour="red"), "unknown option 'colour'"),
         (lambda d: d["options"].update(interpolation="rbf"), "must be one of barycentric, paper"),
-        (lambda d: d["options"].update(fade_radius=0), "'fade_radius' must be a positive number"),
-        (lambda d: d["options"].update(candidates=2.5), "'candidates' must be a positive integer"),
+        (lambda d: d["options"].update(fade_radius=0), "'fade_radius' must be a number > 0, got 0"),
+        (
+            lambda d: d["options"].update(candidates=2.5),
+            "'candidates' must be an integer >= 1, got 2.5",
+        ),
         (lambda d: d["options"].update(rigid_compensation=1), "must be true or false"),
         (lambda d: d["roles"].update(Face="hair"), "role 'hair' of part 'Face'"),
     ],

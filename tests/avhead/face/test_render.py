@@ -69,14 +69,16 @@ def test_render_frames_and_update_buffers_in_place(head):
 
 
 def test_render_errors(head):
-    with pytest.raises(RenderError, match="render size must be positive"):
+    with pytest.raises(RenderError, match="render width must be an integer >= 1, got 0"):
         HeadRenderer(head, size=(0, 10))
     with (
         HeadRenderer(head, size=(32, 32)) as r,
         pytest.raises(RenderError, match="expected vertices of shape"),
     ):
         r.render(np.zeros((3, 3)))
-    with pytest.raises(RenderError, match="antialias must be 0, 2, 4 or 8"):
+    with pytest.raises(
+        RenderError, match=r"antialias \(samples\) must be one of 0, 2, 4, 8, got 3"
+    ):
         HeadRenderer(head, size=(32, 32), antialias=3)
     with pytest.raises(RenderError, match="vertex_colors must have shape"):
         HeadRenderer(head, size=(32, 32), vertex_colors=np.ones((3, 4)))

@@ -27,7 +27,9 @@ def test_working_frame_maps_back_to_the_original_pixels():
 
 
 def test_config_checks():
-    with pytest.raises(TrackerConfigError, match=r"working_scale must be None or a face size"):
+    with pytest.raises(
+        TrackerConfigError, match=r"working_scale \(.*\) must be a number in \[20, 1000\], got 5"
+    ):
         TrackerConfig(working_scale=5)
     with pytest.raises(TrackerConfigError, match=r"skip_loop_filter must be true or false"):
         TrackerConfig(skip_loop_filter="yes")
