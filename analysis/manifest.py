@@ -40,6 +40,11 @@ class Manifest:
         (``token`` '' and ``measured_snr_db`` NaN when absent).
     model_sha256, head : str, optional
         Provenance fields ('' when absent).
+    digest : str, optional
+        sha256 of the manifest's canonical form (its seal, what a session records).
+    digests : frozenset of str, optional
+        The digests a session may have recorded for this manifest: ``digest`` and the file's
+        own sha256 (what stores of older versions recorded).
     """
 
     path: Path

@@ -61,7 +61,20 @@ ErrorType = type[AvheadError]
 
 
 def suggest(value: object, choices: Iterable[str]) -> str:
-    """`` (did you mean 'x'?)`` for the closest choice, or an empty string."""
+    """`` (did you mean 'x'?)`` for the closest choice, or an empty string.
+
+    Parameters
+    ----------
+    value : object
+        The value given.
+    choices : iterable of str
+        The allowed values.
+
+    Returns
+    -------
+    str
+        The suggestion, with a leading space, or ``""`` when no choice is close.
+    """
     near = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.5)
     return f" (did you mean {near[0]!r}?)" if near else ""
 
@@ -312,6 +325,18 @@ def json_digest(data: Mapping[str, Any], *, exclude: Iterable[str] = ()) -> str:
 
     Keys in ``exclude`` (at the top level) are left out, e.g. the field that stores the digest.
     The same object read back from its JSON file gives the same digest.
+
+    Parameters
+    ----------
+    data : mapping
+        A JSON-compatible object.
+    exclude : iterable of str, optional
+        Top-level keys to leave out.
+
+    Returns
+    -------
+    str
+        The hex digest.
     """
     skip = set(exclude)
     body = {k: v for k, v in data.items() if k not in skip}
@@ -320,12 +345,34 @@ def json_digest(data: Mapping[str, Any], *, exclude: Iterable[str] = ()) -> str:
 
 
 def sha256_bytes(data: bytes) -> str:
-    """Hex sha256 of ``data``."""
+    """Hex sha256 of ``data``.
+
+    Parameters
+    ----------
+    data : bytes
+        The bytes to hash.
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
     return hashlib.sha256(data).hexdigest()
 
 
 def sha256_text(text: str) -> str:
-    """Hex sha256 of ``text`` encoded as UTF-8."""
+    """Hex sha256 of ``text`` encoded as UTF-8.
+
+    Parameters
+    ----------
+    text : str
+        The text to hash.
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
@@ -344,6 +391,20 @@ def atomic_folder(
     half-written one. An existing folder is only replaced when it holds ``marker`` (a file every
     folder written this way contains, so that ``-o ~`` cannot delete a home folder) or is empty.
     A parent folder that cannot be written is ``error``, not a PermissionError.
+
+    Parameters
+    ----------
+    target : path
+        The folder to create or replace.
+    marker : str
+        A file name that every folder written this way contains (checked before replacing).
+    error : type, optional
+        The exception class of refusals (default :class:`~avhead.errors.ConfigError`).
+
+    Yields
+    ------
+    pathlib.Path
+        The empty temporary folder to fill.
     """
     target = Path(target)
     if target.exists():
@@ -402,6 +463,13 @@ class Validator:
     """Collects problems of one file; each ``get`` checks one key's type and range.
 
     ``error`` is the class :meth:`raise_if_errors` raises (e.g. ProtocolError for protocols).
+
+    Parameters
+    ----------
+    where : str
+        The file (or ``<protocol>``) named in every message.
+    error : type, optional
+        The exception class :meth:`raise_if_errors` raises.
     """
 
     def __init__(self, where: str, *, error: ErrorType = ConfigError):
@@ -530,7 +598,18 @@ def _convert(value: Any, kind: str) -> Any:
 
 
 def kind_name(value: Any) -> str:
-    """The TOML name of a value's type (string, integer, number, table...)."""
+    """The TOML name of a value's type (string, integer, number, table...).
+
+    Parameters
+    ----------
+    value : object
+        A parsed TOML value.
+
+    Returns
+    -------
+    str
+        Its type's name in the TOML vocabulary.
+    """
     return {
         str: "string",
         bool: "boolean",
@@ -542,5 +621,18 @@ def kind_name(value: Any) -> str:
 
 
 def field_name(section: str, key: str) -> str:
-    """``section.key`` (or ``key`` at the top level)."""
+    """``section.key`` (or ``key`` at the top level).
+
+    Parameters
+    ----------
+    section : str
+        The table's dotted name (``""`` at the top level).
+    key : str
+        The key.
+
+    Returns
+    -------
+    str
+        The field's full name, as messages give it.
+    """
     return f"{section}.{key}" if section else key

@@ -189,6 +189,12 @@ class VerifyReport:
         Files in ``clips/`` the manifest does not list.
     count_problem : str, optional
         How the clip counts differ from the plan's; empty when they match.
+    hashes : bool, optional
+        Whether the files' sha256 were checked (False: sizes only, ``verify --fast``).
+    seal_problem : str, optional
+        Why the manifest's seal does not hold; empty when it does.
+    plan_problems : tuple of str, optional
+        How the clips differ from the protocol's plan (conditions, SNRs, cells, practice).
     """
 
     root: Path
@@ -390,7 +396,17 @@ class StimulusSet:
 
 
 def manifest_digest(meta: Mapping[str, Any]) -> str:
-    """sha256 of a manifest's canonical form: everything but ``seal``, keys sorted, no spaces."""
+    """sha256 of a manifest's canonical form: everything but ``seal``, keys sorted, no spaces.
+
+    Parameters
+    ----------
+    meta : mapping
+        The manifest's JSON object (as read from ``manifest.json``).
+
+    Returns
+    -------
+    str
+        The hex digest (what ``seal`` holds and a session records)."""
     return json_digest(meta, exclude=("seal",))
 
 
