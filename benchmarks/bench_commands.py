@@ -328,6 +328,8 @@ def main(argv=None) -> int:
                             out / "r.sqlite",
                             "--participant",
                             "P01",
+                            # a benchmark machine without a sound card (as CI's)
+                            "--allow-silent",
                         ],
                         until="first screen painted",
                         fresh=[out / "r.sqlite"],
