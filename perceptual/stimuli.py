@@ -37,6 +37,7 @@ from perceptual.protocol import Protocol, load_protocol
 from perceptual.stimulus_plan import BuildPlan, ClipPlan, TokenPlan, _mix, plan_build
 from perceptual.stimulus_set import (
     CLIPS_DIR,
+    CSV_COLUMNS,
     MANIFEST_CSV,
     MANIFEST_JSON,
     REFERENCE_NOISE,
@@ -488,33 +489,14 @@ def _check_folder(root: Path, protocol: Protocol) -> dict[str, Any]:
 
 BUILD_NOTES = ".build-notes.json"
 # the row fields build_stimuli computes itself; anything else in a clip entry is a worker's note
-_ROW_KEYS = frozenset(
-    [
-        "id",
-        "file",
-        "sha256",
-        "size_bytes",
-        "duration_s",
-        "n_frames",
-        "role",
-        "condition",
-        "snr_db",
-        "label",
-        "token",
-        "measured_snr_db",
-        "whole_clip_snr_db",
-        "speech_level_dbfs",
-        "noise_level_dbfs",
-        "gain_db",
-        "noise_seed",
-        "source",
-        "source_start_s",
-        "source_end_s",
-        "lead_frames",
-        "token_frames",
-        "lag_frames",
-    ]
-)
+_ROW_KEYS = frozenset(CSV_COLUMNS) | {
+    "source",
+    "source_start_s",
+    "source_end_s",
+    "lead_frames",
+    "token_frames",
+    "lag_frames",
+}
 
 
 def _created(previous_state: dict[str, Any], protocol: Protocol) -> str:
