@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from PySide6.QtCore import QObject, QPointF, QRectF, QSize, QUrl, Signal
+from PySide6.QtCore import QObject, QPointF, QRectF, QSize, QTimer, QUrl, Signal
 from PySide6.QtGui import QColor, QImage, QPainter, QPen
 from PySide6.QtMultimedia import QAudioOutput, QMediaPlayer, QVideoFrame, QVideoSink
 from PySide6.QtWidgets import QSizePolicy, QWidget
@@ -36,6 +36,11 @@ from PySide6.QtWidgets import QSizePolicy, QWidget
 __all__ = ["ClipPlayer", "PlaybackReport", "VideoView"]
 
 _log = logging.getLogger(__name__)
+
+#: How long after a clip's expected end the player ends it itself (ms), and the duration assumed
+#: for a clip not loaded yet when it is started.
+WATCHDOG_MS = 3000
+WATCHDOG_UNKNOWN_MS = 10000
 
 
 @dataclass(frozen=True)
@@ -168,6 +173,11 @@ class ClipPlayer(QObject):
         self._active: _Slot | None = None
         self._warming: _Slot | None = None
         self._warm_frames = 0
+        # A clip whose end never comes (a status change the media backend did not emit, seen
+        # under load) must not stall a session: it is ended this long after its expected end.
+        self._watchdog = QTimer(self)
+        self._watchdog.setSingleShot(True)
+        self._watchdog.timeout.connect(self._on_watchdog)
         self._reset_measurement()
 
     def set_audio_device(self, device) -> None:
@@ -234,12 +244,15 @@ class ClipPlayer(QObject):
         self._active = slot
         self.view.set_frame(None, None)
         self.view.show_video()
+        duration = slot.player.duration() if slot.loaded else 0
+        self._watchdog.start((duration if duration > 0 else WATCHDOG_UNKNOWN_MS) + WATCHDOG_MS)
         if slot.loaded:
             self._start(slot)
         # else: _on_status starts it on LoadedMedia
 
     def stop(self) -> None:
         """Stop the current clip (no report is emitted)."""
+        self._watchdog.stop()
         if self._active is not None:
             self._active.player.stop()
             self._active = None
@@ -294,10 +307,23 @@ class ClipPlayer(QObject):
         elif status == S.InvalidMedia:
             self._on_error(slot, None, f"cannot decode {slot.path}")
 
+    def _on_watchdog(self) -> None:
+        slot = self._active
+        if slot is None:
+            return
+        _log.warning(
+            "clip %s did not report its end %.1f s after it was started: ended by the watchdog",
+            slot.path,
+            (time.perf_counter() - (self._t_play or time.perf_counter())),
+        )
+        slot.player.pause()
+        self._finish(slot)
+
     def _on_error(self, slot: _Slot, error, text: str) -> None:
         slot.failed = text or str(error)
         _log.error("clip %s: %s", slot.path, slot.failed)
         if slot is self._active:
+            self._watchdog.stop()
             self._active = None
             self.failed.emit(f"cannot play {slot.path}: {slot.failed}")
 
@@ -324,6 +350,7 @@ class ClipPlayer(QObject):
             self._clock_origins.append(time.perf_counter() - position_ms / 1000.0)
 
     def _finish(self, slot: _Slot) -> None:
+        self._watchdog.stop()
         t_end = time.perf_counter()
         t_play = self._t_play if self._t_play is not None else t_end
         load_wait = (self._t_start - t_play) * 1000.0 if self._t_start else 0.0

@@ -15,6 +15,7 @@ import sys
 
 import pytest
 
+from avhead.errors import ConfigError
 from perceptual.errors import StoreError
 from tests.perceptual.web_helpers import REPO, tiny_set
 
@@ -213,7 +214,8 @@ def test_version1_store_is_upgraded_in_place(tmp_path):
             stimuli_sha256="m", stimuli_path="/x", seed=1, randomisation="full",
             response_labels=["ba"], mode="online",
         )  # fmt: skip
-        with pytest.raises(StoreError, match="mode must be one of lab, online"):
+        # a bad argument is a ConfigError, as everywhere (the validation kit)
+        with pytest.raises(ConfigError, match="mode must be one of lab, online"):
             store.create_session(
                 participant="P04", trials=[trial], protocol_name="tiny", protocol_sha256="p",
                 stimuli_sha256="m", stimuli_path="/x", seed=1, randomisation="full",
