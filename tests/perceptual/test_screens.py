@@ -66,7 +66,10 @@ def _start(qtbot, win, age="30"):
     if not page.inputs["age"].isReadOnly():
         qtbot.keyClicks(page.inputs["age"], age)
     qtbot.mouseClick(page.start, Qt.MouseButton.LeftButton)
-    assert win.phase == "instructions", page.error.text()
+    try:  # a loaded machine may take a moment to open the session
+        qtbot.waitUntil(lambda: win.phase == "instructions", timeout=20000)
+    except Exception:
+        raise AssertionError(f"the form did not start the session: {page.error.text()!r}") from None
 
 
 def _answer(qtbot, win, label=None):
@@ -107,16 +110,21 @@ def test_closing_asks_first_then_gives_the_exact_resume_command(qtbot, tiny, sto
 def test_run_exits_non_zero_and_prints_the_resume_command(qtbot, tiny, store, capsys):
     from perceptual.gui.app import run
 
-    steps = []
+    steps, failures = [], []
 
     def drive():
-        win = next(w for w in QApplication.topLevelWidgets() if isinstance(w, ExperimentWindow))
-        _start(qtbot, win)
-        win.close()
-        steps.append(win.phase)
-        win.message.button("Quit and save").click()
-        steps.append(win.phase)
-        win.message.button("Close").click()
+        try:
+            win = next(w for w in QApplication.topLevelWidgets() if isinstance(w, ExperimentWindow))
+            qtbot.waitUntil(lambda: win.phase in ("experimenter", "participant"), timeout=20000)
+            _start(qtbot, win)
+            win.close()
+            steps.append(win.phase)
+            win.message.button("Quit and save").click()
+            steps.append(win.phase)
+            win.message.button("Close").click()
+        except BaseException as exc:  # a failure must end the app, not leave run() waiting
+            failures.append(exc)
+            QApplication.instance().exit(99)
 
     QTimer.singleShot(200, drive)
     hint = "avhead experiment run SET --participant {participant} --resume"
@@ -124,6 +132,8 @@ def test_run_exits_non_zero_and_prints_the_resume_command(qtbot, tiny, store, ca
         protocol=tiny.protocol, stimulus_set=tiny.stimulus_set, store=store, participant="P10",
         experimenter_screen=False, timing=FAST, resume_hint=hint,
     )  # fmt: skip
+    if failures:
+        raise failures[0]
     assert steps == ["confirm", "interrupted"]
     assert code == 3
     err = capsys.readouterr().err
