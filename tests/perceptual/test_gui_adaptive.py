@@ -72,6 +72,9 @@ def _follows_tracks(store, exp, participant):
     return frame, tracks
 
 
+# A first clip that stalls on a heavily loaded machine (seen twice in CI rehearsals while a
+# second test suite ran beside this one) is retried; three stalls in a row still fail.
+@pytest.mark.flaky(reruns=2)
 def test_adaptive_session_by_keyboard_and_mouse_quit_and_resume(qtbot, adaptive_set, tmp_path):
     exp = adaptive_set
     store = ResponseStore(tmp_path / "r.sqlite")
