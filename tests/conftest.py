@@ -65,3 +65,25 @@ def synthetic_model(synthetic_corpus):
 @pytest.fixture(scope="session")
 def synthetic_model_file(synthetic_model, tmp_path_factory):
     return synthetic_model.save(tmp_path_factory.mktemp("model") / "talker.avhmm")
+
+
+@pytest.hookimpl(wrapper=True, trylast=True)  # inside pytest-qt's own widget closing
+def pytest_runtest_teardown(item, nextitem):
+    """Close and delete every top-level Qt widget a test left behind, before the test's own
+    fixtures (a response store, a server) are torn down: a window of an earlier test, with its
+    timers and media players, must not act inside a later test in the same worker."""
+    import sys
+
+    widgets = sys.modules.get("PySide6.QtWidgets")
+    app = widgets.QApplication.instance() if widgets is not None else None
+    if app is not None:
+        from PySide6.QtCore import QCoreApplication, QEvent
+
+        for widget in widgets.QApplication.topLevelWidgets():
+            force_close = getattr(widget, "force_close", None)
+            if callable(force_close) and widget.isVisible():
+                force_close()
+            widget.close()
+            widget.deleteLater()
+        QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+    return (yield)

@@ -45,6 +45,17 @@ def _quit_after_first_paint(app, window, png: str) -> None:
     window._first_paint_watcher = watcher  # kept alive with the window
 
 
+def _dispose(window) -> None:
+    """Delete ``window`` now: a caller that runs several sessions in one process (a test
+    suite, a notebook) must not find the last one's window, timers and players still alive."""
+    from PySide6.QtCore import QCoreApplication, QEvent
+
+    if window.isVisible():
+        window.force_close()
+    window.deleteLater()
+    QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+
+
 def check_display() -> None:
     """Raise a clear error when Qt would find no screen (instead of Qt aborting the process)."""
     if os.environ.get("QT_QPA_PLATFORM") or not sys.platform.startswith("linux"):
@@ -91,6 +102,8 @@ def run(
     (Quit, or the window closed): then the exact resume command is printed on stderr.
     """
     app = ensure_application()
+    from PySide6.QtCore import QCoreApplication, QEvent
+
     from perceptual.gui.window import ExperimentWindow
 
     window = ExperimentWindow(
@@ -117,7 +130,12 @@ def run(
     window.raise_()
     window.activateWindow()  # keyboard focus from the start (also without a window manager)
     code = app.exec()
-    session = window.session
+    # Qt's quit() closes the windows first, and the last one closing posts a second Quit
+    # event that exec() no longer handles: delivered later, outside exec(), it makes every
+    # event loop of this thread return at once (a later session's clips would never end).
+    QCoreApplication.removePostedEvents(app, QEvent.Type.Quit)
+    session, resume_command = window.session, window.resume_command()
+    _dispose(window)
     if session is not None:
         done, total = session.progress()
         _log.info("participant %s: %d of %d trials answered", session.participant, done, total)
@@ -128,7 +146,7 @@ def run(
         if not session.finished:
             print(
                 f"avhead: session of {session.participant} interrupted after {done} of {total} "
-                f"trials; resume it with:\n  {window.resume_command()}",
+                f"trials; resume it with:\n  {resume_command}",
                 file=sys.stderr,
             )
             return 3

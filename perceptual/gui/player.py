@@ -277,6 +277,9 @@ class ClipPlayer(QObject):
 
     def _start(self, slot: _Slot) -> None:
         self._t_start = time.perf_counter()
+        duration = slot.player.duration()
+        if duration > 0:  # known now, if the clip was still loading when it was played
+            self._watchdog.start(duration + WATCHDOG_MS)
         slot.player.setPosition(0)
         slot.player.play()
 

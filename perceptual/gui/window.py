@@ -612,8 +612,12 @@ class ExperimentWindow(QMainWindow):
                 self.request_quit()
             return
         self._timer.stop()
-        self.player.stop()
+        # Every media player lets go of its file and stops its decoders now: a closed window
+        # (one the caller keeps, or a test) must not go on loading, warming up or looping.
+        self.player.shutdown()
         self._stop_noise()
+        if self._noise_player is not None:
+            self._noise_player.setSource(QUrl())
         session = self.session
         if session is not None and not session.finished and session.info.status == "running":
             try:

@@ -262,6 +262,16 @@ def test_first_screen_hook_saves_the_painted_window_and_quits(
     image = np.asarray(Image.open(shot).convert("L"))
     assert image.shape == (720, 1280)
     assert image.std() > 5  # text and buttons were painted, not an empty window
+    # run() returned by quitting the event loop: no stray Quit event may stay queued and end
+    # every later event loop of the process at once (a later session's clips never ended)
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication
+
+    QApplication.processEvents()  # delivered outside any event loop, such an event sticks
+    fired = []
+    QTimer.singleShot(20, lambda: fired.append(True))
+    qtbot.wait(100)
+    assert fired, "a timer did not fire after experiment run returned: a Quit event was left"
 
 
 def test_run_without_a_display_fails_cleanly(stimuli, tmp_path, capsys, monkeypatch, no_gui):

@@ -80,14 +80,6 @@ class Driver:
         self.qtbot.mouseClick(self.win.message.button(text), Qt.MouseButton.LeftButton)
 
 
-# A first clip that stalls on a heavily loaded machine (seen twice in CI rehearsals while a
-# second test suite ran beside this one) is retried; three stalls in a row still fail.
-@pytest.mark.flaky(reruns=2)
-@pytest.mark.skipif(
-    os.environ.get("CI") == "true",
-    reason="in the full suite under xdist its first clip stalls (order-dependent; issue 12) -- "
-    "the same session runs in a child process in test_real_window.py and test_crash.py",
-)
 def test_whole_session_practice_break_quit_and_resume(qtbot, tiny, tmp_path):
     store = ResponseStore(tmp_path / "r.sqlite")
     win = _window(qtbot, tiny, store, participant="P01")

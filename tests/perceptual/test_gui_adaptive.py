@@ -72,14 +72,6 @@ def _follows_tracks(store, exp, participant):
     return frame, tracks
 
 
-# A first clip that stalls on a heavily loaded machine (seen twice in CI rehearsals while a
-# second test suite ran beside this one) is retried; three stalls in a row still fail.
-@pytest.mark.flaky(reruns=2)
-@pytest.mark.skipif(
-    os.environ.get("CI") == "true",
-    reason="in the full suite under xdist its first clip stalls (order-dependent; issue 12) -- "
-    "the same session runs in a child process in test_real_window.py and test_crash.py",
-)
 def test_adaptive_session_by_keyboard_and_mouse_quit_and_resume(qtbot, adaptive_set, tmp_path):
     exp = adaptive_set
     store = ResponseStore(tmp_path / "r.sqlite")

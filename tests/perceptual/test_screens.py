@@ -114,7 +114,11 @@ def test_run_exits_non_zero_and_prints_the_resume_command(qtbot, tiny, store, ca
 
     def drive():
         try:
-            win = next(w for w in QApplication.topLevelWidgets() if isinstance(w, ExperimentWindow))
+            win = next(
+                w
+                for w in QApplication.topLevelWidgets()
+                if isinstance(w, ExperimentWindow) and w.isVisible()
+            )
             qtbot.waitUntil(lambda: win.phase in ("experimenter", "participant"), timeout=20000)
             _start(qtbot, win)
             win.close()
