@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from avhead.candide import MOUTH_UNITS
 from avhead.errors import CalibrationError, ConfigError
+from avhead.face.head_cache import CACHE_ENV, cache_dir  # noqa: F401 (re-exported)
 from avhead.validation import check_int, check_number
 
 __all__ = [
@@ -47,19 +47,8 @@ _log = logging.getLogger(__name__)
 DEFAULT_SIZE = (640, 480)
 #: Base colour of untextured skin in rendered talking heads (RGB 0-1).
 SKIN_TONE = (0.86, 0.70, 0.60)
-CACHE_ENV = "AVHEAD_CACHE"
 
 _MEMORY: dict[tuple, object] = {}
-
-
-def cache_dir() -> Path:
-    """Where automatic calibrations and rigs are cached: ``$AVHEAD_CACHE`` or the user cache."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env).expanduser()
-    import platformdirs  # what pooch.os_cache uses (pooch itself takes 0.2 s to import)
-
-    return Path(platformdirs.user_cache_dir("avhead"))
 
 
 def cached_mouth_shading(rig) -> np.ndarray:

@@ -490,33 +490,29 @@ def load_head(
         raise HeadError(f"up must be a non-zero 3-vector, got {up!r}")
     up_axis = up_axis / np.linalg.norm(up_axis)
 
-    raw = _read_parts(path)
-    _check_finite(raw, source)
+    from avhead.face.head_cache import cached_parts
+
+    sha256 = _sha256(path)
+    roles = dict(roles or {})
+    parts = cached_parts(
+        path,
+        sha256,
+        lambda p: _prepare_parts(p, source=source, roles=roles, up_axis=up_axis),
+        variant=[sorted(roles.items()), up_axis.tolist()],
+    )
     if texture is not None:
         image = _load_image(texture, flip_texture_v)
-        raw = [
-            replace(p, texture=image) if p.uv is not None and p.texture is None else p for p in raw
+        parts = [
+            replace(p, texture=image) if p.uv is not None and p.texture is None else p
+            for p in parts
         ]
     elif flip_texture_v:
-        raw = [
-            replace(p, texture=p.texture[::-1].copy()) if p.texture is not None else p for p in raw
+        parts = [
+            replace(p, texture=p.texture[::-1].copy()) if p.texture is not None else p
+            for p in parts
         ]
 
-    roles = dict(roles or {})
-    parts: list[Part] = []
-    for p in raw:
-        if p.name in roles:
-            parts.append(replace(p, role=roles[p.name]))
-            continue
-        guessed = guess_role(p.name, p.material) or "skin"
-        parts.append(replace(p, role=guessed))
-    parts = _split_mouth_parts(parts, up_axis)
-    _check_roles(roles, tuple(p.name for p in parts) + tuple(p.name for p in raw), source)
-    parts = [replace(p, role=roles.get(p.name, p.role)) for p in parts]
-
-    head_obj = Head(
-        parts=tuple(parts), source=source, up=tuple(up_axis.tolist()), sha256=_sha256(path)
-    )
+    head_obj = Head(parts=tuple(parts), source=source, up=tuple(up_axis.tolist()), sha256=sha256)
     if not head_obj.role_mask("skin").any():
         raise HeadError(f"{source}: no part has the role 'skin' (roles: {head_obj.roles})")
     if require_uv:
@@ -527,6 +523,25 @@ def load_head(
                     "the paper's interpolation needs them"
                 )
     return head_obj
+
+
+def _prepare_parts(
+    path: Path, *, source: str, roles: Mapping[str, str], up_axis: np.ndarray
+) -> list[Part]:
+    """The file's parts with their roles, teeth and gums split into upper and lower (what
+    :func:`load_head` caches; textures given apart are applied afterwards)."""
+    raw = _read_parts(path)
+    _check_finite(raw, source)
+    parts: list[Part] = []
+    for p in raw:
+        if p.name in roles:
+            parts.append(replace(p, role=roles[p.name]))
+            continue
+        guessed = guess_role(p.name, p.material) or "skin"
+        parts.append(replace(p, role=guessed))
+    parts = _split_mouth_parts(parts, up_axis)
+    _check_roles(roles, tuple(p.name for p in parts) + tuple(p.name for p in raw), source)
+    return [replace(p, role=roles.get(p.name, p.role)) for p in parts]
 
 
 def _check_finite(parts: Sequence[Part], source: str) -> None:
