@@ -25,32 +25,12 @@ import pytest
 from avhead.cli import main
 from avhead.errors import CorpusError
 from perceptual.errors import ProtocolError
+from tests.perceptual._media import tiny_protocol, write_tiny_project
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 
-TINY_PROTOCOL = """
-name = "tiny"
-seed = 3
-conditions = ["audio_only", "natural"]
-snrs_db = [-5.0, -15.0]
-[response]
-labels = ["ba", "da"]
-[practice]
-trials = 1
-[noise]
-lead_s = 0.12
-lag_s = 0.12
-ramp_s = 0.04
-[output]
-width = 48
-height = 48
-sample_rate = 16000
-[tokens]
-source = "folder"
-path = "rec"
-max_per_label = 2
-"""
+TINY_PROTOCOL = tiny_protocol()
 
 # The fake tracker of the corpus tests stands in for the real one in a subprocess.
 _FAKE_CORPUS_CLI = (
@@ -108,12 +88,7 @@ def read_only(tmp_path) -> Path:
 
 @pytest.fixture(scope="module")
 def tiny_project(tmp_path_factory) -> Path:
-    from tests.perceptual._media import recordings_folder
-
-    root = tmp_path_factory.mktemp("tiny")
-    recordings_folder(root / "rec", per_label=3)
-    (root / "tiny.toml").write_text(TINY_PROTOCOL, encoding="utf-8")
-    return root
+    return write_tiny_project(tmp_path_factory.mktemp("tiny"), TINY_PROTOCOL)
 
 
 @pytest.fixture(scope="module")

@@ -52,3 +52,39 @@ def recordings_folder(folder: Path, labels=("ba", "da"), per_label: int = 2) -> 
             )
             seed += 1
     return folder
+
+
+def tiny_protocol(*, snrs_db=(-5.0, -15.0), noise_type: str | None = None) -> str:
+    """The protocol of the tiny folder-token project: labels ba/da, audio-only and natural,
+    one practice trial, 48x48 clips at 16 kHz, two tokens per label from ``rec/``."""
+    snrs = ", ".join(f"{float(s)!r}" for s in snrs_db)
+    noise_line = f'type = "{noise_type}"\n' if noise_type else ""
+    return f"""
+name = "tiny"
+seed = 3
+conditions = ["audio_only", "natural"]
+snrs_db = [{snrs}]
+[response]
+labels = ["ba", "da"]
+[practice]
+trials = 1
+[noise]
+lead_s = 0.12
+lag_s = 0.12
+ramp_s = 0.04
+{noise_line}[output]
+width = 48
+height = 48
+sample_rate = 16000
+[tokens]
+source = "folder"
+path = "rec"
+max_per_label = 2
+"""
+
+
+def write_tiny_project(root: Path, protocol: str) -> Path:
+    """``root`` with ``rec/`` (three recordings per label) and ``tiny.toml`` (``protocol``)."""
+    recordings_folder(root / "rec", per_label=3)
+    (root / "tiny.toml").write_text(protocol, encoding="utf-8")
+    return root

@@ -14,39 +14,14 @@ from avhead.cli import main
 from perceptual.errors import ProtocolError, StimulusError
 from perceptual.stimuli import build_stimuli, load_stimulus_set, plan_build
 
-from ._media import recordings_folder
+from ._media import tiny_protocol, write_tiny_project
 
-PROTOCOL = """
-name = "tiny"
-seed = 3
-conditions = ["audio_only", "natural"]
-snrs_db = [-5.0, -15.0]
-[response]
-labels = ["ba", "da"]
-[practice]
-trials = 1
-[noise]
-lead_s = 0.12
-lag_s = 0.12
-ramp_s = 0.04
-type = "speech_shaped"
-[output]
-width = 48
-height = 48
-sample_rate = 16000
-[tokens]
-source = "folder"
-path = "rec"
-max_per_label = 2
-"""
+PROTOCOL = tiny_protocol(noise_type="speech_shaped")
 
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("stimproj")
-    recordings_folder(root / "rec", per_label=3)
-    (root / "tiny.toml").write_text(PROTOCOL, encoding="utf-8")
-    return root
+    return write_tiny_project(tmp_path_factory.mktemp("stimproj"), PROTOCOL)
 
 
 @pytest.fixture(scope="module")
