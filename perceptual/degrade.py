@@ -5,8 +5,10 @@ parameter track (the natural and audio-only clips are unchanged). A degraded set
 manifest (``degrade``) and its clip ids differ from the real set's. For diagnostics only: such a
 set is never for participants.
 
-- ``lips-open``: lips that never close: AUV0 and AUV11 never below their median over the
-  token (the mouth stays at its typical speaking opening, so bilabial closures vanish);
+- ``lips-open``: lips that never close: AUV0 and AUV11 never below their typical speaking
+  opening, the median over the frames where the unit is in the open half of its range (a
+  median over the whole clip would be the closed rest of the silence around the token, and
+  change nothing), so bilabial closures vanish;
 - ``delay``: the parameters 200 ms late (the first frame held);
 - ``frozen``: every parameter at rest (0): a still face;
 - ``reversed``: the parameter track played backwards in time.
@@ -20,10 +22,29 @@ import numpy as np
 
 from perceptual.errors import StimulusError
 
-__all__ = ["DEGRADATIONS", "degrade_parameters"]
+__all__ = ["DEGRADATIONS", "degrade_parameters", "speaking_opening"]
 
 DEGRADATIONS = ("lips-open", "delay", "frozen", "reversed")
 DELAY_S = 0.2
+
+
+def speaking_opening(track: np.ndarray) -> float:
+    """The typical opening of one unit's track: the median over the frames in the open half
+    of its range (above the midpoint of its minimum and maximum).
+
+    Parameters
+    ----------
+    track : ndarray, shape (n_frames,)
+        One unit's values.
+
+    Returns
+    -------
+    float
+        The opening; the track's value when it does not move.
+    """
+    track = np.asarray(track, dtype=np.float64)
+    middle = 0.5 * (track.min() + track.max())
+    return float(np.median(track[track >= middle]))
 
 
 def degrade_parameters(
@@ -56,7 +77,7 @@ def degrade_parameters(
         for name in ("AUV0", "AUV11"):
             if name in names:
                 col = list(names).index(name)
-                p[:, col] = np.maximum(p[:, col], np.median(p[:, col]))
+                p[:, col] = np.maximum(p[:, col], speaking_opening(p[:, col]))
         return p
     if kind == "delay":
         shift = round(DELAY_S * fps)

@@ -244,6 +244,14 @@ def test_degradations_do_what_they_say():
     opened = degrade_parameters(p, kind="lips-open", names=NAMES, fps=25)
     assert opened[:, 0].min() >= np.median(p[:, 0]) and opened[:, 1].min() >= np.median(p[:, 1])
     np.testing.assert_array_equal(opened[:, 2:], p[:, 2:])
+    # a token inside silence (closed rest before and after, as in every stimulus clip): the
+    # lips still never close while it is spoken, nor in the silence
+    word = np.r_[np.zeros(12), 0.8 * np.sin(np.linspace(0, np.pi, 8)) ** 2, np.zeros(12)]
+    closure = np.r_[np.zeros(12), 0.6, 0.0, 0.0, 0.7, 0.8, 0.7, 0.5, 0.3, np.zeros(12)]
+    clip = np.stack([closure, word, np.zeros_like(word), np.zeros_like(word)], axis=1)
+    held = degrade_parameters(clip, kind="lips-open", names=NAMES, fps=25)
+    assert held[:, 0].min() >= 0.6 and held[:, 1].min() >= 0.6
+    assert np.median(clip[:, 0]) == 0.0  # what a median over the clip would have held
     late = degrade_parameters(p, kind="delay", names=NAMES, fps=25)
     np.testing.assert_array_equal(late[5:], p[:-5])  # 200 ms at 25 fps
     np.testing.assert_array_equal(late[:5], np.repeat(p[:1], 5, axis=0))
