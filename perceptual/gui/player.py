@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from PySide6.QtCore import QObject, QPointF, QRectF, QSize, QTimer, QUrl, Signal
+from PySide6.QtCore import QObject, QPointF, QRectF, QSize, Qt, QTimer, QUrl, Signal, Slot
 from PySide6.QtGui import QColor, QImage, QPainter, QPen
 from PySide6.QtMultimedia import QAudioOutput, QMediaPlayer, QVideoFrame, QVideoSink
 from PySide6.QtWidgets import QSizePolicy, QWidget
@@ -132,6 +132,35 @@ class VideoView(QWidget):
             self.paint_listener(self._image_pts_us, time.perf_counter())
 
 
+class _Relay(QObject):
+    """Receives one slot's media signals for the player, in the GUI thread.
+
+    A QObject receiver (not a lambda) so that a signal emitted by a media thread, such as the
+    sink's frames, is queued to the GUI thread instead of running Python there: a media thread
+    waiting for the GIL while the GUI thread waits for that thread froze a session once.
+    """
+
+    def __init__(self, owner: ClipPlayer, slot: _Slot) -> None:
+        super().__init__(owner)
+        self._owner, self._slot = owner, slot
+
+    @Slot(QMediaPlayer.MediaStatus)
+    def status(self, status) -> None:
+        self._owner._on_status(self._slot, status)
+
+    @Slot(QMediaPlayer.Error, str)
+    def error(self, error, text: str) -> None:
+        self._owner._on_error(self._slot, error, text)
+
+    @Slot("qlonglong")
+    def position(self, position_ms: int) -> None:
+        self._owner._on_position(self._slot, position_ms)
+
+    @Slot(QVideoFrame)
+    def frame(self, frame: QVideoFrame) -> None:
+        self._owner._on_frame(self._slot, frame)
+
+
 class _Slot:
     """One QMediaPlayer with its sink and audio output."""
 
@@ -146,6 +175,7 @@ class _Slot:
         self.path: str | None = None
         self.loaded = False
         self.failed: str | None = None
+        self.relay: _Relay | None = None
 
 
 class ClipPlayer(QObject):
@@ -161,15 +191,13 @@ class ClipPlayer(QObject):
         self.view = view
         view.paint_listener = self._on_painted
         self._slots = [_Slot(self, 0), _Slot(self, 1)]
+        queued = Qt.ConnectionType.QueuedConnection
         for slot in self._slots:
-            slot.player.mediaStatusChanged.connect(
-                lambda status, s=slot: self._on_status(s, status)
-            )
-            slot.player.errorOccurred.connect(
-                lambda error, text, s=slot: self._on_error(s, error, text)
-            )
-            slot.player.positionChanged.connect(lambda pos, s=slot: self._on_position(s, pos))
-            slot.sink.videoFrameChanged.connect(lambda frame, s=slot: self._on_frame(s, frame))
+            relay = slot.relay = _Relay(self, slot)
+            slot.player.mediaStatusChanged.connect(relay.status)
+            slot.player.errorOccurred.connect(relay.error)
+            slot.player.positionChanged.connect(relay.position)
+            slot.sink.videoFrameChanged.connect(relay.frame, queued)  # from the decoder's thread
         self._active: _Slot | None = None
         self._warming: _Slot | None = None
         self._warm_frames = 0
