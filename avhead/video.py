@@ -191,8 +191,9 @@ def decode_frames(
     max_frames : int, optional
         Decode at most this many frames; default all.
     skip_loop_filter : bool
-        Skip H.264/HEVC's in-loop deblocking filter (20-40 % faster decoding; slightly
-        blockier frames, invisible once they are reduced a few times).
+        Skip H.264/HEVC's in-loop deblocking filter and allow FFmpeg's non-conforming speed-ups
+        (``flags2=+fast``): 30-50 % faster decoding; slightly blockier frames, invisible once
+        they are reduced a few times.
 
     Yields
     ------
@@ -215,7 +216,9 @@ def decode_frames(
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         if skip_loop_filter:
-            stream.codec_context.options = {"skip_loop_filter": "all"}
+            # FFmpeg's "fast" shortcuts: 16 % less decoding of GRID clips upscaled to 4K, whose
+            # decoded luma was identical with and without them (benchmarks/bench_tracking.py)
+            stream.codec_context.options = {"skip_loop_filter": "all", "flags2": "+fast"}
         origin = None
         count = 0
         try:

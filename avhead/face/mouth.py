@@ -555,8 +555,6 @@ def prepare_mouth(
     CalibrationError
         If the lip line cannot be found.
     """
-    from scipy.spatial import cKDTree
-
     report: dict[str, object] = {"refined_rounds": 0, "cut": False}
     if mode == "never":
         return head, report
@@ -582,10 +580,10 @@ def prepare_mouth(
         report["refined_rounds"] = int(report["refined_rounds"]) + 1
     skin_ids = np.unique(head.welded_faces[head.role_mask("skin")[head.faces].all(1)])
     pos = head.welded_vertices
-    tree = cKDTree(pos[skin_ids])
+    skin_pos = pos[skin_ids]
 
-    def nearest(p):
-        return int(skin_ids[tree.query(p)[1]])
+    def nearest(p):  # four queries: a plain scan (no k-d tree, no scipy.spatial import)
+        return int(skin_ids[np.argmin(np.sum((skin_pos - p) ** 2, axis=1))])
 
     upper_c, lower_c = nearest(candide_points[7]), nearest(candide_points[8])
     graph = surface_graph(head)
