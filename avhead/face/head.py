@@ -498,6 +498,7 @@ def load_head(
         path,
         sha256,
         lambda p: _prepare_parts(p, source=source, roles=roles, up_axis=up_axis),
+        part_type=Part,
         variant=[sorted(roles.items()), up_axis.tolist()],
     )
     if texture is not None:

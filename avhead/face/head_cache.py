@@ -61,7 +61,12 @@ def _key(path: Path, sha256: str, variant) -> str:
 
 
 def cached_parts(
-    path: Path, sha256: str, parse: Callable[[Path], list], *, variant: object = None
+    path: Path,
+    sha256: str,
+    parse: Callable[[Path], list],
+    *,
+    part_type: type,
+    variant: object = None,
 ) -> list:
     """The parts ``parse(path)`` returns, from the cache when an entry for this file exists.
 
@@ -74,6 +79,8 @@ def cached_parts(
     parse : callable
         ``parse(path) -> list of Part``, called when there is no usable entry; its result is
         stored.
+    part_type : type
+        The part class (:class:`avhead.face.head.Part`) an entry is read back into.
     variant : JSON-serialisable, optional
         Whatever else ``parse`` depends on (roles, the up axis): part of the key.
 
@@ -90,7 +97,7 @@ def cached_parts(
             header, arrays = read_npz(
                 entry, fmt=FORMAT, version=VERSION, error=HeadError, what="cached head"
             )
-            return _parts_from(header, arrays)
+            return _parts_from(header, arrays, part_type)
         except (HeadError, KeyError, ValueError, OSError) as exc:
             _log.info("ignoring the cached head %s: %s", entry, exc)
     parts = parse(path)
@@ -122,14 +129,12 @@ def _store(entry: Path, parts: list) -> None:
     write_npz(entry, fmt=FORMAT, version=VERSION, header={"parts": meta}, arrays=arrays)
 
 
-def _parts_from(header: dict, arrays: dict) -> list:
-    from avhead.face.head import Part
-
+def _parts_from(header: dict, arrays: dict, part_type: type) -> list:
     parts = []
     for i, m in enumerate(header["parts"]):
         optional = {k: (arrays[f"{i}_{k}"] if k in m["present"] else None) for k in _OPTIONAL}
         parts.append(
-            Part(
+            part_type(
                 name=str(m["name"]),
                 role=str(m["role"]),
                 vertices=np.asarray(arrays[f"{i}_vertices"], dtype=float),
