@@ -142,6 +142,10 @@ def run(args) -> int:
         if args.export not in (None, "all"):
             raise ConfigError("--export wav needs the SPEECH file")
         formats = tuple(f for f in formats if f != "wav")
+    if not args.no_video:  # overlaps pyrender's import with reading and inverting the speech
+        from avhead.face.render import import_renderer_in_background
+
+        import_renderer_in_background()
     audio = rate = None
     if args.speech is not None:
         from avhead.features import load_audio

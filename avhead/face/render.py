@@ -26,9 +26,11 @@ restored for pyrender 0.1.45 under numpy 2.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -44,6 +46,7 @@ __all__ = [
     "head_camera",
     "project",
     "HeadRenderer",
+    "import_renderer_in_background",
     "draw_wireframe",
     "HIDDEN_PARTS",
 ]
@@ -61,7 +64,36 @@ BOX_MARGIN = 3
 _MSAA = {"samples": 4, "patched": False}
 
 
+_IMPORT_LOCK = threading.Lock()
+
+
+def import_renderer_in_background() -> threading.Thread:
+    """Start importing pyrender (about 1 s, most of it trimesh, which pyrender's scene graph
+    imports) in a daemon thread, so that a command can read its speech, run the inversion and
+    load the rig meanwhile; :class:`HeadRenderer` then finds it imported (or waits for it).
+    An import error is not raised here: the renderer raises it when it is created.
+
+    Returns
+    -------
+    threading.Thread
+        The started thread.
+    """
+
+    def work() -> None:
+        with contextlib.suppress(RenderError):  # raised again by the first HeadRenderer
+            _import_pyrender()
+
+    thread = threading.Thread(target=work, name="avhead-import-pyrender", daemon=True)
+    thread.start()
+    return thread
+
+
 def _import_pyrender():
+    with _IMPORT_LOCK:
+        return _import_pyrender_once()
+
+
+def _import_pyrender_once():
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     if not hasattr(np, "infty"):
         np.inf = np.inf  # pyrender 0.1.45 uses np.infty, removed in numpy 2
