@@ -10,7 +10,6 @@ key for a plain list. Font sizes follow the widget's size, so the grid stays rea
 
 from __future__ import annotations
 
-import string
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -31,6 +30,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from perceptual.response_keys import assign_keys, common_affix
+
 __all__ = [
     "assign_keys",
     "ResponseGrid",
@@ -39,36 +40,6 @@ __all__ = [
     "MessagePage",
     "ExperimenterPage",
 ]
-
-_KEY_POOL = string.ascii_lowercase + string.digits
-
-
-def assign_keys(names: Sequence[str]) -> dict[str, str]:
-    """One distinct key per name: its first unused letter or digit, else any unused one."""
-    keys: dict[str, str] = {}
-    used: set[str] = set()
-    for name in names:
-        key = next((ch for ch in name.lower() if ch in _KEY_POOL and ch not in used), None)
-        if key is None:
-            key = next((ch for ch in _KEY_POOL if ch not in used), None)
-        if key is None:
-            continue  # more than 36 alternatives: the rest are mouse-only
-        keys[name] = key
-        used.add(key)
-    return keys
-
-
-def _common(texts: Sequence[str], *, suffix: bool) -> str:
-    """The longest common prefix (or suffix) of the button texts of one row (or column)."""
-    if not texts:
-        return ""
-    if suffix:
-        return _common([t[::-1] for t in texts], suffix=False)[::-1]
-    first = texts[0]
-    n = 0
-    while n < len(first) and all(len(t) > n and t[n] == first[n] for t in texts):
-        n += 1
-    return first[:n]
 
 
 def _font(widget: QWidget, pixels: int, *, bold: bool = False) -> QFont:
@@ -111,11 +82,13 @@ class ResponseGrid(QWidget):
             self.label_keys: dict[str, str] = {}
             for c, col in enumerate(self.columns):
                 texts = [self._text(row[c]) for row in self.layout_grid if c < len(row)]
-                head = self._header(_common(texts, suffix=True) or col, self.column_keys.get(col))
+                text = common_affix(texts, suffix=True) or col
+                head = self._header(text, self.column_keys.get(col))
                 layout.addWidget(head, 0, c + 1)
             for r, row in enumerate(self.rows):
                 texts = [self._text(label) for label in self.layout_grid[r]]
-                head = self._header(_common(texts, suffix=False) or row, self.row_keys.get(row))
+                text = common_affix(texts, suffix=False) or row
+                head = self._header(text, self.row_keys.get(row))
                 layout.addWidget(head, r + 1, 0)
         else:
             self.row_keys, self.column_keys = {}, {}

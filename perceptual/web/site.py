@@ -26,16 +26,15 @@ import json
 import logging
 import os
 import shutil
-import string
 import subprocess
 import tempfile
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from avhead import __version__
 from avhead.errors import ConfigError
 from perceptual.errors import StimulusError
+from perceptual.response_keys import assign_keys, common_affix
 
 __all__ = [
     "SITE_FORMAT",
@@ -75,7 +74,6 @@ BUNDLES = {
         "plugin-survey-html-form.js",
     ),
 }
-_KEY_POOL = string.ascii_lowercase + string.digits
 
 _log = logging.getLogger(__name__)
 
@@ -180,33 +178,6 @@ def _installed(node_modules: Path, wanted: dict[str, str]) -> bool:
 # -- the response grid, as the Qt app lays it out ------------------------------------------------
 
 
-def _assign_keys(names: Sequence[str]) -> dict[str, str]:
-    """One distinct key per name: its first unused letter or digit (as perceptual.gui.widgets)."""
-    keys: dict[str, str] = {}
-    used: set[str] = set()
-    for name in names:
-        key = next((ch for ch in name.lower() if ch in _KEY_POOL and ch not in used), None)
-        if key is None:
-            key = next((ch for ch in _KEY_POOL if ch not in used), None)
-        if key is None:
-            continue
-        keys[name] = key
-        used.add(key)
-    return keys
-
-
-def _common(texts: Sequence[str], *, suffix: bool) -> str:
-    if not texts:
-        return ""
-    if suffix:
-        return _common([t[::-1] for t in texts], suffix=False)[::-1]
-    first = texts[0]
-    n = 0
-    while n < len(first) and all(len(t) > n and t[n] == first[n] for t in texts):
-        n += 1
-    return first[:n]
-
-
 def response_grid(response: Any) -> dict[str, Any]:
     """The response screen of the Qt app (``perceptual.gui.widgets.ResponseGrid``) as data.
 
@@ -227,20 +198,20 @@ def response_grid(response: Any) -> dict[str, Any]:
     is_grid = bool(rows and columns)
     layout = response.grid()
     if is_grid:
-        row_keys, column_keys = _assign_keys(rows), _assign_keys(columns)
+        row_keys, column_keys = assign_keys(rows), assign_keys(columns)
         label_keys: dict[str, str] = {}
         col_heads = []
         for c, col in enumerate(columns):
             texts = [response.text(row[c]) for row in layout if c < len(row)]
-            col_heads.append({"id": col, "text": _common(texts, suffix=True) or col,
+            col_heads.append({"id": col, "text": common_affix(texts, suffix=True) or col,
                               "key": column_keys.get(col, "")})  # fmt: skip
         row_heads = []
         for r, row in enumerate(rows):
             texts = [response.text(lab) for lab in layout[r]]
-            row_heads.append({"id": row, "text": _common(texts, suffix=False) or row,
+            row_heads.append({"id": row, "text": common_affix(texts, suffix=False) or row,
                               "key": row_keys.get(row, "")})  # fmt: skip
     else:
-        label_keys = _assign_keys(list(response.labels))
+        label_keys = assign_keys(list(response.labels))
         col_heads, row_heads = [], []
     cells = []
     for r, row_labels in enumerate(layout):
