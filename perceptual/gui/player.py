@@ -132,6 +132,12 @@ class VideoView(QWidget):
             self.paint_listener(self._image_pts_us, time.perf_counter())
 
 
+def _has_output_device() -> bool:
+    from PySide6.QtMultimedia import QMediaDevices
+
+    return not QMediaDevices.defaultAudioOutput().isNull()
+
+
 class _Relay(QObject):
     """Receives one slot's media signals for the player, in the GUI thread.
 
@@ -167,10 +173,15 @@ class _Slot:
     def __init__(self, owner: ClipPlayer, index: int) -> None:
         self.index = index
         self.player = QMediaPlayer(owner)
-        self.audio = QAudioOutput(owner)
-        self.audio.setVolume(1.0)
+        # No audio output without an output device: a media backend with an audio output
+        # runs an audio renderer, whose teardown in its own thread can deadlock with the GUI
+        # thread over Python's GIL (the renderer disconnects from the Python-wrapped output);
+        # with no device there is nothing to hear, and the clock is the system's either way.
+        self.audio = QAudioOutput(owner) if _has_output_device() else None
         self.sink = QVideoSink(owner)
-        self.player.setAudioOutput(self.audio)
+        if self.audio is not None:
+            self.audio.setVolume(1.0)
+            self.player.setAudioOutput(self.audio)
         self.player.setVideoSink(self.sink)
         self.path: str | None = None
         self.loaded = False
@@ -211,6 +222,10 @@ class ClipPlayer(QObject):
     def set_audio_device(self, device) -> None:
         """Play through ``device`` (a ``QAudioDevice``) instead of the default output."""
         for slot in self._slots:
+            if slot.audio is None:  # created without any output device
+                slot.audio = QAudioOutput(self)
+                slot.audio.setVolume(1.0)
+                slot.player.setAudioOutput(slot.audio)
             slot.audio.setDevice(device)
 
     # -- loading ------------------------------------------------------------------------------
@@ -232,7 +247,8 @@ class ClipPlayer(QObject):
         if slot.path != path or slot.failed is not None:
             self._load(slot, path)
         self._warming, self._warm_frames = slot, 0
-        slot.audio.setMuted(True)
+        if slot.audio is not None:
+            slot.audio.setMuted(True)
         if slot.loaded:
             slot.player.play()
 
@@ -245,7 +261,8 @@ class ClipPlayer(QObject):
         if slot is not None:
             slot.player.pause()
             slot.player.setPosition(0)
-            slot.audio.setMuted(False)
+            if slot.audio is not None:
+                slot.audio.setMuted(False)
 
     def is_ready(self, path: str | Path) -> bool:
         path = str(Path(path).resolve())
