@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 VARIANTS = ("real", "lips-open", "delay", "frozen", "reversed")
 SYNTHETIC = ("synthetic_audio", "synthetic_true")
 
@@ -79,7 +80,6 @@ def _true_posterior(post: pd.DataFrame, prefix: str) -> pd.Series:
 def _pooled_table1(post: pd.DataFrame, *, rng, n: int = 4000) -> list[dict]:
     """C_A, C_N, C_S, C_V (and the synthetic_true variants) per SNR from pooled decisions,
     with 95 % percentile intervals over tokens (a token's conditions resampled together)."""
-    sys.path.insert(0, str(REPO))
     from analysis.intelligibility import visual_contribution
 
     post = post.assign(correct=(post["decision"] == post["label"]).astype(float))

@@ -1,5 +1,6 @@
-"""The parsed meshes of a head file, cached: a fresh ``avhead animate`` then neither imports
-trimesh (0.65 s here) nor parses the file again (0.1 s for a GLB, 0.8 s for ict-facekit's OBJ).
+"""The parsed meshes of a head file, cached: :func:`avhead.face.head.load_head` then neither
+imports trimesh for the file (0.65 s here) nor parses it again (0.1 s for a GLB, 0.8 s for
+ict-facekit's OBJ, whose teeth are also split again).
 
 An entry is keyed by the head file's SHA-256, the name, size and modification time of every
 other file in its folder (an OBJ's MTL and texture images, a glTF's buffers), the format

@@ -170,23 +170,31 @@ class _Relay(QObject):
 class _Slot:
     """One QMediaPlayer with its sink and audio output."""
 
-    def __init__(self, owner: ClipPlayer, index: int) -> None:
+    def __init__(self, owner: ClipPlayer, index: int, *, audio: bool) -> None:
         self.index = index
+        self.owner = owner
         self.player = QMediaPlayer(owner)
+        self.sink = QVideoSink(owner)
+        self.player.setVideoSink(self.sink)
         # No audio output without an output device: a media backend with an audio output
         # runs an audio renderer, whose teardown in its own thread can deadlock with the GUI
         # thread over Python's GIL (the renderer disconnects from the Python-wrapped output);
         # with no device there is nothing to hear, and the clock is the system's either way.
-        self.audio = QAudioOutput(owner) if _has_output_device() else None
-        self.sink = QVideoSink(owner)
-        if self.audio is not None:
-            self.audio.setVolume(1.0)
-            self.player.setAudioOutput(self.audio)
-        self.player.setVideoSink(self.sink)
+        self.audio: QAudioOutput | None = None
+        if audio:
+            self.attach_audio()
         self.path: str | None = None
         self.loaded = False
         self.failed: str | None = None
         self.relay: _Relay | None = None
+
+    def attach_audio(self) -> QAudioOutput:
+        """The slot's audio output, created (full volume) and attached on first use."""
+        if self.audio is None:
+            self.audio = QAudioOutput(self.owner)
+            self.audio.setVolume(1.0)
+            self.player.setAudioOutput(self.audio)
+        return self.audio
 
 
 class ClipPlayer(QObject):
@@ -201,7 +209,8 @@ class ClipPlayer(QObject):
         super().__init__(parent)
         self.view = view
         view.paint_listener = self._on_painted
-        self._slots = [_Slot(self, 0), _Slot(self, 1)]
+        audio = _has_output_device()
+        self._slots = [_Slot(self, 0, audio=audio), _Slot(self, 1, audio=audio)]
         queued = Qt.ConnectionType.QueuedConnection
         for slot in self._slots:
             relay = slot.relay = _Relay(self, slot)
@@ -222,11 +231,7 @@ class ClipPlayer(QObject):
     def set_audio_device(self, device) -> None:
         """Play through ``device`` (a ``QAudioDevice``) instead of the default output."""
         for slot in self._slots:
-            if slot.audio is None:  # created without any output device
-                slot.audio = QAudioOutput(self)
-                slot.audio.setVolume(1.0)
-                slot.player.setAudioOutput(slot.audio)
-            slot.audio.setDevice(device)
+            slot.attach_audio().setDevice(device)
 
     # -- loading ------------------------------------------------------------------------------
 
