@@ -36,6 +36,7 @@ import pandas as pd
 from analysis import tables
 from analysis.confusion import confusion_matrices, feature_scores
 from analysis.errors import AnalysisError
+from analysis.figure_workers import FigureWorkers
 from analysis.intelligibility import IntelligibilityScores, intelligibility_scores
 from analysis.manifest import Manifest, check_responses
 from analysis.report_builder import ReportBuilder, html_page
@@ -419,9 +420,9 @@ def write_response_report(
         If ``out_dir`` is a file or a non-empty folder without ``report.json``.
     """
     out_dir = Path(out_dir)
-    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
+    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp, FigureWorkers() as w:
         title = f"{banner}: intelligibility report" if banner else _title(analysis.responses)
-        report = ReportBuilder(tmp, title=title)
+        report = ReportBuilder(tmp, title=title, workers=w)
         table1 = _table1_variants(analysis)
         if banner:
             table1 = [(stem, f"{banner}: {cap}", t1) for stem, cap, t1 in table1]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -82,6 +83,14 @@ def embedded_image(path: Path, alt: str) -> str:
     return f'<p><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></p>'
 
 
+@dataclass(frozen=True)
+class _PendingImage:
+    """An image whose file a figure worker may still be writing: embedded when the page is."""
+
+    path: Path
+    alt: str
+
+
 class ReportBuilder:
     """The page and files of a report folder, added in order.
 
@@ -91,12 +100,15 @@ class ReportBuilder:
         The (temporary) folder the files go to; see :func:`avhead.validation.atomic_folder`.
     title : str
         The page title (also its ``<h1>`` when :meth:`add_title` is called).
+    workers : analysis.figure_workers.FigureWorkers or None, optional
+        Where figures are saved (forked children); None: in this process, at once.
     """
 
-    def __init__(self, folder: Path, *, title: str):
+    def __init__(self, folder: Path, *, title: str, workers=None):
         self.folder = Path(folder)
         self.title = title
-        self.body: list[str] = []
+        self.workers = workers
+        self.body: list[str | _PendingImage] = []
         self.files: list[str] = []
 
     # -- page content -------------------------------------------------------------------
@@ -153,18 +165,28 @@ class ReportBuilder:
     ) -> str:
         """Save a matplotlib figure as ``stem.<format>``; embed its PNG when ``alt`` is given.
 
-        Returns the PNG's file name.
+        With :attr:`workers` the files are written by a forked child, complete by the time
+        :meth:`finish` has waited for it (the page embeds the PNG then). Returns the PNG's name.
         """
         from analysis import figures
 
-        (save or figures.save_figure)(fig, self.folder / stem, formats=formats)
+        save = save or figures.save_figure
+        if self.workers is None:
+            save(fig, self.folder / stem, formats=formats)
+        else:
+            self.workers.submit(save, fig, self.folder / stem, formats=formats)
         self.files += [f"{stem}.{ext}" for ext in formats]
         if alt is not None:
-            self.add_image(f"{stem}.png", alt)
+            self.body.append(_PendingImage(self.folder / f"{stem}.png", alt))
         return f"{stem}.png"
 
     def finish(self, *, footer_html: str | None = None, name: str = "report.html") -> None:
         """Write the page (with ``footer_html`` last) as ``name``."""
+        if self.workers is not None:
+            self.workers.wait()
         if footer_html:
             self.body.append(footer_html)
-        self.add_file(name, html_page(self.title, "\n".join(self.body)))
+        body = [
+            embedded_image(x.path, x.alt) if isinstance(x, _PendingImage) else x for x in self.body
+        ]
+        self.add_file(name, html_page(self.title, "\n".join(body)))

@@ -385,12 +385,13 @@ def write_threshold_report(
     """
     import hashlib
 
+    from analysis.figure_workers import FigureWorkers
     from analysis.report_builder import ReportBuilder
 
     out_dir = Path(out_dir)
     responses = analysis.responses
-    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp:
-        report = ReportBuilder(tmp, title="Speech-in-noise thresholds")
+    with atomic_folder(out_dir, marker=MARKER, error=AnalysisError) as tmp, FigureWorkers() as w:
+        report = ReportBuilder(tmp, title="Speech-in-noise thresholds", workers=w)
         report.add_title()
         n_p = len(responses.participants)
         report.add_html(
