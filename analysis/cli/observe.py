@@ -55,6 +55,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "cross-validation: by token, on the protocol's own tokens (a lab's recordings); "
         "auto: held-out when every label has 2 such tokens (default)",
     )
+    parser.add_argument(
+        "--visual-normalisation",
+        choices=("face-mean", "none"),
+        default="face-mean",
+        help="face-mean: subtract each face's mean mouth units (training tokens, natural clips, "
+        "head clips) before visual recognition (default); none: the tracked units as they are",
+    )
     parser.add_argument("--no-report", action="store_true", help="skip the HTML report folder")
     parser.set_defaults(func=run)
     return parser
@@ -77,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         curve_snrs=curve,
         training=args.training,
+        visual_normalisation=args.visual_normalisation,
     )
     result = observe_stimuli(
         args.stimuli, args.output, cache=args.cache, settings=settings, report=not args.no_report

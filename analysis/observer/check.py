@@ -295,6 +295,7 @@ def run_stimulus_check(
                 "n_draws": settings.n_draws,
                 "n_folds": settings.n_folds,
                 "seed": settings.seed,
+                "visual_normalisation": settings.visual_normalisation,
             },
             "tolerance": tolerance,
             "checked": {k: None if not math.isfinite(v) else v for k, v in checked.items()},

@@ -84,6 +84,9 @@ class ObserverSettings:
         Extra SNRs of the audio recogniser's accuracy curve.
     lambdas : tuple of float
         The fusion weights tried.
+    visual_normalisation : str
+        ``face-mean``: each face's mean units subtracted (:mod:`analysis.observer.normalise`);
+        ``none``: the tracked units as they are.
     """
 
     n_draws: int = 6
@@ -99,8 +102,16 @@ class ObserverSettings:
     #: measured (its curve; +30 dB stands for quiet)
     curve_snrs: tuple[float, ...] = (30.0, 0.0, -5.0)
     lambdas: tuple[float, ...] = tuple(round(x, 2) for x in np.arange(0.0, 1.0001, 0.05))
+    visual_normalisation: str = "face-mean"
 
     def __post_init__(self) -> None:
+        from analysis.observer.normalise import NORMALISATIONS
+
+        if self.visual_normalisation not in NORMALISATIONS:
+            raise AnalysisError(
+                f"observer settings: visual_normalisation must be one of "
+                f"{', '.join(NORMALISATIONS)}, got {self.visual_normalisation!r}"
+            )
         if self.training not in ("auto", "held-out", "cross-validation"):
             raise AnalysisError(
                 f"observer settings: training must be auto, held-out or cross-validation, got "

@@ -289,6 +289,7 @@ def observe_stimuli(
     ObserveResult
         What was written.
     """
+    from analysis.observer.normalise import centre_clips, centre_tokens
     from analysis.observer.observer import (
         ObserverSettings,
         fit_observer,
@@ -333,10 +334,18 @@ def observe_stimuli(
         )
     person = natural_person(pool[0])
     streams = measure_clips(stimulus_set, cache=cache, settings=settings, person_natural=person)
+    centred = settings.visual_normalisation == "face-mean"
+    visual_means: dict[str, list[float]] = {}
+    if centred:
+        streams, means = centre_clips(streams)
+        visual_means = {face: mean.tolist() for face, mean in means.items()}
     if mode == "held-out":
         tokens = prepare_training(
             protocol, held_out, cache=cache, snrs=train_snrs, settings=settings
         )
+        if centred:
+            tokens, mean = centre_tokens(tokens)
+            visual_means["training"] = mean.tolist()
         observer = fit_observer(tokens, labels, settings)
         trials = score_clips(observer, streams)
         recognisers = dict(observer.summary, training="held-out")
@@ -345,6 +354,9 @@ def observe_stimuli(
         # cross-validation by token: each fold of the set's tokens is scored by recognisers
         # trained on every token sharing no utterance with it (the other stimuli included)
         features = prepare_training(protocol, pool, cache=cache, snrs=train_snrs, settings=settings)
+        if centred:
+            features, mean = centre_tokens(features)
+            visual_means["training"] = mean.tolist()
         by_id = {f.id: f for f in features}
         set_tokens = sorted({c.token: c.label for c in stimulus_set.main}.items())
         fold_of = dict(
@@ -396,6 +408,7 @@ def observe_stimuli(
             k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(settings).items()
         },
         "recognisers": recognisers,
+        "visual_means": visual_means,
         "training_tokens": training_ids,
         "table1": t1.to_dict(orient="records"),
         "visual_only": vis.to_dict(orient="records"),
@@ -423,6 +436,7 @@ def observe_stimuli(
     table1 = table1_markdown(t1, title="objective Table 1, 95 % percentile intervals over tokens")
     atomic_write_text(out / "table1.md", table1)
     text = table1 + "\n" + visual_markdown(vis) + "\n" + recogniser_markdown(observer.summary, aud)
+    text += means_markdown(visual_means)
     atomic_write_text(out / "observer.md", text)
     atomic_write_text(
         out / "summary.json", json.dumps(_finite(summary), indent=1, default=_json_default) + "\n"
@@ -483,6 +497,27 @@ def recogniser_markdown(summary: dict, audio: pd.DataFrame) -> str:
         for _, r in audio.iterrows():
             value = _fmt(r["accuracy"], r["accuracy_lo"], r["accuracy_hi"])
             lines.append(f"- {r['snr_db']:g} dB: {value}")
+    return "\n".join(lines) + "\n"
+
+
+def means_markdown(means: dict[str, list[float]]) -> str:
+    """The per-face unit means the visual recogniser did not see, and the head's offset."""
+    if not means:
+        return ""
+    names = ("AUV0", "AUV11", "AUV2", "AUV14")
+    lines = [
+        "",
+        "Mouth-unit means per face, subtracted before visual recognition (face-mean "
+        "normalisation):",
+        "",
+        "| face | " + " | ".join(names) + " |",
+        "|:--|" + "--:|" * len(names),
+    ]
+    rows = [(face, means[face]) for face in ("training", "natural", "head") if face in means]
+    if "natural" in means and "head" in means:
+        offset = [h - n for h, n in zip(means["head"], means["natural"], strict=True)]
+        rows.append(("head − natural (retargeting / rendering offset)", offset))
+    lines += [f"| {face} | " + " | ".join(f"{v:+.3f}" for v in m) + " |" for face, m in rows]
     return "\n".join(lines) + "\n"
 
 
