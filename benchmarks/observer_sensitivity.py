@@ -11,8 +11,8 @@ audio-only visual accuracy against chance, and the audio recogniser's accuracy a
 
     AVHEAD_DATA=... python benchmarks/observer_sensitivity.py --model MODEL \\
         [--protocol protocols/grid-letters.toml] [--real STIMULI] --work DIR
-    AVHEAD_DATA=... python benchmarks/observer_sensitivity.py --folds 2 --corpus CORPUS \\
-        --per-label 4 --work DIR
+    AVHEAD_DATA=... python benchmarks/observer_sensitivity.py --folds 5 --corpus CORPUS \\
+        --per-label 3 --work DIR
 
 With ``--folds K`` the benchmark cross-fits: the sentences holding a token of the response set
 are dealt into K folds (balanced per label, seeded), and for each fold an AV-HMM is trained on
