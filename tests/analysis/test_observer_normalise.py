@@ -17,9 +17,7 @@ def _units(label: str, rng, n: int = 10, noise: float = 0.05) -> np.ndarray:
     """Four mouth units whose opening and movement within the token depend on the label."""
     t = np.linspace(0, 1, n)
     level, shape = {"b": (0.0, t), "d": (0.3, 1 - t), "f": (0.6, np.sin(np.pi * t))}[label]
-    return np.outer(level + 0.2 * shape, [1.0, 0.4, 0.8, 0.2]) + noise * rng.standard_normal(
-        (n, 4)
-    )
+    return np.outer(level + 0.2 * shape, [1.0, 0.4, 0.8, 0.2]) + noise * rng.standard_normal((n, 4))
 
 
 def _clip(units, *, token, condition, snr=-10.0, still=False):
