@@ -341,7 +341,13 @@ def _load_npz(path: Path) -> dict | None:
 
 
 def prepare_training(
-    protocol, tokens, *, cache: Path, snrs: Sequence[float], settings: ObserverSettings
+    protocol,
+    tokens,
+    *,
+    cache: Path,
+    snrs: Sequence[float],
+    settings: ObserverSettings,
+    person=None,
 ) -> list[TrainingToken]:
     """Features of every training token (cached under ``cache/train/``: tracking once per
     token, noisy MFCCs once per token, SNR and draw count).
@@ -358,6 +364,9 @@ def prepare_training(
         SNRs to mix at.
     settings : ObserverSettings
         Settings.
+    person : PersonModel or None, optional
+        The talker's person model, the one the set's natural clips are tracked with (so that
+        both share one zero); None: made from the first token's recording.
 
     Returns
     -------
@@ -368,7 +377,7 @@ def prepare_training(
     from perceptual.noise import long_term_spectrum
     from perceptual.tokens import load_token_media
 
-    person = natural_person(tokens[0])
+    person = natural_person(tokens[0]) if person is None else person
     pkey = person_digest(person)
     out = protocol.output
     media: dict[str, object] = {}

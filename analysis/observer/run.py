@@ -341,7 +341,7 @@ def observe_stimuli(
         visual_means = {face: mean.tolist() for face, mean in means.items()}
     if mode == "held-out":
         tokens = prepare_training(
-            protocol, held_out, cache=cache, snrs=train_snrs, settings=settings
+            protocol, held_out, cache=cache, snrs=train_snrs, settings=settings, person=person
         )
         if centred:
             tokens, mean = centre_tokens(tokens)
@@ -353,7 +353,9 @@ def observe_stimuli(
     else:
         # cross-validation by token: each fold of the set's tokens is scored by recognisers
         # trained on every token sharing no utterance with it (the other stimuli included)
-        features = prepare_training(protocol, pool, cache=cache, snrs=train_snrs, settings=settings)
+        features = prepare_training(
+            protocol, pool, cache=cache, snrs=train_snrs, settings=settings, person=person
+        )
         if centred:
             features, mean = centre_tokens(features)
             visual_means["training"] = mean.tolist()

@@ -109,3 +109,46 @@ def test_centring_recovers_a_head_whose_mouth_sits_open(rng):
 def test_settings_refuse_an_unknown_normalisation():
     with pytest.raises(AnalysisError, match="visual_normalisation must be one of face-mean, none"):
         ObserverSettings(visual_normalisation="z-score")
+
+
+def test_training_tokens_are_tracked_with_the_natural_clips_person(monkeypatch, tmp_path):
+    """One zero per face: the training tokens and the set's natural clips share a person model
+    (the training tokens once got one made from their own first recording)."""
+    import analysis.observer.observer as observer
+    import perceptual.stimulus_set as stimulus_set
+    from analysis.observer.run import observe_stimuli
+
+    class Stop(Exception):
+        pass
+
+    clip = SimpleNamespace(snr_db=-10.0, condition="natural", token="x:b", label="b")
+    protocol = SimpleNamespace(name="p", response=SimpleNamespace(labels=LABELS))
+    fake_set = SimpleNamespace(main=[clip], clips=[clip], protocol=lambda: protocol)
+    talker = object()
+    seen = {}
+    monkeypatch.setattr(stimulus_set, "load_stimulus_set", lambda path: fake_set)
+    monkeypatch.setattr(observer, "protocol_tokens", lambda protocol: ["first", "t1", "t2"])
+    monkeypatch.setattr(observer, "outside", lambda pool, clips: ["t1", "t2"])
+    monkeypatch.setattr(observer, "too_few", lambda tokens, labels: [])
+    monkeypatch.setattr(
+        observer, "natural_person", lambda token: talker if token == "first" else object()
+    )
+
+    def measure(stimulus_set, *, cache, settings, person_natural):
+        seen["clips"] = person_natural
+        return []
+
+    def prepare(protocol, tokens, *, cache, snrs, settings, person=None):
+        seen["training"] = person if person is not None else observer.natural_person(tokens[0])
+        raise Stop
+
+    monkeypatch.setattr(observer, "measure_clips", measure)
+    monkeypatch.setattr(observer, "prepare_training", prepare)
+    for training in ("held-out", "cross-validation"):
+        seen.clear()
+        with pytest.raises(Stop):
+            observe_stimuli(
+                tmp_path, tmp_path / "out", settings=ObserverSettings(training=training)
+            )
+        assert seen["clips"] is talker
+        assert seen["training"] is talker, training
