@@ -182,7 +182,7 @@ def plot_scores(
     matplotlib.figure.Figure
         The figure.
     """
-    fig = new_figure(6.0, 4.2)
+    fig = new_figure(6.0, 4.7)
     ax = fig.add_subplot()
     summary = scores.summary
     conditions = [c for c in CONDITION_STYLE if c in set(summary["condition"])]
@@ -213,7 +213,9 @@ def plot_scores(
     ax.set_ylabel("intelligibility score (proportion correct)")
     ax.set_ylim(0, 1.05)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(loc="lower right", fontsize=9, frameon=True)
+    # below the axes: inside, any corner can hide a point (a low C_A at the highest SNR)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=9, frameon=False)
     n = int(summary["n_participants"].max()) if len(summary) else 0
     ax.set_title(
         title or f"Intelligibility, {scores.scoring} scoring (mean ± sd, {n} participants)",
