@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import AnalysisError
+from analysis.observer.normalise import NORMALISATIONS, face_of
 from analysis.observer.recognisers import (
     cross_validate,
     make_recogniser,
@@ -105,8 +106,6 @@ class ObserverSettings:
     visual_normalisation: str = "face-mean"
 
     def __post_init__(self) -> None:
-        from analysis.observer.normalise import NORMALISATIONS
-
         if self.visual_normalisation not in NORMALISATIONS:
             raise AnalysisError(
                 f"observer settings: visual_normalisation must be one of "
@@ -698,7 +697,7 @@ def measure_clips(stimulus_set, *, cache: Path, settings: ObserverSettings, pers
     keys = {"natural": person_digest(person_natural), "head": person_digest(head)}
     out = []
     for clip in progress(stimulus_set.main, desc="observer: clips", unit="clip"):
-        face = "natural" if clip.condition == "natural" else "head"
+        face = face_of(clip.condition)
         person = person_natural if face == "natural" else head
         tracked = vcache.measure(clip, person=person, person_key=keys[face])
         lead = int(clip.extra.get("lead_frames", 0))
