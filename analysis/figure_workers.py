@@ -21,24 +21,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from analysis.errors import AnalysisError
+from avhead._workers import die_with_parent, usable_cores
 
-__all__ = ["FigureWorkers", "available_cores"]
+__all__ = ["FigureWorkers"]
 
 _MESSAGE_LIMIT = 2000
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity, not the machine's count).
-
-    Returns
-    -------
-    int
-        At least 1.
-    """
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # no affinity on this platform
-        return os.cpu_count() or 1
 
 
 class FigureWorkers:
@@ -54,7 +41,7 @@ class FigureWorkers:
     """
 
     def __init__(self, max_workers: int | None = None):
-        self.max_workers = available_cores() if max_workers is None else int(max_workers)
+        self.max_workers = usable_cores() if max_workers is None else int(max_workers)
         self._running: list[tuple[int, int, str]] = []  # (pid, read end of its pipe, stem)
         self._failures: list[str] = []
 
@@ -87,6 +74,7 @@ class FigureWorkers:
             code = 1
             try:
                 os.close(read_end)
+                die_with_parent()  # a report killed outright leaves no child drawing on
                 save(fig, stem, formats=formats)
                 code = 0
             except BaseException as exc:

@@ -14,9 +14,23 @@ import os
 import signal
 import sys
 
-__all__ = ["die_with_parent"]
+__all__ = ["die_with_parent", "usable_cores"]
 
 _PR_SET_PDEATHSIG = 1
+
+
+def usable_cores() -> int:
+    """The number of cores this process may use (its CPU affinity, not the machine's count).
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def die_with_parent(sig: int = signal.SIGKILL) -> None:

@@ -23,12 +23,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from analysis.observer.recognisers import with_deltas
+from avhead.candide import MOUTH_UNITS
 
 __all__ = ["NORMALISATIONS", "face_of", "face_means", "centre_clips", "centre_tokens"]
 
 #: ``face-mean`` (default) or ``none``
 NORMALISATIONS = ("face-mean", "none")
-_N_UNITS = 4
+_N_UNITS = len(MOUTH_UNITS)  # the visual stream's first columns; deltas follow
 
 
 def face_of(condition: str) -> str:

@@ -506,7 +506,8 @@ def means_markdown(means: dict[str, list[float]]) -> str:
     """The per-face unit means the visual recogniser did not see, and the head's offset."""
     if not means:
         return ""
-    names = ("AUV0", "AUV11", "AUV2", "AUV14")
+    from avhead.candide import MOUTH_UNITS as names
+
     lines = [
         "",
         "Mouth-unit means per face, subtracted before visual recognition (face-mean "

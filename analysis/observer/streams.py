@@ -31,6 +31,7 @@ import numpy as np
 
 from analysis.errors import AnalysisError
 from avhead._atomic import atomic_path
+from avhead.candide import MOUTH_UNITS
 
 __all__ = [
     "AUDIO_FPS",
@@ -130,7 +131,7 @@ def track_clip_frames(frames: np.ndarray, *, fps: float, person=None) -> dict[st
             return {"units": np.zeros((n, 4)), "lost": np.ones(n, bool), "face": np.array(False)}
         raise
     return {
-        "units": np.asarray(result.visual(["AUV0", "AUV11", "AUV2", "AUV14"]), np.float64),
+        "units": np.asarray(result.visual(list(MOUTH_UNITS)), np.float64),
         "lost": np.asarray(result.lost, bool),
         "face": np.array(True),
         "person": result.person,

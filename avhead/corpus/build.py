@@ -36,7 +36,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from avhead._workers import usable_cores
 from avhead.candide import MOUTH_UNITS
 from avhead.corpus.clip import init_worker, interpolate_lost, longest_run, process_clip
 from avhead.corpus.format import MANIFEST_NAME, CorpusWriter
@@ -130,17 +130,14 @@ class BuildReport:
 
 
 def default_jobs() -> int:
-    """The number of cores this process may use.
+    """The number of cores this process may use (:func:`avhead._workers.usable_cores`).
 
     Returns
     -------
     int
         The number of usable cores (at least 1).
     """
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cores()
 
 
 def _tracker_name(tracker: Callable[..., Any]) -> str:

@@ -181,3 +181,45 @@ def test_a_failed_child_fails_the_report_folder_and_leaves_the_old_one(tmp_path)
     assert bad.startswith("bad refused: 1 figure(s) could not be saved: figure f: OSError")
     assert (tmp_path / "report" / "m").read_text() == "good"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+def test_a_child_dies_with_a_killed_report(tmp_path):
+    import os
+    import time
+
+    script = """
+    import os, sys, time
+    from pathlib import Path
+    sys.path.insert(0, os.getcwd())
+    from analysis.figure_workers import FigureWorkers
+    from analysis.figures import new_figure
+
+    def slow(fig, stem, *, formats):
+        time.sleep(60)
+    workers = FigureWorkers(max_workers=2)
+    workers.submit(slow, new_figure(2, 2), Path(sys.argv[1]) / "slow", formats=("png",))
+    print(workers._running[0][0], flush=True)
+    time.sleep(0.5)  # the child has asked to die with its parent by now
+    os.kill(os.getpid(), 9)
+    """
+    # not _run: the child holds the pipes open, and waiting for them would wait for the child
+    proc = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(script), str(tmp_path)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    child = int(proc.stdout.readline())
+    assert proc.wait(timeout=60) == -9
+    proc.stdout.close()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(child, 9)
+        raise AssertionError(f"figure child {child} outlived its killed parent")
